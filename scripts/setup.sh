@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 system package miketalk needs to build, run and test.
+# Idempotent and non-interactive: safe to run again; packages already present are kept.
+set -euo pipefail
+
+PACKAGES=(
+  # Build: GStreamer 1.22 development headers for the gstreamer-rs crates.
+  pkg-config
+  libglib2.0-dev
+  libgstreamer1.0-dev
+  libgstreamer-plugins-base1.0-dev
+  libgstreamer-plugins-bad1.0-dev
+  # Run: the elements the pipelines use (x264enc, avenc_aac, mp4mux, rtp, opus ...).
+  gstreamer1.0-tools
+  gstreamer1.0-plugins-base
+  gstreamer1.0-plugins-good
+  gstreamer1.0-plugins-bad
+  gstreamer1.0-plugins-ugly
+  gstreamer1.0-libav
+  # Speech: Festival with its default US voice, and the HTS voice the tests also use.
+  festival
+  festvox-kallpc16k
+  festvox-us-slt-hts
+)
+
+if [ "$(id -u)" -ne 0 ]; then
+  SUDO=sudo
+else
+  SUDO=
+fi
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#PACKAGES[@]} system packages already installed"
+else
+  echo "setup: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -q
+  $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi

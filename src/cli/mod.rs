@@ -1,0 +1,116 @@
+//! The `miketalk` command line: argument definitions, input reading, and the mapping of
+//! failures onto one-sentence messages and exit codes (2: bad usage or input, 1: runtime).
+
+mod input;
+mod phonemes;
+
+use std::fmt;
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::festival::{self, Festival};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "miketalk",
+    version,
+    about = "Text-to-audiovisual speech: a talking face reading text aloud (after MikeTalk, Ezzat & Poggio)",
+    long_about = None
+)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug, -vvv trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the phones (and words) Festival says TEXT with, with their start and end times.
+    Phonemes(phonemes::PhonemesArgs),
+    /// List the installed Festival voices, marking the default.
+    Voices,
+}
+
+/// Where the text comes from.
+#[derive(Debug, Args)]
+pub struct TextArgs {
+    /// The text to speak; `-` reads standard input.
+    #[arg(value_name = "TEXT", required_unless_present = "file")]
+    pub text: Option<String>,
+    /// Read the text from a file (UTF-8; `-` for standard input).
+    #[arg(long, value_name = "PATH", conflicts_with = "text")]
+    pub file: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct VoiceArgs {
+    /// The Festival voice (see `miketalk voices`).
+    #[arg(long, value_name = "NAME", default_value = festival::DEFAULT_VOICE)]
+    pub voice: String,
+}
+
+/// A failed command: what to tell the user, and the exit code.
+#[derive(Debug)]
+pub struct Failure {
+    pub code: u8,
+    pub message: String,
+}
+
+impl Failure {
+    pub fn input(message: impl fmt::Display) -> Failure {
+        Failure { code: 2, message: message.to_string() }
+    }
+
+    pub fn runtime(message: impl fmt::Display) -> Failure {
+        Failure { code: 1, message: message.to_string() }
+    }
+
+    /// A reader closed our output (`miketalk … | head`): not worth a message.
+    pub fn is_broken_pipe(&self) -> bool {
+        self.code == 0
+    }
+}
+
+impl From<festival::Error> for Failure {
+    fn from(e: festival::Error) -> Failure {
+        if e.is_bad_input() { Failure::input(e) } else { Failure::runtime(e) }
+    }
+}
+
+impl From<std::io::Error> for Failure {
+    fn from(e: std::io::Error) -> Failure {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            Failure { code: 0, message: String::new() }
+        } else {
+            Failure::runtime(format!("can't write the output: {e}"))
+        }
+    }
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Phonemes(args) => phonemes::run(args),
+        Command::Voices => voices(),
+    }
+}
+
+fn start_festival(voice: &VoiceArgs) -> Result<Festival, Failure> {
+    let settings = festival::Settings { voice: Some(voice.voice.clone()), ..Default::default() };
+    Ok(Festival::start(settings)?)
+}
+
+fn voices() -> Result<(), Failure> {
+    use std::io::Write;
+    // Listing must work whichever voice is installed, so no particular one is asked for.
+    let festival = Festival::start(festival::Settings::default())?;
+    let mut out = std::io::stdout().lock();
+    for voice in festival.voices() {
+        let mark = if voice == festival::DEFAULT_VOICE { "  (default)" } else { "" };
+        writeln!(out, "{voice}{mark}")?;
+    }
+    Ok(())
+}

@@ -1,0 +1,261 @@
+//! `miketalk phonemes`: the phones and words Festival speaks a text with, as TSV or JSON,
+//! and optionally its audio as a WAV file.
+
+use std::io::{self, BufWriter, IsTerminal, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use clap::{Args, ValueEnum};
+use serde_json::json;
+
+use super::{Failure, TextArgs, VoiceArgs, input, start_festival};
+use crate::festival::Utterance;
+
+#[derive(Debug, Args)]
+pub struct PhonemesArgs {
+    #[command(flatten)]
+    pub text: TextArgs,
+    #[command(flatten)]
+    pub voice: VoiceArgs,
+    /// Output format: tsv (a phone a line, with its word) or json (one object with
+    /// `phones` and `words` arrays).
+    #[arg(long, value_enum, default_value_t = Format::Tsv)]
+    pub format: Format,
+    /// Also write the synthesized audio to this WAV file.
+    #[arg(long, value_name = "OUT.wav")]
+    pub wav: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Tsv,
+    Json,
+}
+
+pub fn run(args: PhonemesArgs) -> Result<(), Failure> {
+    let text = input::read_text(&args.text)?;
+    let mut wav = args.wav.as_deref().map(WavOut::create).transpose()?;
+    let mut festival = start_festival(&args.voice)?;
+    let mut out = BufWriter::new(io::stdout().lock());
+    let mut export: Box<dyn Export> = match args.format {
+        Format::Tsv => Box::new(Tsv),
+        Format::Json => Box::new(Json::new()?),
+    };
+    let progress = progress_bar(text.len() as u64);
+    let (voice, phone_set) = (festival.voice().to_owned(), festival.phone_set().name());
+    let mut speech = festival.speak(&text);
+    let mut started = false;
+    while let Some(utterance) = speech.next() {
+        let utterance = utterance?;
+        if !started {
+            export.begin(&mut out, &voice, phone_set, utterance.sample_rate)?;
+            started = true;
+        }
+        export.utterance(&mut out, &utterance)?;
+        if let Some(wav) = wav.as_mut() {
+            wav.write(&utterance)?;
+        }
+        progress.set_position(speech.consumed() as u64);
+    }
+    progress.finish_and_clear();
+    if !started {
+        return Err(Failure::input("the text holds nothing Festival can speak (no letters or digits)"));
+    }
+    export.finish(&mut out, speech.duration())?;
+    out.flush()?;
+    if let Some(wav) = wav {
+        wav.finish()?;
+    }
+    Ok(())
+}
+
+fn progress_bar(len: u64) -> indicatif::ProgressBar {
+    // Only where a person watches stderr and the phones are not scrolling past on it.
+    if !io::stderr().is_terminal() || io::stdout().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} synthesizing {bytes}/{total_bytes} of text [{elapsed_precise}, {eta} left]",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Times in the output are rounded to the microsecond, as Festival prints them.
+fn round(t: f64) -> f64 {
+    (t * 1e6).round() / 1e6
+}
+
+/// One output format of the phone timeline.
+trait Export {
+    fn begin(&mut self, out: &mut dyn Write, voice: &str, phone_set: &str, sample_rate: u32) -> io::Result<()>;
+    fn utterance(&mut self, out: &mut dyn Write, u: &Utterance) -> io::Result<()>;
+    fn finish(&mut self, out: &mut dyn Write, duration: f64) -> io::Result<()>;
+}
+
+/// A phone a line, tab-separated, with the word it belongs to (empty for pauses).
+struct Tsv;
+
+impl Export for Tsv {
+    fn begin(&mut self, out: &mut dyn Write, _: &str, _: &str, _: u32) -> io::Result<()> {
+        writeln!(out, "start\tend\tphone\tlabel\tword")
+    }
+
+    fn utterance(&mut self, out: &mut dyn Write, u: &Utterance) -> io::Result<()> {
+        let offset = u.start();
+        let mut words = u.words.iter().peekable();
+        for p in &u.phones {
+            let mid = (p.start + p.end) / 2.0;
+            while words.peek().is_some_and(|w| w.end < mid) {
+                words.next();
+            }
+            let word = words.peek().filter(|w| w.start <= mid).map_or("", |w| w.text.as_str());
+            writeln!(
+                out,
+                "{:.3}\t{:.3}\t{}\t{}\t{}",
+                offset + p.start,
+                offset + p.end,
+                p.name,
+                p.phoneme.label(),
+                word
+            )?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &mut dyn Write, _: f64) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+#[derive(serde::Serialize)]
+struct JsonPhone<'a> {
+    phone: &'a str,
+    label: &'static str,
+    start: f64,
+    end: f64,
+}
+
+#[derive(serde::Serialize)]
+struct JsonWord<'a> {
+    word: &'a str,
+    start: f64,
+    end: f64,
+}
+
+/// One JSON object. Phones are written as they come; words wait in a spooled temporary
+/// file (in memory up to a limit, then on disk), so memory stays bounded for any text.
+struct Json {
+    phones: usize,
+    words: usize,
+    spool: tempfile::SpooledTempFile,
+}
+
+impl Json {
+    fn new() -> io::Result<Json> {
+        Ok(Json { phones: 0, words: 0, spool: tempfile::spooled_tempfile(1 << 20) })
+    }
+}
+
+impl Export for Json {
+    fn begin(&mut self, out: &mut dyn Write, voice: &str, phone_set: &str, sample_rate: u32) -> io::Result<()> {
+        write!(
+            out,
+            "{{\"voice\":{},\"phone_set\":{},\"sample_rate\":{sample_rate},\"phones\":[",
+            json!(voice),
+            json!(phone_set)
+        )
+    }
+
+    fn utterance(&mut self, out: &mut dyn Write, u: &Utterance) -> io::Result<()> {
+        let offset = u.start();
+        for p in &u.phones {
+            let sep = if self.phones == 0 { "" } else { "," };
+            let phone = JsonPhone {
+                phone: &p.name,
+                label: p.phoneme.label(),
+                start: round(offset + p.start),
+                end: round(offset + p.end),
+            };
+            write!(out, "{sep}{}", serde_json::to_string(&phone)?)?;
+            self.phones += 1;
+        }
+        for w in &u.words {
+            let sep = if self.words == 0 { "" } else { "," };
+            let word = JsonWord { word: &w.text, start: round(offset + w.start), end: round(offset + w.end) };
+            write!(self.spool, "{sep}{}", serde_json::to_string(&word)?)?;
+            self.words += 1;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, out: &mut dyn Write, duration: f64) -> io::Result<()> {
+        write!(out, "],\"words\":[")?;
+        self.spool.rewind()?;
+        io::copy(&mut self.spool, out)?;
+        writeln!(out, "],\"duration\":{}}}", round(duration))
+    }
+}
+
+/// A WAV file written beside its target under a temporary name and renamed once complete,
+/// so a failure never leaves a partial file under the name asked for.
+struct WavOut {
+    target: PathBuf,
+    file: tempfile::NamedTempFile,
+    writer: Option<hound::WavWriter<BufWriter<std::fs::File>>>,
+}
+
+impl WavOut {
+    fn create(target: &Path) -> Result<WavOut, Failure> {
+        let dir = match target.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let name = target.display();
+        if !dir.is_dir() {
+            return Err(Failure::input(format!("can't write {name}: there is no folder {}", dir.display())));
+        }
+        if target.is_dir() {
+            return Err(Failure::input(format!("can't write {name}: it is a folder")));
+        }
+        let file = tempfile::Builder::new()
+            .prefix(".miketalk-")
+            .suffix(".wav.part")
+            .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
+            .tempfile_in(dir)
+            .map_err(|e| Failure::input(format!("can't write {name}: {}", input::io_reason(&e))))?;
+        Ok(WavOut { target: target.to_owned(), file, writer: None })
+    }
+
+    fn write(&mut self, u: &Utterance) -> Result<(), Failure> {
+        let fail = |e: hound::Error| Failure::runtime(format!("can't write {}: {e}", self.target.display()));
+        if self.writer.is_none() {
+            let spec = hound::WavSpec {
+                channels: 1,
+                sample_rate: u.sample_rate,
+                bits_per_sample: 16,
+                sample_format: hound::SampleFormat::Int,
+            };
+            let file = self.file.as_file().try_clone()?;
+            self.writer = Some(hound::WavWriter::new(BufWriter::new(file), spec).map_err(fail)?);
+        }
+        let Some(writer) = self.writer.as_mut() else { unreachable!() };
+        let mut samples = writer.get_i16_writer(u.samples.len() as u32);
+        for &s in &u.samples {
+            samples.write_sample(s);
+        }
+        samples.flush().map_err(fail)
+    }
+
+    fn finish(self) -> Result<(), Failure> {
+        let target = self.target.display().to_string();
+        if let Some(writer) = self.writer {
+            writer.finalize().map_err(|e| Failure::runtime(format!("can't write {target}: {e}")))?;
+        }
+        self.file
+            .persist(&self.target)
+            .map_err(|e| Failure::runtime(format!("can't write {target}: {}", e.error)))?;
+        Ok(())
+    }
+}
