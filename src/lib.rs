@@ -1,6 +1,6 @@
 //! miketalk: a text-to-audiovisual speech synthesizer after MikeTalk (Ezzat & Poggio,
 //! "Visual Speech Synthesis by Morphing Visemes"): text in, a talking face reading it out.
 
+pub mod cli;
 pub mod festival;
 pub mod phoneme;
-pub mod cli;

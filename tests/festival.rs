@@ -13,8 +13,11 @@ fn festival() -> Festival {
 }
 
 fn with_voice(voice: &str) -> Festival {
-    Festival::start(Settings { voice: Some(voice.into()), ..Settings::default() })
-        .unwrap_or_else(|e| panic!("voice {voice}: {e}"))
+    Festival::start(Settings {
+        voice: Some(voice.into()),
+        ..Settings::default()
+    })
+    .unwrap_or_else(|e| panic!("voice {voice}: {e}"))
 }
 
 fn rms(samples: &[i16]) -> f64 {
@@ -25,7 +28,11 @@ fn rms(samples: &[i16]) -> f64 {
 }
 
 fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill").args([sig, &pid.to_string()]).status().unwrap().success();
+    let ok = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
     assert!(ok, "kill {sig} {pid}");
 }
 
@@ -36,9 +43,15 @@ fn hello_world_phones_words_and_audio() {
     assert_eq!(f.phone_set(), PhoneSet::Radio);
     let u = f.synthesize("Hello world").unwrap();
     let names: Vec<&str> = u.phones.iter().map(|p| p.name.as_str()).collect();
-    assert_eq!(names, ["pau", "hh", "ax", "l", "ow", "w", "er", "l", "d", "pau"]);
+    assert_eq!(
+        names,
+        ["pau", "hh", "ax", "l", "ow", "w", "er", "l", "d", "pau"]
+    );
     let labels: Vec<&str> = u.phones.iter().map(|p| p.phoneme.label()).collect();
-    assert_eq!(labels, ["sil", "h", "@", "l", "ou", "w", "@@", "l", "d", "sil"]);
+    assert_eq!(
+        labels,
+        ["sil", "h", "@", "l", "ou", "w", "@@", "l", "d", "sil"]
+    );
     let words: Vec<&str> = u.words.iter().map(|w| w.text.as_str()).collect();
     assert_eq!(words, ["Hello", "world"]);
     assert_eq!(u.sample_rate, 16_000);
@@ -57,7 +70,11 @@ fn hello_world_phones_words_and_audio() {
 fn phones_end_with_the_audio_and_silence_is_silent() {
     for voice in ["kal_diphone", "cmu_us_slt_arctic_hts"] {
         let mut f = with_voice(voice);
-        for text in ["Hi.", "Mama made a pie for Bob.", "How much wood would a woodchuck chuck if a woodchuck could chuck wood?"] {
+        for text in [
+            "Hi.",
+            "Mama made a pie for Bob.",
+            "How much wood would a woodchuck chuck if a woodchuck could chuck wood?",
+        ] {
             let u = f.synthesize(text).unwrap();
             let last = u.phones.last().unwrap();
             assert!(
@@ -75,7 +92,10 @@ fn phones_end_with_the_audio_and_silence_is_silent() {
             let speech_end = at(u.phones[u.phones.len() - 2].end);
             let quiet = rms(&u.samples[..at(lead.end * 0.8)]);
             let loud = rms(&u.samples[speech_start..speech_end]);
-            assert!(loud > 20.0 * quiet.max(1.0), "{voice} {text:?}: speech rms {loud}, pause rms {quiet}");
+            assert!(
+                loud > 20.0 * quiet.max(1.0),
+                "{voice} {text:?}: speech rms {loud}, pause rms {quiet}"
+            );
         }
     }
 }
@@ -100,13 +120,18 @@ fn every_phone_of_festivals_phone_sets_maps() {
     let out = run_festival_script(script);
     let mut seen = 0;
     for line in out.lines() {
-        let Some(rest) = line.strip_prefix("SET ") else { continue };
+        let Some(rest) = line.strip_prefix("SET ") else {
+            continue;
+        };
         let (name, list) = rest.split_once(' ').unwrap();
         let set = PhoneSet::from_festival_name(name).unwrap();
         let phones: Vec<&str> = list.trim_matches(['(', ')']).split_whitespace().collect();
         assert!(phones.len() > 40, "{name}: {phones:?}");
         for phone in phones {
-            assert!(Phoneme::lookup(set, phone).is_some(), "{name} phone {phone} has no paper label");
+            assert!(
+                Phoneme::lookup(set, phone).is_some(),
+                "{name} phone {phone} has no paper label"
+            );
         }
         seen += 1;
     }
@@ -121,7 +146,12 @@ fn run_festival_script(script: &str) -> String {
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(script.as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(script.as_bytes())
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
@@ -183,7 +213,9 @@ fn odd_text_is_spoken_or_skipped() {
         ("$5 and 10% of 3.14", 4),
     ];
     for (text, min_words) in cases {
-        let u = f.synthesize(text).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+        let u = f
+            .synthesize(text)
+            .unwrap_or_else(|e| panic!("{text:?}: {e}"));
         assert!(u.words.len() >= min_words, "{text:?}: {:?}", u.words);
         assert_eq!(u.is_empty(), min_words == 0, "{text:?}");
     }
@@ -206,7 +238,11 @@ fn a_long_text_streams_sentence_by_sentence_on_one_timeline() {
     let mut count = 1;
     for u in speech.by_ref() {
         let u = u.unwrap();
-        assert_eq!(u.offset, expected_offset, "{:?} starts where the last ended", u.text);
+        assert_eq!(
+            u.offset, expected_offset,
+            "{:?} starts where the last ended",
+            u.text
+        );
         expected_offset += u.samples.len() as u64;
         count += 1;
     }
@@ -217,19 +253,30 @@ fn a_long_text_streams_sentence_by_sentence_on_one_timeline() {
 #[test]
 fn unknown_voice_is_a_clear_input_error() {
     for voice in ["no_such_voice", "kal_diphone) (system \"ls\""] {
-        let err = Festival::start(Settings { voice: Some(voice.into()), ..Settings::default() })
-            .err()
-            .expect("an unknown voice fails");
+        let err = Festival::start(Settings {
+            voice: Some(voice.into()),
+            ..Settings::default()
+        })
+        .err()
+        .expect("an unknown voice fails");
         assert!(err.is_bad_input());
         let msg = err.to_string();
-        assert!(msg.contains("is not installed") && msg.contains("kal_diphone"), "{msg}");
+        assert!(
+            msg.contains("is not installed") && msg.contains("kal_diphone"),
+            "{msg}"
+        );
     }
 }
 
 #[test]
 fn missing_festival_names_the_package() {
-    let settings = Settings { program: "/nonexistent/festival".into(), ..Settings::default() };
-    let err = Festival::start(settings).err().expect("no Festival, no start");
+    let settings = Settings {
+        program: "/nonexistent/festival".into(),
+        ..Settings::default()
+    };
+    let err = Festival::start(settings)
+        .err()
+        .expect("no Festival, no start");
     assert!(matches!(err, Error::NotInstalled { .. }));
     assert!(err.to_string().contains("festvox-kallpc16k"), "{err}");
 }
@@ -257,7 +304,9 @@ fn death_mid_utterance_fails_that_utterance_only() {
         std::thread::sleep(Duration::from_millis(300));
         signal(pid, "-KILL");
     });
-    let err = f.synthesize("This sentence is cut short").err().expect("a dead Festival fails");
+    let err = f
+        .synthesize("This sentence is cut short")
+        .expect_err("a dead Festival fails");
     killer.join().unwrap();
     assert!(matches!(err, Error::Died { .. }), "{err}");
     assert!(err.to_string().contains("signal 9"), "{err}");
@@ -268,11 +317,16 @@ fn death_mid_utterance_fails_that_utterance_only() {
 
 #[test]
 fn a_hung_festival_times_out_and_is_replaced() {
-    let settings = Settings { timeout: Duration::from_millis(500), ..Settings::default() };
+    let settings = Settings {
+        timeout: Duration::from_millis(500),
+        ..Settings::default()
+    };
     let mut f = Festival::start(settings).unwrap();
     let pid = f.pid().unwrap();
     signal(pid, "-STOP");
-    let err = f.synthesize("Nobody answers this").err().expect("a hung Festival times out");
+    let err = f
+        .synthesize("Nobody answers this")
+        .expect_err("a hung Festival times out");
     assert!(matches!(err, Error::Timeout(_)), "{err}");
     // The hung process is gone, not left stopped.
     assert!(!Path::new(&format!("/proc/{pid}")).exists() || proc_state(pid) == Some('Z'));

@@ -11,26 +11,42 @@ pub const MAX_INPUT_BYTES: u64 = 16 << 20;
 /// The text to speak, checked: valid UTF-8, not empty, not over [`MAX_INPUT_BYTES`].
 pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
     let (bytes, source) = match (&args.text, &args.file) {
-        (Some(t), None) if t == "-" => (read_limited(std::io::stdin().lock(), "standard input")?, "standard input".to_owned()),
+        (Some(t), None) if t == "-" => (
+            read_limited(std::io::stdin().lock(), "standard input")?,
+            "standard input".to_owned(),
+        ),
         (Some(t), None) => (t.clone().into_bytes(), "the text".to_owned()),
-        (None, Some(p)) if p == Path::new("-") => {
-            (read_limited(std::io::stdin().lock(), "standard input")?, "standard input".to_owned())
-        }
+        (None, Some(p)) if p == Path::new("-") => (
+            read_limited(std::io::stdin().lock(), "standard input")?,
+            "standard input".to_owned(),
+        ),
         (None, Some(p)) => {
             let name = p.display().to_string();
-            let file = std::fs::File::open(p).map_err(|e| Failure::input(format!("can't read {name}: {}", io_reason(&e))))?;
+            let file = std::fs::File::open(p)
+                .map_err(|e| Failure::input(format!("can't read {name}: {}", io_reason(&e))))?;
             if file.metadata().is_ok_and(|m| m.is_dir()) {
-                return Err(Failure::input(format!("can't read {name}: it is a directory")));
+                return Err(Failure::input(format!(
+                    "can't read {name}: it is a directory"
+                )));
             }
             (read_limited(file, &name)?, name)
         }
-        _ => return Err(Failure::input("give the text as an argument or with --file, not both")),
+        _ => {
+            return Err(Failure::input(
+                "give the text as an argument or with --file, not both",
+            ));
+        }
     };
     let text = String::from_utf8(bytes).map_err(|e| {
-        Failure::input(format!("{source} is not valid UTF-8 (bad byte at offset {})", e.utf8_error().valid_up_to()))
+        Failure::input(format!(
+            "{source} is not valid UTF-8 (bad byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ))
     })?;
     if text.trim().is_empty() {
-        return Err(Failure::input(format!("{source} is empty: there is nothing to say")));
+        return Err(Failure::input(format!(
+            "{source} is empty: there is nothing to say"
+        )));
     }
     Ok(text)
 }

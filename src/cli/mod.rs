@@ -61,11 +61,17 @@ pub struct Failure {
 
 impl Failure {
     pub fn input(message: impl fmt::Display) -> Failure {
-        Failure { code: 2, message: message.to_string() }
+        Failure {
+            code: 2,
+            message: message.to_string(),
+        }
     }
 
     pub fn runtime(message: impl fmt::Display) -> Failure {
-        Failure { code: 1, message: message.to_string() }
+        Failure {
+            code: 1,
+            message: message.to_string(),
+        }
     }
 
     /// A reader closed our output (`miketalk … | head`): not worth a message.
@@ -76,14 +82,21 @@ impl Failure {
 
 impl From<festival::Error> for Failure {
     fn from(e: festival::Error) -> Failure {
-        if e.is_bad_input() { Failure::input(e) } else { Failure::runtime(e) }
+        if e.is_bad_input() {
+            Failure::input(e)
+        } else {
+            Failure::runtime(e)
+        }
     }
 }
 
 impl From<std::io::Error> for Failure {
     fn from(e: std::io::Error) -> Failure {
         if e.kind() == std::io::ErrorKind::BrokenPipe {
-            Failure { code: 0, message: String::new() }
+            Failure {
+                code: 0,
+                message: String::new(),
+            }
         } else {
             Failure::runtime(format!("can't write the output: {e}"))
         }
@@ -99,7 +112,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
 }
 
 fn start_festival(voice: &VoiceArgs) -> Result<Festival, Failure> {
-    let settings = festival::Settings { voice: Some(voice.voice.clone()), ..Default::default() };
+    let settings = festival::Settings {
+        voice: Some(voice.voice.clone()),
+        ..Default::default()
+    };
     Ok(Festival::start(settings)?)
 }
 
@@ -109,7 +125,11 @@ fn voices() -> Result<(), Failure> {
     let festival = Festival::start(festival::Settings::default())?;
     let mut out = std::io::stdout().lock();
     for voice in festival.voices() {
-        let mark = if voice == festival::DEFAULT_VOICE { "  (default)" } else { "" };
+        let mark = if voice == festival::DEFAULT_VOICE {
+            "  (default)"
+        } else {
+            ""
+        };
         writeln!(out, "{voice}{mark}")?;
     }
     Ok(())

@@ -58,7 +58,9 @@ pub fn run(args: PhonemesArgs) -> Result<(), Failure> {
     }
     progress.finish_and_clear();
     if !started {
-        return Err(Failure::input("the text holds nothing Festival can speak (no letters or digits)"));
+        return Err(Failure::input(
+            "the text holds nothing Festival can speak (no letters or digits)",
+        ));
     }
     export.finish(&mut out, speech.duration())?;
     out.flush()?;
@@ -89,7 +91,13 @@ fn round(t: f64) -> f64 {
 
 /// One output format of the phone timeline.
 trait Export {
-    fn begin(&mut self, out: &mut dyn Write, voice: &str, phone_set: &str, sample_rate: u32) -> io::Result<()>;
+    fn begin(
+        &mut self,
+        out: &mut dyn Write,
+        voice: &str,
+        phone_set: &str,
+        sample_rate: u32,
+    ) -> io::Result<()>;
     fn utterance(&mut self, out: &mut dyn Write, u: &Utterance) -> io::Result<()>;
     fn finish(&mut self, out: &mut dyn Write, duration: f64) -> io::Result<()>;
 }
@@ -110,7 +118,10 @@ impl Export for Tsv {
             while words.peek().is_some_and(|w| w.end < mid) {
                 words.next();
             }
-            let word = words.peek().filter(|w| w.start <= mid).map_or("", |w| w.text.as_str());
+            let word = words
+                .peek()
+                .filter(|w| w.start <= mid)
+                .map_or("", |w| w.text.as_str());
             writeln!(
                 out,
                 "{:.3}\t{:.3}\t{}\t{}\t{}",
@@ -154,12 +165,22 @@ struct Json {
 
 impl Json {
     fn new() -> io::Result<Json> {
-        Ok(Json { phones: 0, words: 0, spool: tempfile::spooled_tempfile(1 << 20) })
+        Ok(Json {
+            phones: 0,
+            words: 0,
+            spool: tempfile::spooled_tempfile(1 << 20),
+        })
     }
 }
 
 impl Export for Json {
-    fn begin(&mut self, out: &mut dyn Write, voice: &str, phone_set: &str, sample_rate: u32) -> io::Result<()> {
+    fn begin(
+        &mut self,
+        out: &mut dyn Write,
+        voice: &str,
+        phone_set: &str,
+        sample_rate: u32,
+    ) -> io::Result<()> {
         write!(
             out,
             "{{\"voice\":{},\"phone_set\":{},\"sample_rate\":{sample_rate},\"phones\":[",
@@ -183,7 +204,11 @@ impl Export for Json {
         }
         for w in &u.words {
             let sep = if self.words == 0 { "" } else { "," };
-            let word = JsonWord { word: &w.text, start: round(offset + w.start), end: round(offset + w.end) };
+            let word = JsonWord {
+                word: &w.text,
+                start: round(offset + w.start),
+                end: round(offset + w.end),
+            };
             write!(self.spool, "{sep}{}", serde_json::to_string(&word)?)?;
             self.words += 1;
         }
@@ -214,10 +239,15 @@ impl WavOut {
         };
         let name = target.display();
         if !dir.is_dir() {
-            return Err(Failure::input(format!("can't write {name}: there is no folder {}", dir.display())));
+            return Err(Failure::input(format!(
+                "can't write {name}: there is no folder {}",
+                dir.display()
+            )));
         }
         if target.is_dir() {
-            return Err(Failure::input(format!("can't write {name}: it is a folder")));
+            return Err(Failure::input(format!(
+                "can't write {name}: it is a folder"
+            )));
         }
         let file = tempfile::Builder::new()
             .prefix(".miketalk-")
@@ -225,11 +255,17 @@ impl WavOut {
             .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
             .tempfile_in(dir)
             .map_err(|e| Failure::input(format!("can't write {name}: {}", input::io_reason(&e))))?;
-        Ok(WavOut { target: target.to_owned(), file, writer: None })
+        Ok(WavOut {
+            target: target.to_owned(),
+            file,
+            writer: None,
+        })
     }
 
     fn write(&mut self, u: &Utterance) -> Result<(), Failure> {
-        let fail = |e: hound::Error| Failure::runtime(format!("can't write {}: {e}", self.target.display()));
+        let fail = |e: hound::Error| {
+            Failure::runtime(format!("can't write {}: {e}", self.target.display()))
+        };
         if self.writer.is_none() {
             let spec = hound::WavSpec {
                 channels: 1,
@@ -240,7 +276,9 @@ impl WavOut {
             let file = self.file.as_file().try_clone()?;
             self.writer = Some(hound::WavWriter::new(BufWriter::new(file), spec).map_err(fail)?);
         }
-        let Some(writer) = self.writer.as_mut() else { unreachable!() };
+        let Some(writer) = self.writer.as_mut() else {
+            unreachable!()
+        };
         let mut samples = writer.get_i16_writer(u.samples.len() as u32);
         for &s in &u.samples {
             samples.write_sample(s);
@@ -251,7 +289,9 @@ impl WavOut {
     fn finish(self) -> Result<(), Failure> {
         let target = self.target.display().to_string();
         if let Some(writer) = self.writer {
-            writer.finalize().map_err(|e| Failure::runtime(format!("can't write {target}: {e}")))?;
+            writer
+                .finalize()
+                .map_err(|e| Failure::runtime(format!("can't write {target}: {e}")))?;
         }
         self.file
             .persist(&self.target)

@@ -46,7 +46,10 @@ const VOICE_PACKAGES: &[(&str, &str)] = &[
 
 /// The Debian package that installs `voice`, if miketalk knows it.
 pub fn voice_package(voice: &str) -> Option<&'static str> {
-    VOICE_PACKAGES.iter().find(|(v, _)| *v == voice).map(|(_, p)| *p)
+    VOICE_PACKAGES
+        .iter()
+        .find(|(v, _)| *v == voice)
+        .map(|(_, p)| *p)
 }
 
 #[derive(Debug, Clone)]
@@ -81,8 +84,13 @@ pub enum Error {
     #[error("no Festival voice is installed: install the Debian package festvox-kallpc16k")]
     NoVoices,
     #[error("{}", unknown_voice_message(.voice, .installed))]
-    UnknownVoice { voice: String, installed: Vec<String> },
-    #[error("voice {voice} uses the phone set {phone_set}, which miketalk can't map (it maps radio and mrpa)")]
+    UnknownVoice {
+        voice: String,
+        installed: Vec<String>,
+    },
+    #[error(
+        "voice {voice} uses the phone set {phone_set}, which miketalk can't map (it maps radio and mrpa)"
+    )]
     UnsupportedPhoneSet { voice: String, phone_set: String },
     #[error("Festival took longer than {0:?} and was restarted")]
     Timeout(Duration),
@@ -101,7 +109,10 @@ pub enum Error {
 impl Error {
     /// Whether the error lies in what the user asked for, rather than in the machine.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Error::UnknownVoice { .. } | Error::UnsupportedPhoneSet { .. })
+        matches!(
+            self,
+            Error::UnknownVoice { .. } | Error::UnsupportedPhoneSet { .. }
+        )
     }
 }
 
@@ -119,7 +130,11 @@ fn unknown_voice_message(voice: &str, installed: &[String]) -> String {
 }
 
 fn detail_suffix(detail: &str) -> String {
-    if detail.is_empty() { String::new() } else { format!(": {detail}") }
+    if detail.is_empty() {
+        String::new()
+    } else {
+        format!(": {detail}")
+    }
 }
 
 /// One phone of an utterance; times in seconds from the utterance's start.
@@ -201,10 +216,18 @@ impl Festival {
         let workdir = tempfile::Builder::new()
             .prefix("miketalk-festival-")
             .tempdir()
-            .or_else(|_| tempfile::Builder::new().prefix("miketalk-festival-").tempdir_in("/tmp"))?;
+            .or_else(|_| {
+                tempfile::Builder::new()
+                    .prefix("miketalk-festival-")
+                    .tempdir_in("/tmp")
+            })?;
         let wav = workdir.path().join("utterance.wav");
-        let wav_literal = scheme::path_literal(&wav)
-            .ok_or_else(|| Error::Protocol(format!("temporary path {} is not plain ASCII", wav.display())))?;
+        let wav_literal = scheme::path_literal(&wav).ok_or_else(|| {
+            Error::Protocol(format!(
+                "temporary path {} is not plain ASCII",
+                wav.display()
+            ))
+        })?;
         let mut festival = Festival {
             settings,
             process: None,
@@ -275,7 +298,8 @@ impl Festival {
             self.wav_literal
         );
         let reply = self.exchange(id, &request, self.settings.timeout)?;
-        let parsed = reply::parse_utterance(&reply, id, self.phone_set).map_err(|e| self.failure(e))?;
+        let parsed =
+            reply::parse_utterance(&reply, id, self.phone_set).map_err(|e| self.failure(e))?;
         if let Some(parsed) = parsed {
             let (sample_rate, samples) = read_wave(&self.workdir.path().join("utterance.wav"))?;
             utterance.phones = parsed.phones;
@@ -318,7 +342,10 @@ impl Festival {
         let voice = match &self.settings.voice {
             Some(v) if self.voices.contains(v) && scheme::is_voice_name(v) => v.clone(),
             Some(v) => {
-                return Err(Error::UnknownVoice { voice: v.clone(), installed: self.voices.clone() });
+                return Err(Error::UnknownVoice {
+                    voice: v.clone(),
+                    installed: self.voices.clone(),
+                });
             }
             None if self.voices.iter().any(|v| v == DEFAULT_VOICE) => DEFAULT_VOICE.to_owned(),
             None => {
@@ -332,8 +359,11 @@ impl Festival {
         );
         let reply = self.exchange(1, &select, timeout)?;
         let phone_set = reply::parse_phone_set(&reply).map_err(|e| self.failure(e))?;
-        self.phone_set = PhoneSet::from_festival_name(&phone_set)
-            .ok_or_else(|| Error::UnsupportedPhoneSet { voice: voice.clone(), phone_set })?;
+        self.phone_set =
+            PhoneSet::from_festival_name(&phone_set).ok_or_else(|| Error::UnsupportedPhoneSet {
+                voice: voice.clone(),
+                phone_set,
+            })?;
         tracing::info!(
             "Festival started with voice {voice} ({}) in {:.0} ms",
             self.phone_set,
@@ -344,38 +374,48 @@ impl Festival {
     }
 
     /// Sends `request` and collects the lines Festival prints up to `MT-DONE id`.
-    fn exchange(&mut self, id: u64, request: &str, timeout: Duration) -> Result<Vec<String>, Error> {
-        let process = self.process.as_mut().ok_or_else(|| Error::Protocol("no process".into()))?;
-        let sent = process.stdin.write_all(request.as_bytes()).and_then(|()| process.stdin.flush());
+    fn exchange(
+        &mut self,
+        id: u64,
+        request: &str,
+        timeout: Duration,
+    ) -> Result<Vec<String>, Error> {
+        let process = self
+            .process
+            .as_mut()
+            .ok_or_else(|| Error::Protocol("no process".into()))?;
+        let sent = process
+            .stdin
+            .write_all(request.as_bytes())
+            .and_then(|()| process.stdin.flush());
         let deadline = Instant::now() + timeout;
         let done = format!("MT-DONE {id}");
         let mut lines = Vec::new();
-        let outcome = loop {
-            if let Err(e) = &sent {
-                if e.kind() != std::io::ErrorKind::BrokenPipe {
-                    break Err(Error::Io(std::io::Error::new(e.kind(), e.to_string())));
+        let outcome = match sent {
+            // A closed pipe means Festival has gone: the reply channel tells how.
+            Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Error::Io(e)),
+            _ => loop {
+                match process.lines.recv_deadline(deadline) {
+                    Ok(line) if line == done => break Ok(lines),
+                    Ok(line) => lines.push(line),
+                    Err(RecvTimeoutError::Timeout) => break Err(Error::Timeout(timeout)),
+                    Err(RecvTimeoutError::Disconnected) => {
+                        let status = process.exit_status();
+                        break Err(Error::Died {
+                            status,
+                            detail: process.stderr_detail(),
+                        });
+                    }
                 }
-            }
-            match process.lines.recv_deadline(deadline) {
-                Ok(line) if line == done => break Ok(lines),
-                Ok(line) => lines.push(line),
-                Err(RecvTimeoutError::Timeout) => break Err(Error::Timeout(timeout)),
-                Err(RecvTimeoutError::Disconnected) => {
-                    let status = process.exit_status();
-                    break Err(Error::Died { status, detail: process.stderr_detail() });
-                }
-            }
+            },
         };
-        match outcome {
-            Ok(lines) => Ok(lines),
-            Err(e) => {
-                tracing::warn!("{e}");
-                if let Some(p) = self.process.take() {
-                    p.stop();
-                }
-                Err(e)
+        if let Err(e) = &outcome {
+            tracing::warn!("{e}");
+            if let Some(p) = self.process.take() {
+                p.stop();
             }
         }
+        outcome
     }
 }
 
@@ -383,8 +423,14 @@ impl Festival {
     /// The error for a reply that lacks what it should hold: the form failed inside
     /// Festival, which printed why on stderr (a moment before the reply's last line).
     fn failure(&self, missing: reply::Missing) -> Error {
-        let detail = self.process.as_ref().map(|p| p.stderr_error()).unwrap_or_default();
-        Error::Failed { detail: if detail.is_empty() { missing.0 } else { detail } }
+        let detail = self
+            .process
+            .as_ref()
+            .map(|p| p.stderr_error())
+            .unwrap_or_default();
+        Error::Failed {
+            detail: if detail.is_empty() { missing.0 } else { detail },
+        }
     }
 }
 
@@ -405,46 +451,59 @@ impl Process {
             .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| match e.kind() {
-                std::io::ErrorKind::NotFound => {
-                    Error::NotInstalled { program: program.display().to_string() }
-                }
+                std::io::ErrorKind::NotFound => Error::NotInstalled {
+                    program: program.display().to_string(),
+                },
                 _ => Error::Spawn(e),
             })?;
-        let (stdin, stdout, stderr) = match (child.stdin.take(), child.stdout.take(), child.stderr.take()) {
-            (Some(i), Some(o), Some(e)) => (i, o, e),
-            _ => return Err(Error::Protocol("Festival's pipes were not opened".into())),
-        };
+        let (stdin, stdout, stderr) =
+            match (child.stdin.take(), child.stdout.take(), child.stderr.take()) {
+                (Some(i), Some(o), Some(e)) => (i, o, e),
+                _ => return Err(Error::Protocol("Festival's pipes were not opened".into())),
+            };
         // Bounded: one utterance prints a few hundred lines at most, and the reader blocks
         // (so Festival does) rather than let a runaway process fill memory.
         let (tx, lines) = crossbeam_channel::bounded(4096);
-        std::thread::Builder::new().name("festival-stdout".into()).spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if tx.send(line).is_err() {
-                    break;
+        std::thread::Builder::new()
+            .name("festival-stdout".into())
+            .spawn(move || {
+                for line in BufReader::new(stdout).lines() {
+                    let Ok(line) = line else { break };
+                    if tx.send(line).is_err() {
+                        break;
+                    }
                 }
-            }
-        })?;
+            })?;
         let stderr_tail = Arc::new(Mutex::new(VecDeque::with_capacity(STDERR_TAIL_LINES)));
         let tail = Arc::clone(&stderr_tail);
-        std::thread::Builder::new().name("festival-stderr".into()).spawn(move || {
-            for line in BufReader::new(stderr).lines() {
-                let Ok(line) = line else { break };
-                tracing::debug!("festival: {line}");
-                let mut tail = tail.lock().unwrap_or_else(|e| e.into_inner());
-                if tail.len() == STDERR_TAIL_LINES {
-                    tail.pop_front();
+        std::thread::Builder::new()
+            .name("festival-stderr".into())
+            .spawn(move || {
+                for line in BufReader::new(stderr).lines() {
+                    let Ok(line) = line else { break };
+                    tracing::debug!("festival: {line}");
+                    let mut tail = tail.lock().unwrap_or_else(|e| e.into_inner());
+                    if tail.len() == STDERR_TAIL_LINES {
+                        tail.pop_front();
+                    }
+                    tail.push_back(line);
                 }
-                tail.push_back(line);
-            }
-        })?;
-        Ok(Process { child, stdin, lines, stderr_tail })
+            })?;
+        Ok(Process {
+            child,
+            stdin,
+            lines,
+            stderr_tail,
+        })
     }
 
     /// The last lines Festival wrote on stderr, joined.
     fn stderr_detail(&self) -> String {
         let tail = self.stderr_tail.lock().unwrap_or_else(|e| e.into_inner());
-        tail.iter().map(String::as_str).collect::<Vec<_>>().join(" / ")
+        tail.iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>()
+            .join(" / ")
     }
 
     /// The last error line Festival wrote on stderr, waiting briefly for it to arrive:
@@ -492,7 +551,10 @@ fn describe_status(status: std::process::ExitStatus) -> String {
 fn read_wave(path: &std::path::Path) -> Result<(u32, Vec<i16>), Error> {
     let mut reader = hound::WavReader::open(path)?;
     let spec = reader.spec();
-    if spec.channels != 1 || spec.bits_per_sample != 16 || spec.sample_format != hound::SampleFormat::Int {
+    if spec.channels != 1
+        || spec.bits_per_sample != 16
+        || spec.sample_format != hound::SampleFormat::Int
+    {
         return Err(Error::Protocol(format!(
             "expected 16-bit mono audio, got {} channels of {} bits",
             spec.channels, spec.bits_per_sample

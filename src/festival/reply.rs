@@ -42,7 +42,11 @@ pub fn parse_voices(lines: &[String]) -> Result<Vec<String>, Missing> {
         .find_map(|l| l.strip_prefix("MT-VOICES "))
         .ok_or_else(|| Missing("Festival did not list its voices".into()))?;
     let inner = list.trim().trim_start_matches('(').trim_end_matches(')');
-    Ok(inner.split_whitespace().filter(|v| *v != "nil").map(str::to_owned).collect())
+    Ok(inner
+        .split_whitespace()
+        .filter(|v| *v != "nil")
+        .map(str::to_owned)
+        .collect())
 }
 
 /// The voice's phone set, from `MT-PHONESET radio`.
@@ -55,13 +59,17 @@ pub fn parse_phone_set(lines: &[String]) -> Result<String, Missing> {
 }
 
 /// The phones and words of reply `id`; `None` if Festival found no words in the text.
-pub fn parse_utterance(lines: &[String], id: u64, set: PhoneSet) -> Result<Option<Parsed>, Missing> {
+pub fn parse_utterance(
+    lines: &[String],
+    id: u64,
+    set: PhoneSet,
+) -> Result<Option<Parsed>, Missing> {
     let ok = format!("MT-OK {id}");
     let empty = format!("MT-EMPTY {id}");
-    if lines.iter().any(|l| *l == empty) {
+    if lines.contains(&empty) {
         return Ok(None);
     }
-    if !lines.iter().any(|l| *l == ok) {
+    if !lines.contains(&ok) {
         return Err(Missing("Festival's reply ended early".into()));
     }
     let mut phones = Vec::new();
@@ -73,12 +81,21 @@ pub fn parse_utterance(lines: &[String], id: u64, set: PhoneSet) -> Result<Optio
             // A segment starts where the one before it ended; Festival stores ends only.
             let start = previous_end;
             let end = end.max(start);
-            phones.push(Phone { phoneme: Phoneme::from_phone(set, name), name: name.to_owned(), start, end });
+            phones.push(Phone {
+                phoneme: Phoneme::from_phone(set, name),
+                name: name.to_owned(),
+                start,
+                end,
+            });
             previous_end = end;
         } else if let Some(rest) = line.strip_prefix("MT-WORD ") {
             let (start, rest) = split_time(rest).ok_or_else(|| malformed(line))?;
             let (end, text) = split_time(rest).ok_or_else(|| malformed(line))?;
-            words.push(Word { text: text.to_owned(), start, end: end.max(start) });
+            words.push(Word {
+                text: text.to_owned(),
+                start,
+                end: end.max(start),
+            });
         }
     }
     if phones.is_empty() {
@@ -127,7 +144,10 @@ mod tests {
     #[test]
     fn parses_voices() {
         let l = lines("noise\nMT-VOICES (cmu_us_slt_arctic_hts kal_diphone)");
-        assert_eq!(parse_voices(&l).unwrap(), ["cmu_us_slt_arctic_hts", "kal_diphone"]);
+        assert_eq!(
+            parse_voices(&l).unwrap(),
+            ["cmu_us_slt_arctic_hts", "kal_diphone"]
+        );
         assert!(parse_voices(&lines("MT-VOICES nil")).unwrap().is_empty());
         assert!(parse_voices(&lines("nothing")).is_err());
     }
@@ -138,18 +158,38 @@ mod tests {
             "MT-SEG 0.220000 pau\nMT-SEG 0.309652 hh\nMT-SEG 0.494148 ax\nMT-SEG 0.7 pau\n\
              MT-WORD 0.220000 0.494148 ha ha\nMT-OK 7",
         );
-        let p = parse_utterance(&reply, 7, PhoneSet::Radio).unwrap().unwrap();
-        let names: Vec<_> = p.phones.iter().map(|p| (p.name.as_str(), p.phoneme.label())).collect();
-        assert_eq!(names, [("pau", "sil"), ("hh", "h"), ("ax", "@"), ("pau", "sil")]);
+        let p = parse_utterance(&reply, 7, PhoneSet::Radio)
+            .unwrap()
+            .unwrap();
+        let names: Vec<_> = p
+            .phones
+            .iter()
+            .map(|p| (p.name.as_str(), p.phoneme.label()))
+            .collect();
+        assert_eq!(
+            names,
+            [("pau", "sil"), ("hh", "h"), ("ax", "@"), ("pau", "sil")]
+        );
         assert_eq!(p.phones[0].start, 0.0);
         assert_eq!(p.phones[1].start, 0.22);
         assert_eq!(p.phones[2].end, 0.494148);
-        assert_eq!(p.words, [Word { text: "ha ha".into(), start: 0.22, end: 0.494148 }]);
+        assert_eq!(
+            p.words,
+            [Word {
+                text: "ha ha".into(),
+                start: 0.22,
+                end: 0.494148
+            }]
+        );
     }
 
     #[test]
     fn empty_wrong_id_and_malformed_replies() {
-        assert!(parse_utterance(&lines("MT-EMPTY 3"), 3, PhoneSet::Radio).unwrap().is_none());
+        assert!(
+            parse_utterance(&lines("MT-EMPTY 3"), 3, PhoneSet::Radio)
+                .unwrap()
+                .is_none()
+        );
         assert!(parse_utterance(&lines("MT-SEG 0.1 pau\nMT-OK 2"), 3, PhoneSet::Radio).is_err());
         assert!(parse_utterance(&lines("MT-SEG x pau\nMT-OK 3"), 3, PhoneSet::Radio).is_err());
         assert!(parse_utterance(&lines("MT-SEG NaN pau\nMT-OK 3"), 3, PhoneSet::Radio).is_err());
@@ -159,7 +199,9 @@ mod tests {
     #[test]
     fn times_never_run_backwards() {
         let reply = lines("MT-SEG 0.3 pau\nMT-SEG 0.2 hh\nMT-OK 1");
-        let p = parse_utterance(&reply, 1, PhoneSet::Radio).unwrap().unwrap();
+        let p = parse_utterance(&reply, 1, PhoneSet::Radio)
+            .unwrap()
+            .unwrap();
         assert_eq!((p.phones[1].start, p.phones[1].end), (0.3, 0.3));
     }
 
@@ -167,7 +209,12 @@ mod tests {
     fn tail_silence_follows_the_audio() {
         let mut u = Utterance {
             text: String::new(),
-            phones: vec![Phone { name: "pau".into(), phoneme: Phoneme::Silence, start: 0.5, end: 0.98 }],
+            phones: vec![Phone {
+                name: "pau".into(),
+                phoneme: Phoneme::Silence,
+                start: 0.5,
+                end: 0.98,
+            }],
             words: Vec::new(),
             sample_rate: 100,
             samples: vec![0; 100],

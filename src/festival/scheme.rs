@@ -121,7 +121,10 @@ mod tests {
             let lit = text_literal(text);
             let (contents, rest) = read_back(&lit);
             assert_eq!(rest, "", "{text:?} escaped the literal: {lit}");
-            assert!(contents.bytes().all(|b| (b' '..=b'~').contains(&b)), "{lit}");
+            assert!(
+                contents.bytes().all(|b| (b' '..=b'~').contains(&b)),
+                "{lit}"
+            );
         }
     }
 
@@ -148,7 +151,17 @@ mod tests {
         assert!(is_speakable("a"));
         assert!(is_speakable("  42 "));
         assert!(is_speakable("é"));
-        for text in ["", "   ", "!!!", "\"", "...", "(", "\u{1F600}", "日本語", "— …"] {
+        for text in [
+            "",
+            "   ",
+            "!!!",
+            "\"",
+            "...",
+            "(",
+            "\u{1F600}",
+            "日本語",
+            "— …",
+        ] {
             assert!(!is_speakable(text), "{text:?}");
         }
     }

@@ -73,7 +73,10 @@ fn is_closer(c: char) -> bool {
 /// (or the text ends there).
 fn sentence_end(text: &str, start: usize, limit: usize) -> Option<usize> {
     let bytes = text.as_bytes();
-    let mut iter = text[start..].char_indices().map(|(i, c)| (start + i, c)).peekable();
+    let mut iter = text[start..]
+        .char_indices()
+        .map(|(i, c)| (start + i, c))
+        .peekable();
     while let Some((i, c)) = iter.next() {
         if i >= limit {
             return None;
@@ -145,10 +148,10 @@ fn clause_end(text: &str, start: usize, limit: usize) -> usize {
     let mut prev: Option<(usize, char)> = None;
     for (i, c) in window.char_indices() {
         if c.is_whitespace() {
-            if let Some((p, pc)) = prev {
-                if matches!(pc, ',' | ';' | ':' | '-' | '–' | '—') {
-                    last_clause = Some(p + pc.len_utf8());
-                }
+            if let Some((p, pc)) = prev
+                && matches!(pc, ',' | ';' | ':' | '-' | '–' | '—')
+            {
+                last_clause = Some(p + pc.len_utf8());
             }
             if i > 0 {
                 last_space = Some(i);
@@ -194,7 +197,10 @@ mod tests {
     fn abbreviations_initials_and_numbers_do_not_split() {
         assert_eq!(
             split("Dr. Smith met J. R. Jones at 3.30 p.m. today. The U.S.A. is big."),
-            ["Dr. Smith met J. R. Jones at 3.30 p.m. today.", "The U.S.A. is big."]
+            [
+                "Dr. Smith met J. R. Jones at 3.30 p.m. today.",
+                "The U.S.A. is big."
+            ]
         );
         assert_eq!(split("Pi is 3.14159 roughly."), ["Pi is 3.14159 roughly."]);
         assert_eq!(split("Use e.g. this one."), ["Use e.g. this one."]);
@@ -260,7 +266,9 @@ mod tests {
     fn a_megabyte_splits_quickly_into_bounded_chunks() {
         let text = "The quick brown fox jumps over the lazy dog. ".repeat(24_000);
         assert!(text.len() > 1_000_000);
-        let n = Sentences::new(&text).inspect(|s| assert!(s.len() <= MAX_CHUNK_BYTES)).count();
+        let n = Sentences::new(&text)
+            .inspect(|s| assert!(s.len() <= MAX_CHUNK_BYTES))
+            .count();
         assert_eq!(n, 24_000);
     }
 }

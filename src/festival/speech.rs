@@ -16,7 +16,12 @@ pub struct Speech<'f, 't> {
 
 impl<'f, 't> Speech<'f, 't> {
     pub(super) fn new(festival: &'f mut Festival, text: &'t str) -> Self {
-        Speech { festival, sentences: Sentences::new(text), offset: 0, sample_rate: 0 }
+        Speech {
+            festival,
+            sentences: Sentences::new(text),
+            offset: 0,
+            sample_rate: 0,
+        }
     }
 
     /// How many bytes of the text have been synthesized (or skipped).
@@ -31,7 +36,11 @@ impl<'f, 't> Speech<'f, 't> {
 
     /// The length of the audio delivered so far, in seconds.
     pub fn duration(&self) -> f64 {
-        if self.sample_rate == 0 { 0.0 } else { self.offset as f64 / f64::from(self.sample_rate) }
+        if self.sample_rate == 0 {
+            0.0
+        } else {
+            self.offset as f64 / f64::from(self.sample_rate)
+        }
     }
 
     pub fn festival(&self) -> &Festival {

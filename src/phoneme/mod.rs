@@ -94,7 +94,13 @@ const fn row(
     radio: &'static [&'static str],
     mrpa: &'static [&'static str],
 ) -> Row {
-    Row { phoneme, label, class, radio, mrpa }
+    Row {
+        phoneme,
+        label,
+        class,
+        radio,
+        mrpa,
+    }
 }
 
 use Class::*;
@@ -236,7 +242,9 @@ impl PhoneSet {
 
     /// Every phone of the set that the table knows.
     pub fn phones(self) -> impl Iterator<Item = &'static str> {
-        TABLE.iter().flat_map(move |r| self.phones_of(r).iter().copied())
+        TABLE
+            .iter()
+            .flat_map(move |r| self.phones_of(r).iter().copied())
     }
 }
 
@@ -282,7 +290,10 @@ mod tests {
         for set in [PhoneSet::Radio, PhoneSet::Mrpa] {
             let mut seen = HashSet::new();
             for phone in set.phones() {
-                assert!(seen.insert(phone), "{set} phone {phone} appears in two rows");
+                assert!(
+                    seen.insert(phone),
+                    "{set} phone {phone} appears in two rows"
+                );
             }
         }
     }
@@ -292,7 +303,10 @@ mod tests {
         // Olive et al.'s labels, which the paper uses, are mrpa's: every non-silence
         // mrpa phone maps onto the label of the same name.
         for phone in PhoneSet::Mrpa.phones().filter(|p| *p != "#") {
-            assert_eq!(Phoneme::lookup(PhoneSet::Mrpa, phone).map(Phoneme::label), Some(phone));
+            assert_eq!(
+                Phoneme::lookup(PhoneSet::Mrpa, phone).map(Phoneme::label),
+                Some(phone)
+            );
         }
     }
 
