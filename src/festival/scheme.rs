@@ -2,6 +2,7 @@
 //! the reader can only take as data, and the few forms miketalk sends are built here.
 
 use unicode_normalization::UnicodeNormalization;
+use unicode_normalization::char::is_combining_mark;
 
 /// Renders `text` as a Scheme string literal whose contents Festival can only read as data.
 ///
@@ -59,12 +60,21 @@ fn push_ascii(c: char, out: &mut String) {
         'þ' => out.push_str("th"),
         'Þ' => out.push_str("Th"),
         c => {
-            // An accented letter decomposes into its ASCII base and combining marks.
-            let mut base = c.nfd().filter(char::is_ascii_alphanumeric).peekable();
-            if base.peek().is_none() {
+            // An accented letter decomposes into its ASCII base and combining marks, a
+            // compatibility form (full-width, ligature, fraction) into its plain letters.
+            let mut any = false;
+            for d in c.nfkd() {
+                if d.is_ascii_alphanumeric() {
+                    out.push(d);
+                    any = true;
+                } else if !is_combining_mark(d) {
+                    out.push(' ');
+                    any = true;
+                }
+            }
+            if !any {
                 out.push(' ');
             }
-            out.extend(base);
         }
     }
 }
@@ -144,6 +154,12 @@ mod tests {
     fn non_ascii_is_transliterated_or_dropped() {
         let (contents, _) = read_back(&text_literal("Café naïve Straße — “ok”…\u{1F600}日本"));
         assert_eq!(contents, "Cafe naive Strasse ,  \"ok\"...   ");
+    }
+
+    #[test]
+    fn compatibility_forms_become_plain_letters() {
+        let (contents, _) = read_back(&text_literal("ＡＢＣ ﬁne ½"));
+        assert_eq!(contents, "ABC fine 1 2");
     }
 
     #[test]
