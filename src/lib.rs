@@ -3,4 +3,8 @@
 
 pub mod cli;
 pub mod festival;
+pub mod flow;
+pub mod morph;
+pub mod paths;
 pub mod phoneme;
+pub mod video;

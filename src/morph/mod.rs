@@ -1,0 +1,483 @@
+//! The viseme morph (paper §3): both images are forward-warped along their scaled flows,
+//! cross-dissolved where both land, the one warp taken where only one lands, the
+//! remaining holes filled along scanlines between their ends (Chen & Williams), and the
+//! filled pixels median-filtered. Work is limited to the region the flows can reach.
+
+use crate::flow::{Rect, SparseFlow};
+
+/// How a forward-warped pixel lands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Splat {
+    /// On the nearest destination pixel.
+    Nearest,
+    /// Spread over the four destination pixels around it by bilinear weights; colliding
+    /// pixels are averaged by weight.
+    Bilinear,
+}
+
+/// Which pixels the median filter smooths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Median {
+    None,
+    /// The pixels neither warp reached (filled along scanlines), and their neighbours.
+    Holes,
+    /// Every pixel the flows can reach.
+    Region,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    pub splat: Splat,
+    pub median: Median,
+    /// Total splat weight below which a destination pixel counts as not reached.
+    pub min_weight: f32,
+    /// How pixels that land on one spot combine: each weighs exp(depth·|flow|), so with
+    /// depth > 0 what moves more is in front (lips over teeth, a moving shape over the
+    /// still background); 0 averages them.
+    pub depth: f32,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            splat: Splat::Bilinear,
+            median: Median::Holes,
+            min_weight: 0.25,
+            depth: 1.0,
+        }
+    }
+}
+
+/// Floats per pixel in a warp accumulator: depth-weighted R, G, B, their weight, and the
+/// plain splat coverage that decides whether the pixel was reached.
+const ACC: usize = 5;
+
+/// Morphs RGB images of one size; holds the scratch buffers, reused from frame to frame.
+pub struct Morpher {
+    width: usize,
+    height: usize,
+    settings: Settings,
+    warp0: Vec<f32>,
+    warp1: Vec<f32>,
+    hole: Vec<bool>,
+    filled: Vec<u8>,
+}
+
+impl Morpher {
+    pub fn new(width: usize, height: usize) -> Morpher {
+        Morpher::with_settings(width, height, Settings::default())
+    }
+
+    pub fn with_settings(width: usize, height: usize, settings: Settings) -> Morpher {
+        let n = width * height;
+        Morpher {
+            width,
+            height,
+            settings,
+            warp0: vec![0.0; n * ACC],
+            warp1: vec![0.0; n * ACC],
+            hole: vec![false; n],
+            filled: vec![0; n * 3],
+        }
+    }
+
+    /// I(α) between `i0` and `i1` (RGB, row-major), given the flows `c0` (I0→I1) and `c1`
+    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`.
+    pub fn morph(
+        &mut self,
+        i0: &[u8],
+        i1: &[u8],
+        c0: &SparseFlow,
+        c1: &SparseFlow,
+        alpha: f32,
+        out: &mut [u8],
+    ) {
+        let (w, h) = (self.width, self.height);
+        assert!(
+            i0.len() == w * h * 3 && i1.len() == i0.len() && out.len() == i0.len(),
+            "image sizes differ"
+        );
+        if alpha <= 0.0 {
+            out.copy_from_slice(i0);
+            return;
+        }
+        if alpha >= 1.0 {
+            out.copy_from_slice(i1);
+            return;
+        }
+        let reach = c0.max.max(c1.max).ceil() as usize + 2;
+        let region = c0.rect.union(&c1.rect).dilate(reach, w, h);
+        // Outside the region nothing moves: a plain cross-dissolve.
+        dissolve_outside(i0, i1, alpha, out, region, w, h);
+        if region.is_empty() {
+            return;
+        }
+        clear(&mut self.warp0, region, w);
+        clear(&mut self.warp1, region, w);
+        let (splat, depth) = (self.settings.splat, self.settings.depth);
+        forward_warp(i0, c0, alpha, region, w, splat, depth, &mut self.warp0);
+        forward_warp(
+            i1,
+            c1,
+            1.0 - alpha,
+            region,
+            w,
+            splat,
+            depth,
+            &mut self.warp1,
+        );
+        self.combine(alpha, region, out);
+        self.fill_holes(region, out);
+        match self.settings.median {
+            Median::None => {}
+            Median::Holes => self.median(region, out, true),
+            Median::Region => self.median(region, out, false),
+        }
+    }
+
+    fn combine(&mut self, alpha: f32, region: Rect, out: &mut [u8]) {
+        let w = self.width;
+        let min = self.settings.min_weight;
+        for y in region.y0..region.y1 {
+            for x in region.x0..region.x1 {
+                let i = y * w + x;
+                let (a, b) = (
+                    &self.warp0[i * ACC..(i + 1) * ACC],
+                    &self.warp1[i * ACC..(i + 1) * ACC],
+                );
+                let (l0, l1) = (a[4] > min, b[4] > min);
+                let px = &mut out[i * 3..i * 3 + 3];
+                self.hole[i] = !(l0 || l1);
+                if l0 && l1 {
+                    let (s0, s1) = ((1.0 - alpha) / a[3], alpha / b[3]);
+                    for c in 0..3 {
+                        px[c] = to_u8(a[c] * s0 + b[c] * s1);
+                    }
+                } else if l0 {
+                    let s = 1.0 / a[3];
+                    for c in 0..3 {
+                        px[c] = to_u8(a[c] * s);
+                    }
+                } else if l1 {
+                    let s = 1.0 / b[3];
+                    for c in 0..3 {
+                        px[c] = to_u8(b[c] * s);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Chen & Williams: each run of holes along a row is interpolated linearly between
+    /// the pixels at its two ends (one end, at the image border).
+    fn fill_holes(&mut self, region: Rect, out: &mut [u8]) {
+        let w = self.width;
+        for y in region.y0..region.y1 {
+            let row = y * w;
+            let mut x = region.x0;
+            while x < region.x1 {
+                if !self.hole[row + x] {
+                    x += 1;
+                    continue;
+                }
+                let start = x;
+                while x < region.x1 && self.hole[row + x] {
+                    x += 1;
+                }
+                // Pixels just outside the region are never holes: they did not move.
+                let left = (start > 0).then(|| start - 1);
+                let right = (x < w).then_some(x);
+                let pixel = |p: usize| {
+                    [
+                        out[(row + p) * 3],
+                        out[(row + p) * 3 + 1],
+                        out[(row + p) * 3 + 2],
+                    ]
+                };
+                let (lc, rc) = match (left, right) {
+                    (Some(l), Some(r)) => (pixel(l), pixel(r)),
+                    (Some(l), None) => (pixel(l), pixel(l)),
+                    (None, Some(r)) => (pixel(r), pixel(r)),
+                    (None, None) => ([0; 3], [0; 3]),
+                };
+                let (lx, rx) = (
+                    left.map_or(start as f32 - 1.0, |l| l as f32),
+                    right.map_or(x as f32, |r| r as f32),
+                );
+                for p in start..x {
+                    let t = (p as f32 - lx) / (rx - lx);
+                    for c in 0..3 {
+                        out[(row + p) * 3 + c] =
+                            to_u8(f32::from(lc[c]) + t * (f32::from(rc[c]) - f32::from(lc[c])));
+                    }
+                }
+            }
+        }
+    }
+
+    /// A 3×3 median per channel over the region, or over holes and their neighbours.
+    fn median(&mut self, region: Rect, out: &mut [u8], holes_only: bool) {
+        let (w, h) = (self.width, self.height);
+        for y in region.y0..region.y1 {
+            let s = y * w * 3 + region.x0 * 3;
+            let e = y * w * 3 + region.x1 * 3;
+            self.filled[s..e].copy_from_slice(&out[s..e]);
+        }
+        let near_hole = |hole: &[bool], x: usize, y: usize| {
+            (y.saturating_sub(1)..(y + 2).min(h))
+                .any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| hole[yy * w + xx]))
+        };
+        for y in region.y0..region.y1 {
+            for x in region.x0..region.x1 {
+                if holes_only && !near_hole(&self.hole, x, y) {
+                    continue;
+                }
+                let mut window = [[0u8; 9]; 3];
+                let mut n = 0;
+                for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                    for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                        let j = (yy * w + xx) * 3;
+                        for c in 0..3 {
+                            window[c][n] = self.filled[j + c];
+                        }
+                        n += 1;
+                    }
+                }
+                let i = (y * w + x) * 3;
+                for c in 0..3 {
+                    let win = &mut window[c][..n];
+                    win.sort_unstable();
+                    out[i + c] = win[n / 2];
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn to_u8(v: f32) -> u8 {
+    (v + 0.5).clamp(0.0, 255.0) as u8
+}
+
+fn clear(acc: &mut [f32], region: Rect, w: usize) {
+    for y in region.y0..region.y1 {
+        acc[(y * w + region.x0) * ACC..(y * w + region.x1) * ACC].fill(0.0);
+    }
+}
+
+/// (1−α)·I0 + α·I1 everywhere outside `region`, in 8-bit fixed point.
+fn dissolve_outside(
+    i0: &[u8],
+    i1: &[u8],
+    alpha: f32,
+    out: &mut [u8],
+    region: Rect,
+    w: usize,
+    h: usize,
+) {
+    let a = (alpha * 256.0).round() as u16;
+    let blend = |dst: &mut [u8], s0: &[u8], s1: &[u8]| {
+        for ((d, &p), &q) in dst.iter_mut().zip(s0).zip(s1) {
+            *d = ((u16::from(p) * (256 - a) + u16::from(q) * a + 128) >> 8) as u8;
+        }
+    };
+    let stride = w * 3;
+    for y in 0..h {
+        let row = y * stride;
+        if region.is_empty() || y < region.y0 || y >= region.y1 {
+            blend(
+                &mut out[row..row + stride],
+                &i0[row..row + stride],
+                &i1[row..row + stride],
+            );
+        } else {
+            let (l, r) = (row + region.x0 * 3, row + region.x1 * 3);
+            blend(&mut out[row..l], &i0[row..l], &i1[row..l]);
+            blend(
+                &mut out[r..row + stride],
+                &i0[r..row + stride],
+                &i1[r..row + stride],
+            );
+        }
+    }
+}
+
+/// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`. Pixels
+/// outside the flow's rectangle have no flow: they stay.
+#[allow(clippy::too_many_arguments)]
+fn forward_warp(
+    image: &[u8],
+    flow: &SparseFlow,
+    scale: f32,
+    region: Rect,
+    w: usize,
+    splat: Splat,
+    depth: f32,
+    acc: &mut [f32],
+) {
+    let h = acc.len() / ACC / w;
+    let fr = flow.rect;
+    let rw = fr.width();
+    let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
+    for y in region.y0..region.y1 {
+        for x in region.x0..region.x1 {
+            let (u, v) = if x >= fr.x0 && x < fr.x1 && y >= fr.y0 && y < fr.y1 {
+                let j = (y - fr.y0) * rw + (x - fr.x0);
+                (flow.u[j], flow.v[j])
+            } else {
+                (0.0, 0.0)
+            };
+            let (tx, ty) = (x as f32 + u * scale, y as f32 + v * scale);
+            if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
+                continue;
+            }
+            let z = if depth > 0.0 {
+                (depth * (u * u + v * v).sqrt()).min(60.0).exp()
+            } else {
+                1.0
+            };
+            let src = (y * w + x) * 3;
+            let (r, g, b) = (
+                f32::from(image[src]) * z,
+                f32::from(image[src + 1]) * z,
+                f32::from(image[src + 2]) * z,
+            );
+            let mut add = |d: usize, wt: f32| {
+                let a = &mut acc[d * ACC..(d + 1) * ACC];
+                a[0] += wt * r;
+                a[1] += wt * g;
+                a[2] += wt * b;
+                a[3] += wt * z;
+                a[4] += wt;
+            };
+            match splat {
+                Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
+                Splat::Bilinear => {
+                    let (x0, y0) = (tx as usize, ty as usize);
+                    let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
+                    let x1 = (x0 + 1).min(w - 1);
+                    let y1 = (y0 + 1).min(h - 1);
+                    add(y0 * w + x0, (1.0 - fx) * (1.0 - fy));
+                    add(y0 * w + x1, fx * (1.0 - fy));
+                    add(y1 * w + x0, (1.0 - fx) * fy);
+                    add(y1 * w + x1, fx * fy);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::Flow;
+
+    fn gradient_image(w: usize, h: usize, seed: u8) -> Vec<u8> {
+        (0..w * h * 3)
+            .map(|i| ((i * 7 + seed as usize * 31) % 251) as u8)
+            .collect()
+    }
+
+    fn uniform_flow(w: usize, h: usize, u: f32, v: f32) -> SparseFlow {
+        let mut f = Flow::zero(w, h);
+        f.u.fill(u);
+        f.v.fill(v);
+        SparseFlow::from_dense(&f, 0.0)
+    }
+
+    #[test]
+    fn endpoints_are_the_images() {
+        let (w, h) = (16, 12);
+        let (a, b) = (gradient_image(w, h, 1), gradient_image(w, h, 2));
+        let (c0, c1) = (uniform_flow(w, h, 2.0, 1.0), uniform_flow(w, h, -2.0, -1.0));
+        let mut m = Morpher::new(w, h);
+        let mut out = vec![0; w * h * 3];
+        m.morph(&a, &b, &c0, &c1, 0.0, &mut out);
+        assert_eq!(out, a);
+        m.morph(&a, &b, &c0, &c1, 1.0, &mut out);
+        assert_eq!(out, b);
+    }
+
+    #[test]
+    fn zero_flow_is_a_cross_dissolve() {
+        let (w, h) = (8, 8);
+        let (a, b) = (vec![100u8; w * h * 3], vec![200u8; w * h * 3]);
+        let zero = SparseFlow::from_dense(&Flow::zero(w, h), 0.01);
+        assert!(zero.rect.is_empty());
+        let mut out = vec![0; w * h * 3];
+        Morpher::new(w, h).morph(&a, &b, &zero, &zero, 0.25, &mut out);
+        assert!(out.iter().all(|&p| p == 125), "{out:?}");
+    }
+
+    #[test]
+    fn a_square_moves_halfway() {
+        // A bright 4×4 square at x 4..8 in I0 and at x 12..16 in I1 (8 px to the right).
+        let (w, h) = (24, 12);
+        let mut a = vec![0u8; w * h * 3];
+        let mut b = vec![0u8; w * h * 3];
+        let mut c0 = Flow::zero(w, h);
+        let mut c1 = Flow::zero(w, h);
+        for y in 4..8 {
+            for x in 4..8 {
+                a[(y * w + x) * 3..(y * w + x) * 3 + 3].fill(255);
+                b[(y * w + x + 8) * 3..(y * w + x + 8) * 3 + 3].fill(255);
+                c0.u[y * w + x] = 8.0;
+                c1.u[y * w + x + 8] = -8.0;
+            }
+        }
+        let (c0, c1) = (
+            SparseFlow::from_dense(&c0, 0.01),
+            SparseFlow::from_dense(&c1, 0.01),
+        );
+        let mut out = vec![0; w * h * 3];
+        Morpher::with_settings(
+            w,
+            h,
+            Settings {
+                median: Median::None,
+                ..Settings::default()
+            },
+        )
+        .morph(&a, &b, &c0, &c1, 0.5, &mut out);
+        let at = |x: usize, y: usize| out[(y * w + x) * 3];
+        for y in 4..8 {
+            for x in 8..12 {
+                assert_eq!(at(x, y), 255, "({x},{y}) should hold the moved square");
+            }
+        }
+        assert!(at(2, 5) == 0 && at(14, 5) < 255 && at(10, 1) == 0);
+    }
+
+    #[test]
+    fn holes_are_filled_between_their_ends() {
+        // A stretching flow (x ↦ 1.5x on the left half, then a shift) leaves gaps in each
+        // warp; no destination inside the row may stay black.
+        let (w, h) = (32, 3);
+        let a: Vec<u8> = (0..w * h).flat_map(|i| [(i % w * 8) as u8; 3]).collect();
+        let mut f = Flow::zero(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                f.u[y * w + x] = if x < 16 { 0.5 * x as f32 } else { 8.0 };
+            }
+        }
+        let c = SparseFlow::from_dense(&f, 0.01);
+        let mut m = Morpher::with_settings(
+            w,
+            h,
+            Settings {
+                median: Median::None,
+                splat: Splat::Nearest,
+                ..Settings::default()
+            },
+        );
+        let mut out = vec![0; w * h * 3];
+        m.morph(&a, &a, &c, &c, 0.5, &mut out);
+        for x in 1..w - 1 {
+            let v = out[(w + x) * 3];
+            assert!(v > 0, "pixel {x} of the middle row is an unfilled hole");
+        }
+        // Filled values lie between their neighbours: the row stays monotone.
+        let row: Vec<u8> = (0..w).map(|x| out[(w + x) * 3]).collect();
+        assert!(row[1..28].windows(2).all(|p| p[0] <= p[1]), "{row:?}");
+    }
+}

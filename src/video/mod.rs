@@ -1,0 +1,201 @@
+//! Reading video files frame by frame with GStreamer: decoded to RGB and handed out in
+//! order, for building models from recordings and for measuring against real footage.
+
+use std::path::Path;
+
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use gstreamer_app as gst_app;
+use gstreamer_video as gst_video;
+use gstreamer_video::prelude::*;
+use image::RgbImage;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("can't read {path}: {reason}")]
+    Open { path: String, reason: String },
+    #[error("GStreamer can't start: {0}")]
+    Init(String),
+    #[error(
+        "GStreamer element {0} is missing: install the Debian package gstreamer1.0-plugins-base"
+    )]
+    MissingElement(&'static str),
+    #[error("can't decode {path}: {reason}")]
+    Decode { path: String, reason: String },
+}
+
+/// Initializes GStreamer once for the process.
+pub fn init() -> Result<(), Error> {
+    gst::init().map_err(|e| Error::Init(e.to_string()))
+}
+
+/// The frames of a video file, decoded to RGB, in order. Dropping it stops decoding.
+pub struct Frames {
+    pipeline: gst::Pipeline,
+    sink: gst_app::AppSink,
+    path: String,
+    index: usize,
+    done: bool,
+}
+
+impl Frames {
+    /// Opens `path` for decoding. Fails if the file is missing or not a video.
+    pub fn open(path: &Path) -> Result<Frames, Error> {
+        init()?;
+        let name = path.display().to_string();
+        if !path.is_file() {
+            return Err(Error::Open {
+                path: name,
+                reason: "no such file".into(),
+            });
+        }
+        let make = |factory: &'static str| {
+            gst::ElementFactory::make(factory)
+                .build()
+                .map_err(|_| Error::MissingElement(factory))
+        };
+        let src = make("filesrc")?;
+        src.set_property("location", path.to_str().unwrap_or_default());
+        let decode = make("decodebin")?;
+        let convert = make("videoconvert")?;
+        let sink = gst_app::AppSink::builder()
+            .caps(
+                &gst_video::VideoCapsBuilder::new()
+                    .format(gst_video::VideoFormat::Rgb)
+                    .build(),
+            )
+            .sync(false)
+            .max_buffers(4)
+            .build();
+        let pipeline = gst::Pipeline::new();
+        let fail = |reason: String| Error::Decode {
+            path: name.clone(),
+            reason,
+        };
+        pipeline
+            .add_many([&src, &decode, &convert, sink.upcast_ref()])
+            .map_err(|e| fail(e.to_string()))?;
+        src.link(&decode).map_err(|e| fail(e.to_string()))?;
+        convert.link(&sink).map_err(|e| fail(e.to_string()))?;
+        let convert_weak = convert.downgrade();
+        decode.connect_pad_added(move |_, pad| {
+            let Some(convert) = convert_weak.upgrade() else {
+                return;
+            };
+            let is_video = pad
+                .current_caps()
+                .and_then(|c| c.structure(0).map(|s| s.name().starts_with("video/")))
+                .unwrap_or(false);
+            if let Some(sink_pad) = convert.static_pad("sink")
+                && is_video
+                && !sink_pad.is_linked()
+            {
+                let _ = pad.link(&sink_pad);
+            }
+        });
+        pipeline
+            .set_state(gst::State::Playing)
+            .map_err(|e| fail(e.to_string()))?;
+        Ok(Frames {
+            pipeline,
+            sink,
+            path: name,
+            index: 0,
+            done: false,
+        })
+    }
+
+    fn bus_error(&self) -> Option<String> {
+        let bus = self.pipeline.bus()?;
+        while let Some(msg) = bus.pop() {
+            if let gst::MessageView::Error(err) = msg.view() {
+                return Some(err.error().to_string());
+            }
+        }
+        None
+    }
+}
+
+impl Iterator for Frames {
+    type Item = Result<(usize, RgbImage), Error>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let Ok(sample) = self.sink.pull_sample() else {
+            self.done = true;
+            // End of stream, or an error on the bus (not a video, truncated file …).
+            return self.bus_error().map(|reason| {
+                Err(Error::Decode {
+                    path: self.path.clone(),
+                    reason,
+                })
+            });
+        };
+        let frame = sample_to_rgb(&sample).ok_or_else(|| Error::Decode {
+            path: self.path.clone(),
+            reason: "a decoded frame could not be read".into(),
+        });
+        let index = self.index;
+        self.index += 1;
+        Some(frame.map(|f| (index, f)))
+    }
+}
+
+impl Drop for Frames {
+    fn drop(&mut self) {
+        let _ = self.pipeline.set_state(gst::State::Null);
+    }
+}
+
+fn sample_to_rgb(sample: &gst::Sample) -> Option<RgbImage> {
+    let info = gst_video::VideoInfo::from_caps(sample.caps()?).ok()?;
+    let buffer = sample.buffer()?;
+    let frame = gst_video::VideoFrameRef::from_buffer_ref_readable(buffer, &info).ok()?;
+    let (w, h) = (info.width() as usize, info.height() as usize);
+    let stride = frame.plane_stride()[0] as usize;
+    let data = frame.plane_data(0).ok()?;
+    let mut out = Vec::with_capacity(w * h * 3);
+    for row in 0..h {
+        out.extend_from_slice(data.get(row * stride..row * stride + w * 3)?);
+    }
+    RgbImage::from_raw(w as u32, h as u32, out)
+}
+
+/// Decodes the frames at `indices` (any order, repeats allowed) from `path`, returned in
+/// the order asked for. Fails if the video is shorter than the largest index.
+pub fn read_frames(path: &Path, indices: &[usize]) -> Result<Vec<RgbImage>, Error> {
+    let Some(&last) = indices.iter().max() else {
+        return Ok(Vec::new());
+    };
+    let mut wanted: Vec<(usize, usize)> = indices
+        .iter()
+        .copied()
+        .enumerate()
+        .map(|(i, f)| (f, i))
+        .collect();
+    wanted.sort_unstable();
+    let mut out: Vec<Option<RgbImage>> = vec![None; indices.len()];
+    let mut next = 0;
+    for frame in Frames::open(path)? {
+        let (index, image) = frame?;
+        while next < wanted.len() && wanted[next].0 == index {
+            out[wanted[next].1] = Some(image.clone());
+            next += 1;
+        }
+        if index >= last {
+            break;
+        }
+    }
+    let count = out.iter().filter(|f| f.is_some()).count();
+    out.into_iter()
+        .collect::<Option<Vec<_>>>()
+        .ok_or_else(|| Error::Decode {
+            path: path.display().to_string(),
+            reason: format!(
+                "the video has fewer than {} frames ({count} of the wanted frames found)",
+                last + 1
+            ),
+        })
+}
