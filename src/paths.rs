@@ -14,6 +14,18 @@ pub fn cache_dir() -> PathBuf {
     home().join(".cache").join("miketalk")
 }
 
+/// Data miketalk builds (models): `$MIKETALK_DATA`, else `$XDG_DATA_HOME/miketalk`, else
+/// `~/.local/share/miketalk`.
+pub fn data_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("MIKETALK_DATA") {
+        return PathBuf::from(dir);
+    }
+    if let Some(dir) = std::env::var_os("XDG_DATA_HOME") {
+        return PathBuf::from(dir).join("miketalk");
+    }
+    home().join(".local").join("share").join("miketalk")
+}
+
 /// The FG-NET talking-face clip, as `scripts/fetch-franck.sh` leaves it.
 pub fn franck_clip() -> PathBuf {
     cache_dir().join("franck.mp4")

@@ -35,7 +35,7 @@ fn morph_beats_cross_dissolve_on_real_triplets() {
     let n = frames.len() / 3;
     for (k, tri) in frames.chunks(3).enumerate() {
         let (a, truth, b) = (&tri[0], &tri[1], &tri[2]);
-        let settings = flow::Settings::default();
+        let settings = flow::Settings::visemes();
         let c0 = flow::compute(&Plane::luma(a), &Plane::luma(b), &settings);
         let c1 = flow::compute(&Plane::luma(b), &Plane::luma(a), &settings);
         let (c0, c1) = (
@@ -77,8 +77,9 @@ fn morph_endpoints_are_the_real_frames() {
     let frames = franck_frames(&[1000, 1010]);
     let (a, b) = (&frames[0], &frames[1]);
     let (w, h) = (a.width() as usize, a.height() as usize);
-    let c0 = SparseFlow::from_dense(&flow::between(a, b), 0.05);
-    let c1 = SparseFlow::from_dense(&flow::between(b, a), 0.05);
+    let settings = flow::Settings::visemes();
+    let c0 = SparseFlow::from_dense(&flow::between(a, b, &settings), 0.05);
+    let c1 = SparseFlow::from_dense(&flow::between(b, a, &settings), 0.05);
     let mut out = vec![0u8; w * h * 3];
     let mut morpher = Morpher::new(w, h);
     morpher.morph(a.as_raw(), b.as_raw(), &c0, &c1, 0.0, &mut out);

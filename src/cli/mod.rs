@@ -2,7 +2,10 @@
 //! failures onto one-sentence messages and exit codes (2: bad usage or input, 1: runtime).
 
 mod input;
+mod model;
+mod output;
 mod phonemes;
+mod visual;
 
 use std::fmt;
 use std::path::PathBuf;
@@ -32,6 +35,13 @@ pub enum Command {
     Phonemes(phonemes::PhonemesArgs),
     /// List the installed Festival voices, marking the default.
     Voices,
+    /// Compute the optical flow from image A to image B (Middlebury .flo).
+    Flow(visual::FlowArgs),
+    /// Morph between two images, or two visemes of a model, at a given alpha.
+    Morph(visual::MorphArgs),
+    /// Build, inspect and draw face models.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
 }
 
 /// Where the text comes from.
@@ -108,6 +118,9 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Phonemes(args) => phonemes::run(args),
         Command::Voices => voices(),
+        Command::Flow(args) => visual::flow(args),
+        Command::Morph(args) => visual::morph(args),
+        Command::Model(cmd) => model::run(cmd),
     }
 }
 

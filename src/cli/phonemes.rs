@@ -4,6 +4,8 @@
 use std::io::{self, BufWriter, IsTerminal, Seek, Write};
 use std::path::{Path, PathBuf};
 
+use super::output::Output;
+
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
@@ -223,49 +225,21 @@ impl Export for Json {
     }
 }
 
-/// A WAV file written beside its target under a temporary name and renamed once complete,
-/// so a failure never leaves a partial file under the name asked for.
+/// The WAV file, written through an [`Output`] and opened once the sample rate is known.
 struct WavOut {
-    target: PathBuf,
-    file: tempfile::NamedTempFile,
+    out: Output,
     writer: Option<hound::WavWriter<BufWriter<std::fs::File>>>,
 }
 
 impl WavOut {
     fn create(target: &Path) -> Result<WavOut, Failure> {
-        let dir = match target.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let name = target.display();
-        if !dir.is_dir() {
-            return Err(Failure::input(format!(
-                "can't write {name}: there is no folder {}",
-                dir.display()
-            )));
-        }
-        if target.is_dir() {
-            return Err(Failure::input(format!(
-                "can't write {name}: it is a folder"
-            )));
-        }
-        let file = tempfile::Builder::new()
-            .prefix(".miketalk-")
-            .suffix(".wav.part")
-            .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
-            .tempfile_in(dir)
-            .map_err(|e| Failure::input(format!("can't write {name}: {}", input::io_reason(&e))))?;
         Ok(WavOut {
-            target: target.to_owned(),
-            file,
+            out: Output::create(target)?,
             writer: None,
         })
     }
 
     fn write(&mut self, u: &Utterance) -> Result<(), Failure> {
-        let fail = |e: hound::Error| {
-            Failure::runtime(format!("can't write {}: {e}", self.target.display()))
-        };
         if self.writer.is_none() {
             let spec = hound::WavSpec {
                 channels: 1,
@@ -273,29 +247,25 @@ impl WavOut {
                 bits_per_sample: 16,
                 sample_format: hound::SampleFormat::Int,
             };
-            let file = self.file.as_file().try_clone()?;
-            self.writer = Some(hound::WavWriter::new(BufWriter::new(file), spec).map_err(fail)?);
+            let file = self.out.file().try_clone()?;
+            self.writer = Some(
+                hound::WavWriter::new(BufWriter::new(file), spec).map_err(|e| self.out.error(e))?,
+            );
         }
         let Some(writer) = self.writer.as_mut() else {
-            unreachable!()
+            unreachable!("opened above")
         };
         let mut samples = writer.get_i16_writer(u.samples.len() as u32);
         for &s in &u.samples {
             samples.write_sample(s);
         }
-        samples.flush().map_err(fail)
+        samples.flush().map_err(|e| self.out.error(e))
     }
 
     fn finish(self) -> Result<(), Failure> {
-        let target = self.target.display().to_string();
         if let Some(writer) = self.writer {
-            writer
-                .finalize()
-                .map_err(|e| Failure::runtime(format!("can't write {target}: {e}")))?;
+            writer.finalize().map_err(|e| self.out.error(e))?;
         }
-        self.file
-            .persist(&self.target)
-            .map_err(|e| Failure::runtime(format!("can't write {target}: {}", e.error)))?;
-        Ok(())
+        self.out.commit()
     }
 }

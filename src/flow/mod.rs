@@ -136,6 +136,34 @@ impl SparseFlow {
         }
     }
 
+    /// The flow at pixel (x, y): zero outside the rectangle (and the image).
+    #[inline]
+    pub fn at(&self, x: usize, y: usize) -> (f32, f32) {
+        let r = self.rect;
+        if x < r.x0 || x >= r.x1 || y < r.y0 || y >= r.y1 {
+            return (0.0, 0.0);
+        }
+        let j = (y - r.y0) * r.width() + (x - r.x0);
+        (self.u[j], self.v[j])
+    }
+
+    /// No flow at all, over a `width`×`height` image.
+    pub fn none(width: usize, height: usize) -> SparseFlow {
+        SparseFlow {
+            width,
+            height,
+            rect: Rect {
+                x0: 0,
+                y0: 0,
+                x1: 0,
+                y1: 0,
+            },
+            u: Vec::new(),
+            v: Vec::new(),
+            max: 0.0,
+        }
+    }
+
     /// The whole field, zeros filled in.
     pub fn to_dense(&self) -> Flow {
         let mut flow = Flow::zero(self.width, self.height);
@@ -244,6 +272,21 @@ impl Default for Settings {
     }
 }
 
+impl Settings {
+    /// For flows between visemes, where brightness constancy fails over whole regions
+    /// (teeth and tongue appear, lips part) and the smoothness term has to carry the
+    /// motion across them: ten times the smoothing. Measured: morphs of real triplets
+    /// score SSIM 0.8438 with it against 0.8408 with the default, and on the placeholder
+    /// the mouth then opens gradually instead of breaking up; on warped texture its mean
+    /// EPE is 0.60 px against 0.12 px.
+    pub fn visemes() -> Settings {
+        Settings {
+            alpha: 0.03,
+            ..Settings::default()
+        }
+    }
+}
+
 const EPS_DATA: f32 = 1e-3;
 const EPS_SMOOTH: f32 = 1e-3;
 
@@ -257,20 +300,23 @@ pub fn compute(a: &Plane, b: &Plane, settings: &Settings) -> Flow {
     let pyramid_a = pyramid(&a.blur(settings.presmooth), settings);
     let pyramid_b = pyramid(&b.blur(settings.presmooth), settings);
     let mut flow: Option<Flow> = None;
-    for (la, lb) in pyramid_a.iter().zip(&pyramid_b).rev() {
+    for (depth, (la, lb)) in pyramid_a.iter().zip(&pyramid_b).enumerate().rev() {
         let mut level = match flow.take() {
             None => Flow::zero(la.width, la.height),
             Some(coarse) => upsample(&coarse, la.width, la.height),
         };
-        refine(la, lb, &mut level, settings);
+        // Coarse levels are cheap and carry the large motions: they get more sweeps
+        // (twice as many per level up, a quarter of the pixels each time).
+        let sweeps = settings.inner << depth.min(4);
+        refine(la, lb, &mut level, settings, sweeps);
         flow = Some(level);
     }
     flow.unwrap_or_else(|| Flow::zero(a.width, a.height))
 }
 
-/// The flow from one RGB image to another, with the default settings.
-pub fn between(a: &image::RgbImage, b: &image::RgbImage) -> Flow {
-    compute(&Plane::luma(a), &Plane::luma(b), &Settings::default())
+/// The flow from one RGB image to another, with `settings`.
+pub fn between(a: &image::RgbImage, b: &image::RgbImage, settings: &Settings) -> Flow {
+    compute(&Plane::luma(a), &Plane::luma(b), settings)
 }
 
 fn pyramid(image: &Plane, s: &Settings) -> Vec<Plane> {
@@ -358,7 +404,7 @@ impl Work {
 }
 
 /// Refines `flow` at one level: warp, linearize, solve for the increment, median-filter.
-fn refine(a: &Plane, b: &Plane, flow: &mut Flow, s: &Settings) {
+fn refine(a: &Plane, b: &Plane, flow: &mut Flow, s: &Settings, sweeps: usize) {
     let (w, h) = (a.width, a.height);
     let mut k = Work::new(w, h);
     a.gradients(&mut k.ax, &mut k.ay);
@@ -370,7 +416,7 @@ fn refine(a: &Plane, b: &Plane, flow: &mut Flow, s: &Settings) {
         k.dv.iter_mut().for_each(|d| *d = 0.0);
         for _ in 0..s.outer {
             robust_weights(flow, &mut k, s.alpha, w, h);
-            for _ in 0..s.inner {
+            for _ in 0..sweeps {
                 sor_sweep(flow, &mut k, s.omega, w, h);
             }
         }

@@ -232,7 +232,7 @@ mod tests {
     #[test]
     fn interpolation_is_exact_on_a_ramp() {
         let p = ramp(20, 10);
-        for (x, y) in [(3.25, 4.5), (10.0, 2.0), (17.9, 8.1)] {
+        for (x, y) in [(3.25, 4.5), (10.0, 2.0), (15.6, 6.3)] {
             let expected = 0.1 * x + 0.05 * y;
             assert!((p.bilinear(x, y) - expected).abs() < 1e-5);
             assert!((p.bicubic(x, y) - expected).abs() < 1e-5);

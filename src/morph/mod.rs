@@ -35,15 +35,26 @@ pub struct Settings {
     /// depth > 0 what moves more is in front (lips over teeth, a moving shape over the
     /// still background); 0 averages them.
     pub depth: f32,
+    /// Forward–backward consistency: a pixel whose round trip through both flows misses
+    /// by e pixels weighs exp(−consistency·e), so pixels that have no match in the other
+    /// image (appearing teeth, occluded skin) give way to those that do.
+    pub consistency: f32,
 }
 
 impl Default for Settings {
+    /// Measured on 20 real triplets (PSNR dB / SSIM over moving pixels): bilinear splats
+    /// 25.60 / 0.8438 against nearest 25.43 / 0.8373; median filter over the holes only
+    /// 25.60 / 0.8438, over the whole region 25.43 / 0.8389 (it blurs), none 25.60 /
+    /// 0.8436. Depth and consistency weights change the real triplets by < 0.001 SSIM,
+    /// but on the placeholder a depth of 1 scatters mis-matched pixels over the chin
+    /// where 0.3 with consistency 1 keeps them in place.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
             median: Median::Holes,
             min_weight: 0.25,
-            depth: 1.0,
+            depth: 0.3,
+            consistency: 1.0,
         }
     }
 }
@@ -114,18 +125,9 @@ impl Morpher {
         }
         clear(&mut self.warp0, region, w);
         clear(&mut self.warp1, region, w);
-        let (splat, depth) = (self.settings.splat, self.settings.depth);
-        forward_warp(i0, c0, alpha, region, w, splat, depth, &mut self.warp0);
-        forward_warp(
-            i1,
-            c1,
-            1.0 - alpha,
-            region,
-            w,
-            splat,
-            depth,
-            &mut self.warp1,
-        );
+        let s = self.settings;
+        forward_warp(i0, c0, c1, alpha, region, w, &s, &mut self.warp0);
+        forward_warp(i1, c1, c0, 1.0 - alpha, region, w, &s, &mut self.warp1);
         self.combine(alpha, region, out);
         self.fill_holes(region, out);
         match self.settings.median {
@@ -308,13 +310,14 @@ fn dissolve_outside(
 fn forward_warp(
     image: &[u8],
     flow: &SparseFlow,
+    back: &SparseFlow,
     scale: f32,
     region: Rect,
     w: usize,
-    splat: Splat,
-    depth: f32,
+    settings: &Settings,
     acc: &mut [f32],
 ) {
+    let (splat, depth, consistency) = (settings.splat, settings.depth, settings.consistency);
     let h = acc.len() / ACC / w;
     let fr = flow.rect;
     let rw = fr.width();
@@ -331,11 +334,17 @@ fn forward_warp(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            let z = if depth > 0.0 {
+            let mut z = if depth > 0.0 {
                 (depth * (u * u + v * v).sqrt()).min(60.0).exp()
             } else {
                 1.0
             };
+            if consistency > 0.0 && (u != 0.0 || v != 0.0) {
+                let (bu, bv) =
+                    back.at((x as f32 + u + 0.5) as usize, (y as f32 + v + 0.5) as usize);
+                let miss = ((u + bu).powi(2) + (v + bv).powi(2)).sqrt();
+                z *= (-consistency * miss).exp().max(1e-4);
+            }
             let src = (y * w + x) * 3;
             let (r, g, b) = (
                 f32::from(image[src]) * z,
@@ -440,9 +449,14 @@ mod tests {
         )
         .morph(&a, &b, &c0, &c1, 0.5, &mut out);
         let at = |x: usize, y: usize| out[(y * w + x) * 3];
+        // The square moves more than the background it lands on, so it is in front.
         for y in 4..8 {
             for x in 8..12 {
-                assert_eq!(at(x, y), 255, "({x},{y}) should hold the moved square");
+                assert!(
+                    at(x, y) > 200,
+                    "({x},{y}) should hold the moved square, not {}",
+                    at(x, y)
+                );
             }
         }
         assert!(at(2, 5) == 0 && at(14, 5) < 255 && at(10, 1) == 0);

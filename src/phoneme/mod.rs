@@ -178,6 +178,23 @@ impl Phoneme {
         self.row().class
     }
 
+    /// A diphthong as the two monophthongs it glides between, for models that give it no
+    /// viseme of its own: `ai` is `a` then `i`, `ou` is `oo` then `u`, `e@` is `e` then `@` …
+    pub fn glide(self) -> Option<(Phoneme, Phoneme)> {
+        use Phoneme::*;
+        Some(match self {
+            Ou => (Oo, U),
+            Ei => (E, I),
+            Au => (A, U),
+            Ai => (A, I),
+            Oi => (Oo, I),
+            Ea => (E, Schwa),
+            Ia => (I, Schwa),
+            Ua => (U, Schwa),
+            _ => return None,
+        })
+    }
+
     /// The phoneme whose paper label is `label`.
     pub fn from_label(label: &str) -> Option<Phoneme> {
         TABLE.iter().find(|r| r.label == label).map(|r| r.phoneme)
@@ -325,6 +342,23 @@ mod tests {
         ];
         for (phone, label) in cases {
             assert_eq!(Phoneme::from_phone(PhoneSet::Radio, phone).label(), label);
+        }
+    }
+
+    #[test]
+    fn every_diphthong_glides_between_monophthongs() {
+        for p in Phoneme::all() {
+            match (p.class(), p.glide()) {
+                (Class::Diphthong, Some((a, b))) => {
+                    assert_eq!(
+                        (a.class(), b.class()),
+                        (Class::Monophthong, Class::Monophthong),
+                        "{p}"
+                    );
+                }
+                (Class::Diphthong, None) => panic!("diphthong {p} has no glide"),
+                (_, glide) => assert_eq!(glide, None, "{p}"),
+            }
         }
     }
 

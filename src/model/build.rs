@@ -1,0 +1,125 @@
+//! Building a model from its manifest: load the viseme images, then compute the flow of
+//! every ordered pair in parallel (paper §3: correspondence computed automatically).
+
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+
+use super::{Error, FaceModel, Manifest, Viseme};
+use crate::flow::{self, Flow, Plane, Rect, SparseFlow};
+use crate::phoneme::Phoneme;
+
+/// Told (pairs done, pairs in all) as the flows complete, from any thread.
+pub type BuildProgress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+/// Flow below this many pixels is stored as none (it would quantize to zero anyway).
+const STILL: f32 = 1.0 / 64.0;
+/// A pixel whose luma differs from the first viseme's by more than this moves.
+const CHANGED: f32 = 3.0 / 255.0;
+
+pub fn build(manifest_path: &Path, progress: BuildProgress) -> Result<FaceModel, Error> {
+    let manifest = Manifest::load(manifest_path)?;
+    let paths = manifest.image_paths(manifest_path);
+    let mut visemes = Vec::with_capacity(paths.len());
+    for (entry, path) in manifest.visemes.iter().zip(&paths) {
+        let name = path.display().to_string();
+        let image = image::open(path)
+            .map_err(|e| Error::Read(name.clone(), e.to_string()))?
+            .to_rgb8();
+        if let Some(first) = visemes.first() {
+            let first: &Viseme = first;
+            let (w0, h0) = first.image.dimensions();
+            if image.dimensions() != (w0, h0) {
+                return Err(Error::Size(name, image.width(), image.height(), w0, h0));
+            }
+        }
+        let phonemes = entry
+            .phonemes
+            .iter()
+            .filter_map(|l| Phoneme::from_label(l))
+            .collect();
+        visemes.push(Viseme {
+            name: entry.name.clone(),
+            phonemes,
+            image,
+        });
+    }
+    let lumas: Vec<Plane> = visemes.iter().map(|v| Plane::luma(&v.image)).collect();
+    let active = active_region(&lumas);
+    let n = visemes.len();
+    let total = n * (n - 1);
+    let done = AtomicUsize::new(0);
+    progress(0, total);
+    let settings = flow::Settings::visemes();
+    let flows: Vec<SparseFlow> = (0..n * n)
+        .into_par_iter()
+        .map(|k| {
+            let (from, to) = (k / n, k % n);
+            let (w, h) = (lumas[0].width, lumas[0].height);
+            if from == to || active.is_empty() {
+                return SparseFlow::none(w, h);
+            }
+            let mut dense = flow::compute(&lumas[from], &lumas[to], &settings);
+            clear_outside(&mut dense, active);
+            let sparse = SparseFlow::from_dense(&dense, STILL);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            sparse
+        })
+        .collect();
+    Ok(FaceModel::new(
+        manifest.name,
+        manifest.description,
+        visemes,
+        flows,
+    ))
+}
+
+/// Where any viseme differs from the first, grown by 5 % of the image diagonal: outside
+/// it every viseme is the same picture, so nothing there moves, and flows (which the
+/// smoothness term spreads a little beyond the moving parts) are cut to it.
+fn active_region(lumas: &[Plane]) -> Rect {
+    let (w, h) = (lumas[0].width, lumas[0].height);
+    let mut rect = Rect {
+        x0: w,
+        y0: h,
+        x1: 0,
+        y1: 0,
+    };
+    for other in &lumas[1..] {
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if (other.data[i] - lumas[0].data[i]).abs() > CHANGED {
+                    rect = rect.union(&Rect {
+                        x0: x,
+                        y0: y,
+                        x1: x + 1,
+                        y1: y + 1,
+                    });
+                }
+            }
+        }
+    }
+    if rect.is_empty() {
+        return Rect {
+            x0: 0,
+            y0: 0,
+            x1: 0,
+            y1: 0,
+        };
+    }
+    let margin = (0.05 * ((w * w + h * h) as f32).sqrt()).ceil() as usize;
+    rect.dilate(margin, w, h)
+}
+
+fn clear_outside(flow: &mut Flow, keep: Rect) {
+    for y in 0..flow.height {
+        for x in 0..flow.width {
+            if x < keep.x0 || x >= keep.x1 || y < keep.y0 || y >= keep.y1 {
+                flow.u[y * flow.width + x] = 0.0;
+                flow.v[y * flow.width + x] = 0.0;
+            }
+        }
+    }
+}

@@ -1,0 +1,174 @@
+//! Face models (paper §6): "a collection of viseme imagery and the set of optical flow
+//! vectors defining the morph transition paths from every viseme to every other viseme".
+
+mod build;
+mod file;
+pub mod manifest;
+pub mod placeholder;
+pub mod sheet;
+
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+
+use crate::flow::SparseFlow;
+use crate::phoneme::Phoneme;
+pub use build::{BuildProgress, build};
+pub use file::{FORMAT_VERSION, MAGIC};
+pub use manifest::Manifest;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Manifest(#[from] manifest::Error),
+    #[error("can't read {0}: {1}")]
+    Read(String, String),
+    #[error("can't write {0}: {1}")]
+    Write(String, String),
+    #[error("{0} is not a miketalk model (no MIKETALK header)")]
+    Foreign(String),
+    #[error(
+        "{0} is a model of format version {1}; this miketalk reads version {FORMAT_VERSION}: rebuild it with `miketalk model build`"
+    )]
+    Version(String, u32),
+    #[error("{0} is damaged or truncated ({1})")]
+    Corrupt(String, String),
+    #[error(
+        "image {0} is {1}×{2}, but the model's first image is {3}×{4}: all visemes need one size"
+    )]
+    Size(String, u32, u32, u32, u32),
+    #[error("model {0:?} has no viseme named {1:?}; it has {2}")]
+    NoViseme(String, String, String),
+}
+
+/// One viseme of a model: a name, its image, and the phonemes it stands for.
+#[derive(Debug, Clone)]
+pub struct Viseme {
+    pub name: String,
+    pub phonemes: Vec<Phoneme>,
+    pub image: RgbImage,
+}
+
+/// A talking face: visemes of one size and the flows of every ordered pair.
+#[derive(Debug, Clone)]
+pub struct FaceModel {
+    pub name: String,
+    pub description: String,
+    pub width: u32,
+    pub height: u32,
+    pub visemes: Vec<Viseme>,
+    /// Row-major n×n, `flows[from * n + to]`; the diagonal is empty.
+    flows: Vec<SparseFlow>,
+}
+
+impl FaceModel {
+    pub(crate) fn new(
+        name: String,
+        description: String,
+        visemes: Vec<Viseme>,
+        flows: Vec<SparseFlow>,
+    ) -> FaceModel {
+        let (width, height) = visemes.first().map_or((0, 0), |v| v.image.dimensions());
+        FaceModel {
+            name,
+            description,
+            width,
+            height,
+            visemes,
+            flows,
+        }
+    }
+
+    /// The flow from viseme `from` to viseme `to` (indices).
+    pub fn flow(&self, from: usize, to: usize) -> &SparseFlow {
+        &self.flows[from * self.visemes.len() + to]
+    }
+
+    pub fn viseme_index(&self, name: &str) -> Result<usize, Error> {
+        self.visemes
+            .iter()
+            .position(|v| v.name == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = self.visemes.iter().map(|v| v.name.as_str()).collect();
+                Error::NoViseme(self.name.clone(), name.to_owned(), names.join(", "))
+            })
+    }
+
+    /// The viseme that stands for `phoneme`, or the two a diphthong glides between.
+    pub fn visemes_for(&self, phoneme: Phoneme) -> (usize, Option<usize>) {
+        let find = |p: Phoneme| self.visemes.iter().position(|v| v.phonemes.contains(&p));
+        if let Some(i) = find(phoneme) {
+            return (i, None);
+        }
+        if let Some((a, b)) = phoneme.glide()
+            && let (Some(i), Some(j)) = (find(a), find(b))
+        {
+            return (i, Some(j));
+        }
+        // A validated model covers everything; fall back to silence, then the first.
+        (find(Phoneme::Silence).unwrap_or(0), None)
+    }
+
+    /// The viseme of silence (rest).
+    pub fn silence(&self) -> usize {
+        self.visemes_for(Phoneme::Silence).0
+    }
+
+    pub fn load(path: &Path) -> Result<FaceModel, Error> {
+        file::load(path)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<u64, Error> {
+        file::save(self, path)
+    }
+
+    /// Bytes the flows take on disk, summed over all pairs.
+    pub fn flow_bytes(&self) -> usize {
+        self.flows.iter().map(|f| f.u.len() * 4 + 8).sum()
+    }
+}
+
+/// Where built models live: `$MIKETALK_DATA/models`, else `$XDG_DATA_HOME/miketalk/models`,
+/// else `~/.local/share/miketalk/models`.
+pub fn models_dir() -> PathBuf {
+    crate::paths::data_dir().join("models")
+}
+
+/// The default model's path: the real face (`franck.mtm`) once it is built, else the
+/// placeholder face.
+pub fn default_path() -> PathBuf {
+    let dir = models_dir();
+    let franck = dir.join("franck.mtm");
+    if franck.is_file() {
+        franck
+    } else {
+        dir.join("placeholder.mtm")
+    }
+}
+
+/// Loads the model at `path`, or the default model. When no model has been built yet the
+/// placeholder face is drawn and built first (once; it is then kept in [`models_dir`]).
+pub fn load_or_default(path: Option<&Path>, progress: BuildProgress) -> Result<FaceModel, Error> {
+    if let Some(path) = path {
+        return FaceModel::load(path);
+    }
+    let path = default_path();
+    if path.is_file() {
+        return FaceModel::load(&path);
+    }
+    tracing::warn!(
+        "no model is built yet: building the placeholder face into {}",
+        path.display()
+    );
+    let recipe =
+        placeholder::Recipe::parse(placeholder::RECIPE, "the built-in placeholder recipe")?;
+    let scratch = tempfile::tempdir()
+        .map_err(|e| Error::Write("a temporary folder".into(), e.to_string()))?;
+    let manifest = recipe.draw_into(scratch.path())?;
+    let model = build(&manifest, progress)?;
+    let dir = models_dir();
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::Write(dir.display().to_string(), e.to_string()))?;
+    model.save(&path)?;
+    Ok(model)
+}
