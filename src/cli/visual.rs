@@ -110,8 +110,9 @@ pub fn morph(args: MorphArgs) -> Result<(), Failure> {
         (Some(a), Some(b), None, None) => {
             let (a, b) = read_pair(a, b)?;
             let settings = flow::Settings::visemes();
-            let c0 = SparseFlow::from_dense(&flow::between(&a, &b, &settings), 0.0);
-            let c1 = SparseFlow::from_dense(&flow::between(&b, &a, &settings), 0.0);
+            let mut c0 = SparseFlow::from_dense(&flow::between(&a, &b, &settings), 0.0);
+            let mut c1 = SparseFlow::from_dense(&flow::between(&b, &a, &settings), 0.0);
+            crate::morph::prepare(&mut c0, &mut c1, &Default::default());
             (a, b, c0, c1)
         }
         (None, None, Some(from), Some(to)) => {

@@ -81,59 +81,87 @@ pub struct SparseFlow {
     /// Row-major over `rect`.
     pub u: Vec<f32>,
     pub v: Vec<f32>,
-    /// The largest displacement, in pixels.
-    pub max: f32,
+    /// Everything the flow touches: `rect` and every pixel's destination, so a warp along
+    /// any fraction of the flow stays inside it.
+    pub reach: Rect,
+    /// Per pixel of `rect`, how much its splat counts when pixels collide; filled by
+    /// [`crate::morph::prepare`] once per pair of flows, empty until then.
+    pub weight: Vec<f32>,
 }
 
 impl SparseFlow {
-    /// Keeps the bounding box of the pixels that move by more than `threshold` pixels.
+    /// A flow over `rect` of a `width`×`height` image (u and v row-major over `rect`).
+    pub fn new(width: usize, height: usize, rect: Rect, u: Vec<f32>, v: Vec<f32>) -> SparseFlow {
+        let mut reach = rect;
+        let rw = rect.width();
+        for (j, (du, dv)) in u.iter().zip(&v).enumerate() {
+            if *du == 0.0 && *dv == 0.0 {
+                continue;
+            }
+            let (x, y) = (
+                (rect.x0 + j % rw) as f32 + du,
+                (rect.y0 + j / rw) as f32 + dv,
+            );
+            let (x, y) = (
+                x.clamp(0.0, width as f32 - 1.0),
+                y.clamp(0.0, height as f32 - 1.0),
+            );
+            let (xf, yf) = (x.floor() as usize, y.floor() as usize);
+            reach = reach.union(&Rect {
+                x0: xf,
+                y0: yf,
+                x1: (xf + 2).min(width),
+                y1: (yf + 2).min(height),
+            });
+        }
+        SparseFlow {
+            width,
+            height,
+            rect,
+            u,
+            v,
+            reach,
+            weight: Vec::new(),
+        }
+    }
+
+    /// Keeps the bounding box of the pixels that move by more than `threshold` pixels;
+    /// smaller motions become none (so the morph can treat those pixels as still).
     pub fn from_dense(flow: &Flow, threshold: f32) -> SparseFlow {
         let (w, h) = (flow.width, flow.height);
+        let t2 = threshold * threshold;
+        let moves = |i: usize| flow.u[i] * flow.u[i] + flow.v[i] * flow.v[i] > t2;
         let mut rect = Rect {
             x0: w,
             y0: h,
             x1: 0,
             y1: 0,
         };
-        let t2 = threshold * threshold;
         for y in 0..h {
             for x in 0..w {
-                let i = y * w + x;
-                if flow.u[i] * flow.u[i] + flow.v[i] * flow.v[i] > t2 {
-                    rect.x0 = rect.x0.min(x);
-                    rect.y0 = rect.y0.min(y);
-                    rect.x1 = rect.x1.max(x + 1);
-                    rect.y1 = rect.y1.max(y + 1);
+                if moves(y * w + x) {
+                    rect = rect.union(&Rect {
+                        x0: x,
+                        y0: y,
+                        x1: x + 1,
+                        y1: y + 1,
+                    });
                 }
             }
         }
         if rect.is_empty() {
-            rect = Rect {
-                x0: 0,
-                y0: 0,
-                x1: 0,
-                y1: 0,
-            };
+            return SparseFlow::none(w, h);
         }
-        let mut u = Vec::with_capacity(rect.width() * rect.height());
-        let mut v = Vec::with_capacity(rect.width() * rect.height());
+        let n = rect.width() * rect.height();
+        let (mut u, mut v) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for y in rect.y0..rect.y1 {
-            u.extend_from_slice(&flow.u[y * w + rect.x0..y * w + rect.x1]);
-            v.extend_from_slice(&flow.v[y * w + rect.x0..y * w + rect.x1]);
+            for i in y * w + rect.x0..y * w + rect.x1 {
+                let keep = moves(i);
+                u.push(if keep { flow.u[i] } else { 0.0 });
+                v.push(if keep { flow.v[i] } else { 0.0 });
+            }
         }
-        let max = u
-            .iter()
-            .zip(&v)
-            .map(|(a, b)| (a * a + b * b).sqrt())
-            .fold(0.0, f32::max);
-        SparseFlow {
-            width: w,
-            height: h,
-            rect,
-            u,
-            v,
-            max,
-        }
+        SparseFlow::new(w, h, rect, u, v)
     }
 
     /// The flow at pixel (x, y): zero outside the rectangle (and the image).
@@ -149,18 +177,20 @@ impl SparseFlow {
 
     /// No flow at all, over a `width`×`height` image.
     pub fn none(width: usize, height: usize) -> SparseFlow {
+        let empty = Rect {
+            x0: 0,
+            y0: 0,
+            x1: 0,
+            y1: 0,
+        };
         SparseFlow {
             width,
             height,
-            rect: Rect {
-                x0: 0,
-                y0: 0,
-                x1: 0,
-                y1: 0,
-            },
+            rect: empty,
             u: Vec::new(),
             v: Vec::new(),
-            max: 0.0,
+            reach: empty,
+            weight: Vec::new(),
         }
     }
 

@@ -196,19 +196,7 @@ fn parse(r: &mut Reader) -> Result<FaceModel, String> {
                 );
             }
             let [u, v] = planes;
-            let max = u
-                .iter()
-                .zip(&v)
-                .map(|(a, b)| (a * a + b * b).sqrt())
-                .fold(0.0, f32::max);
-            flows.push(SparseFlow {
-                width: wu,
-                height: hu,
-                rect,
-                u,
-                v,
-                max,
-            });
+            flows.push(SparseFlow::new(wu, hu, rect, u, v));
         }
     }
     if r.pos != r.bytes.len() {

@@ -13,7 +13,7 @@ use image::RgbImage;
 
 use crate::flow::SparseFlow;
 use crate::phoneme::Phoneme;
-pub use build::{BuildProgress, build};
+pub use build::{BuildProgress, active_region, build, viseme_flow};
 pub use file::{FORMAT_VERSION, MAGIC};
 pub use manifest::Manifest;
 

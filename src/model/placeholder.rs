@@ -157,11 +157,11 @@ fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
 
 /// The face without its mouth, at a point of the (unwarped) face: background, hair, skin,
 /// eyes, brows and nose, each textured. Coordinates are in units of the image height.
-fn face(x: f32, y: f32, px: f32) -> [f32; 3] {
+fn face(x: f32, y: f32, px: f32, cx: f32) -> [f32; 3] {
     let grain = noise(x * px, y * px, 3.0, 1) * 0.6 + noise(x * px, y * px, 9.0, 2) * 0.4;
     let background = mix([40.0, 72.0, 150.0], [25.0, 45.0, 110.0], y);
     let background = background.map(|c| c + 6.0 * grain);
-    let (cx, cy) = (0.625, 0.49);
+    let cy = 0.49;
     let (dx, dy) = ((x - cx) / 0.35, (y - cy) / 0.45);
     let r2 = dx * dx + dy * dy;
     if r2 > 1.0 {
@@ -228,7 +228,9 @@ fn face(x: f32, y: f32, px: f32) -> [f32; 3] {
 pub fn draw(width: u32, height: u32, m: &Mouth) -> RgbImage {
     let (w, h) = (width as f32, height as f32);
     let px = h; // pixels per face unit
-    let (mx, my) = (0.625 * h, 0.735 * h);
+    // The face is centred; its size follows the height.
+    let cx = 0.5 * w / h;
+    let (mx, my) = (0.5 * w, 0.735 * h);
     let jaw = 0.05 * h * m.open;
     let mut out = RgbImage::new(width, height);
     const SS: usize = 3;
@@ -243,7 +245,7 @@ pub fn draw(width: u32, height: u32, m: &Mouth) -> RgbImage {
                 let below =
                     step(my - 0.03 * h, my + 0.03 * h, fy) * (1.0 - step(0.93 * h, 1.0 * h, fy));
                 let shift = jaw * side * below;
-                let base = face(fx / h, (fy - shift) / h, px);
+                let base = face(fx / h, (fy - shift) / h, px, cx);
                 let c = mouth(fx - mx, fy - my, m, h, base);
                 for k in 0..3 {
                     acc[k] += c[k];
@@ -252,7 +254,6 @@ pub fn draw(width: u32, height: u32, m: &Mouth) -> RgbImage {
         }
         let n = (SS * SS) as f32;
         p.0 = acc.map(|c| (c / n).round().clamp(0.0, 255.0) as u8);
-        let _ = w;
     }
     out
 }

@@ -63,6 +63,48 @@ impl Default for Settings {
 /// plain splat coverage that decides whether the pixel was reached.
 const ACC: usize = 5;
 
+/// The splat weight of a pixel that moves by `flow` and whose round trip through the
+/// other flow misses by `miss` pixels.
+#[inline]
+fn splat_weight(settings: &Settings, u: f32, v: f32, miss: f32) -> f32 {
+    fast_exp(settings.depth * (u * u + v * v).sqrt() - settings.consistency * miss)
+}
+
+/// Computes the splat weights of both flows of a transition (`c0`: I0→I1, `c1`: I1→I0)
+/// once, so that frames need not: it is half the work of a frame otherwise.
+pub fn prepare(c0: &mut SparseFlow, c1: &mut SparseFlow, settings: &Settings) {
+    c0.weight = weights(c0, c1, settings);
+    c1.weight = weights(c1, c0, settings);
+}
+
+/// |F(x) + G(x + F(x))|: how far pixel (x, y), moved by (u, v) and back by `back`, lands
+/// from where it started.
+#[inline]
+fn round_trip_miss(back: &SparseFlow, x: usize, y: usize, u: f32, v: f32) -> f32 {
+    // Negative coordinates saturate to 0 in the cast; `at` is zero outside the flow.
+    let (bu, bv) = back.at((x as f32 + u + 0.5) as usize, (y as f32 + v + 0.5) as usize);
+    ((u + bu) * (u + bu) + (v + bv) * (v + bv)).sqrt()
+}
+
+fn weights(flow: &SparseFlow, back: &SparseFlow, settings: &Settings) -> Vec<f32> {
+    let rw = flow.rect.width();
+    let mut out = Vec::with_capacity(flow.u.len());
+    for (j, (&u, &v)) in flow.u.iter().zip(&flow.v).enumerate() {
+        if u == 0.0 && v == 0.0 {
+            out.push(1.0);
+            continue;
+        }
+        let (x, y) = (flow.rect.x0 + j % rw, flow.rect.y0 + j / rw);
+        out.push(splat_weight(
+            settings,
+            u,
+            v,
+            round_trip_miss(back, x, y, u, v),
+        ));
+    }
+    out
+}
+
 /// Morphs RGB images of one size; holds the scratch buffers, reused from frame to frame.
 pub struct Morpher {
     width: usize,
@@ -71,6 +113,7 @@ pub struct Morpher {
     warp0: Vec<f32>,
     warp1: Vec<f32>,
     hole: Vec<bool>,
+    mask: Vec<bool>,
     filled: Vec<u8>,
 }
 
@@ -88,12 +131,14 @@ impl Morpher {
             warp0: vec![0.0; n * ACC],
             warp1: vec![0.0; n * ACC],
             hole: vec![false; n],
+            mask: vec![false; n],
             filled: vec![0; n * 3],
         }
     }
 
     /// I(α) between `i0` and `i1` (RGB, row-major), given the flows `c0` (I0→I1) and `c1`
-    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`.
+    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`. Flows passed through
+    /// [`prepare`] are faster; others have their weights computed on the way.
     pub fn morph(
         &mut self,
         i0: &[u8],
@@ -116,8 +161,7 @@ impl Morpher {
             out.copy_from_slice(i1);
             return;
         }
-        let reach = c0.max.max(c1.max).ceil() as usize + 2;
-        let region = c0.rect.union(&c1.rect).dilate(reach, w, h);
+        let region = c0.reach.union(&c1.reach);
         // Outside the region nothing moves: a plain cross-dissolve.
         dissolve_outside(i0, i1, alpha, out, region, w, h);
         if region.is_empty() {
@@ -220,18 +264,32 @@ impl Morpher {
     /// A 3×3 median per channel over the region, or over holes and their neighbours.
     fn median(&mut self, region: Rect, out: &mut [u8], holes_only: bool) {
         let (w, h) = (self.width, self.height);
+        if holes_only {
+            // Grow the holes by one pixel into the mask of pixels to filter.
+            let mut any = false;
+            for y in region.y0..region.y1 {
+                for x in region.x0..region.x1 {
+                    let i = y * w + x;
+                    let near = self.hole[i]
+                        || (x > region.x0 && self.hole[i - 1])
+                        || (x + 1 < region.x1 && self.hole[i + 1])
+                        || (y > region.y0 && self.hole[i - w])
+                        || (y + 1 < region.y1 && self.hole[i + w]);
+                    self.mask[i] = near;
+                    any |= near;
+                }
+            }
+            if !any {
+                return;
+            }
+        }
         for y in region.y0..region.y1 {
-            let s = y * w * 3 + region.x0 * 3;
-            let e = y * w * 3 + region.x1 * 3;
+            let (s, e) = ((y * w + region.x0) * 3, (y * w + region.x1) * 3);
             self.filled[s..e].copy_from_slice(&out[s..e]);
         }
-        let near_hole = |hole: &[bool], x: usize, y: usize| {
-            (y.saturating_sub(1)..(y + 2).min(h))
-                .any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| hole[yy * w + xx]))
-        };
         for y in region.y0..region.y1 {
             for x in region.x0..region.x1 {
-                if holes_only && !near_hole(&self.hole, x, y) {
+                if holes_only && !self.mask[y * w + x] {
                     continue;
                 }
                 let mut window = [[0u8; 9]; 3];
@@ -254,6 +312,14 @@ impl Morpher {
             }
         }
     }
+}
+
+/// e^x to a few per cent (Schraudolph's construction of the float's bits), for splat
+/// weights, where the exact value does not matter and `expf` was a third of the morph.
+#[inline]
+fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-20.0, 80.0);
+    f32::from_bits((12_102_203.0 * x + 1_064_866_805.0) as i32 as u32)
 }
 
 #[inline]
@@ -305,7 +371,7 @@ fn dissolve_outside(
 }
 
 /// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`. Pixels
-/// outside the flow's rectangle have no flow: they stay.
+/// outside the flow's rectangle, or with no flow, stay where they are: the fast path.
 #[allow(clippy::too_many_arguments)]
 fn forward_warp(
     image: &[u8],
@@ -317,40 +383,59 @@ fn forward_warp(
     settings: &Settings,
     acc: &mut [f32],
 ) {
-    let (splat, depth, consistency) = (settings.splat, settings.depth, settings.consistency);
     let h = acc.len() / ACC / w;
     let fr = flow.rect;
     let rw = fr.width();
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
+    let stay = |acc: &mut [f32], x0: usize, x1: usize, y: usize| {
+        let (src, dst) = (
+            &image[(y * w + x0) * 3..(y * w + x1) * 3],
+            &mut acc[(y * w + x0) * ACC..(y * w + x1) * ACC],
+        );
+        for (px, a) in src.chunks_exact(3).zip(dst.chunks_exact_mut(ACC)) {
+            a[0] += f32::from(px[0]);
+            a[1] += f32::from(px[1]);
+            a[2] += f32::from(px[2]);
+            a[3] += 1.0;
+            a[4] += 1.0;
+        }
+    };
     for y in region.y0..region.y1 {
-        for x in region.x0..region.x1 {
-            let (u, v) = if x >= fr.x0 && x < fr.x1 && y >= fr.y0 && y < fr.y1 {
-                let j = (y - fr.y0) * rw + (x - fr.x0);
-                (flow.u[j], flow.v[j])
-            } else {
-                (0.0, 0.0)
-            };
+        if y < fr.y0 || y >= fr.y1 {
+            stay(acc, region.x0, region.x1, y);
+            continue;
+        }
+        let (mx0, mx1) = (fr.x0.max(region.x0), fr.x1.min(region.x1));
+        stay(acc, region.x0, mx0.max(region.x0), y);
+        stay(acc, mx1.min(region.x1).max(mx0), region.x1, y);
+        let row = &flow.u[(y - fr.y0) * rw..(y - fr.y0 + 1) * rw];
+        let rowv = &flow.v[(y - fr.y0) * rw..(y - fr.y0 + 1) * rw];
+        for x in mx0..mx1 {
+            let (u, v) = (row[x - fr.x0], rowv[x - fr.x0]);
+            let src = (y * w + x) * 3;
+            let (r, g, b) = (
+                f32::from(image[src]),
+                f32::from(image[src + 1]),
+                f32::from(image[src + 2]),
+            );
+            if u == 0.0 && v == 0.0 {
+                let a = &mut acc[(y * w + x) * ACC..(y * w + x + 1) * ACC];
+                a[0] += r;
+                a[1] += g;
+                a[2] += b;
+                a[3] += 1.0;
+                a[4] += 1.0;
+                continue;
+            }
             let (tx, ty) = (x as f32 + u * scale, y as f32 + v * scale);
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            let mut z = if depth > 0.0 {
-                (depth * (u * u + v * v).sqrt()).min(60.0).exp()
-            } else {
-                1.0
+            let z = match flow.weight.get((y - fr.y0) * rw + x - fr.x0) {
+                Some(&z) => z,
+                None => splat_weight(settings, u, v, round_trip_miss(back, x, y, u, v)),
             };
-            if consistency > 0.0 && (u != 0.0 || v != 0.0) {
-                let (bu, bv) =
-                    back.at((x as f32 + u + 0.5) as usize, (y as f32 + v + 0.5) as usize);
-                let miss = ((u + bu).powi(2) + (v + bv).powi(2)).sqrt();
-                z *= (-consistency * miss).exp().max(1e-4);
-            }
-            let src = (y * w + x) * 3;
-            let (r, g, b) = (
-                f32::from(image[src]) * z,
-                f32::from(image[src + 1]) * z,
-                f32::from(image[src + 2]) * z,
-            );
+            let (r, g, b) = (r * z, g * z, b * z);
             let mut add = |d: usize, wt: f32| {
                 let a = &mut acc[d * ACC..(d + 1) * ACC];
                 a[0] += wt * r;
@@ -359,7 +444,7 @@ fn forward_warp(
                 a[3] += wt * z;
                 a[4] += wt;
             };
-            match splat {
+            match settings.splat {
                 Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
                 Splat::Bilinear => {
                     let (x0, y0) = (tx as usize, ty as usize);
@@ -392,6 +477,14 @@ mod tests {
         f.u.fill(u);
         f.v.fill(v);
         SparseFlow::from_dense(&f, 0.0)
+    }
+
+    #[test]
+    fn fast_exp_is_close() {
+        for x in [-9.0f32, -2.0, -0.5, 0.0, 0.3, 1.0, 5.0, 20.0] {
+            let (fast, exact) = (fast_exp(x), x.exp());
+            assert!((fast / exact - 1.0).abs() < 0.07, "{x}: {fast} vs {exact}");
+        }
     }
 
     #[test]
