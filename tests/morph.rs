@@ -12,7 +12,7 @@ use miketalk::morph::Morpher;
 fn dissolve(a: &RgbImage, b: &RgbImage) -> RgbImage {
     let mut out = a.clone();
     for (o, q) in out.iter_mut().zip(b.iter()) {
-        *o = ((u16::from(*o) + u16::from(*q) + 1) / 2) as u8;
+        *o = (u16::from(*o) + u16::from(*q)).div_ceil(2) as u8;
     }
     out
 }

@@ -125,15 +125,18 @@ pub fn load(path: &Path) -> Result<FaceModel, Error> {
         pos: MAGIC.len(),
     };
     let version = r.u32().map_err(corrupt)?;
-    if version != FORMAT_VERSION {
-        return Err(Error::Version(name, version));
-    }
     if bytes.len() < 4 + r.pos {
         return Err(corrupt("it ends early".into()));
     }
     let (body, tail) = bytes.split_at(bytes.len() - 4);
     let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
-    if crc32fast::hash(body) != stored {
+    let intact = crc32fast::hash(body) == stored;
+    // Another format version may lay its checksum out differently, so a plausible other
+    // version is reported as such; an implausible one is just damage.
+    if version != FORMAT_VERSION && (intact || (1..=255).contains(&version)) {
+        return Err(Error::Version(name, version));
+    }
+    if !intact {
         return Err(corrupt("checksum mismatch".into()));
     }
     parse(&mut Reader {

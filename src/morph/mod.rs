@@ -297,8 +297,8 @@ impl Morpher {
                 for yy in y.saturating_sub(1)..(y + 2).min(h) {
                     for xx in x.saturating_sub(1)..(x + 2).min(w) {
                         let j = (yy * w + xx) * 3;
-                        for c in 0..3 {
-                            window[c][n] = self.filled[j + c];
+                        for (channel, value) in window.iter_mut().zip(&self.filled[j..j + 3]) {
+                            channel[n] = *value;
                         }
                         n += 1;
                     }

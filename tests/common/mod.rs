@@ -104,10 +104,7 @@ pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
     );
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
     let (mut sum, mut n) = (0.0, 0usize);
-    for i in 0..x.data.len() {
-        if !mask[i] {
-            continue;
-        }
+    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
         let (ux, uy) = (f64::from(mx.data[i]), f64::from(my.data[i]));
         let vx = f64::from(sxx.data[i]) - ux * ux;
         let vy = f64::from(syy.data[i]) - uy * uy;
@@ -117,4 +114,89 @@ pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
         n += 1;
     }
     sum / n.max(1) as f64
+}
+
+/// A smooth field: a sum of Gaussian bumps plus a gentle zoom about a random centre,
+/// scaled so that its largest displacement is `max` pixels.
+pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> miketalk::flow::Flow {
+    let mut field = miketalk::flow::Flow::zero(w, h);
+    let bumps: Vec<[f32; 5]> = (0..4)
+        .map(|_| {
+            let angle = rng.range(0.0, std::f32::consts::TAU);
+            [
+                rng.range(0.0, w as f32),
+                rng.range(0.0, h as f32),
+                rng.range(35.0, 80.0),
+                angle.cos(),
+                angle.sin(),
+            ]
+        })
+        .collect();
+    let (zx, zy, zoom) = (
+        rng.range(0.3, 0.7) * w as f32,
+        rng.range(0.3, 0.7) * h as f32,
+        rng.range(-0.03, 0.03),
+    );
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let (fx, fy) = (x as f32, y as f32);
+            let (mut u, mut v) = (zoom * (fx - zx), zoom * (fy - zy));
+            for [cx, cy, s, dx, dy] in &bumps {
+                let g = (-((fx - cx).powi(2) + (fy - cy).powi(2)) / (2.0 * s * s)).exp();
+                u += g * dx * max;
+                v += g * dy * max;
+            }
+            field.u[i] = u;
+            field.v[i] = v;
+        }
+    }
+    let peak = field.max_magnitude();
+    for i in 0..w * h {
+        field.u[i] *= max / peak;
+        field.v[i] *= max / peak;
+    }
+    field
+}
+
+/// B(x) = A(x + G(x)): the flow from B to A is then G itself.
+pub fn warp_back(a: &miketalk::flow::Plane, g: &miketalk::flow::Flow) -> miketalk::flow::Plane {
+    let mut b = miketalk::flow::Plane::new(a.width, a.height);
+    for y in 0..a.height {
+        for x in 0..a.width {
+            let i = y * a.width + x;
+            b.data[i] = a.bicubic(x as f32 + g.u[i], y as f32 + g.v[i]);
+        }
+    }
+    b
+}
+
+/// Mean end-point error and the share of pixels over 1 px, away from the borders (and
+/// from pixels whose match lies outside the image).
+pub fn endpoint_error(
+    estimate: &miketalk::flow::Flow,
+    truth: &miketalk::flow::Flow,
+    margin: usize,
+) -> (f64, f64) {
+    let (w, h) = (truth.width, truth.height);
+    let (mut sum, mut over, mut n) = (0.0f64, 0usize, 0usize);
+    for y in margin..h - margin {
+        for x in margin..w - margin {
+            let i = y * w + x;
+            let (tx, ty) = (x as f32 + truth.u[i], y as f32 + truth.v[i]);
+            if tx < margin as f32
+                || ty < margin as f32
+                || tx > (w - margin) as f32
+                || ty > (h - margin) as f32
+            {
+                continue;
+            }
+            let e = ((estimate.u[i] - truth.u[i]).powi(2) + (estimate.v[i] - truth.v[i]).powi(2))
+                .sqrt();
+            sum += f64::from(e);
+            over += usize::from(e > 1.0);
+            n += 1;
+        }
+    }
+    (sum / n as f64, over as f64 / n as f64)
 }
