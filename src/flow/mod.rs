@@ -57,6 +57,35 @@ impl Rect {
         }
     }
 
+    /// The bounding box of the pixels `i` (row-major in a `width`×`height` image) for
+    /// which `inside(i)` holds; empty at the origin if none does.
+    pub fn bounding(width: usize, height: usize, inside: impl Fn(usize) -> bool) -> Rect {
+        let mut r = Rect {
+            x0: width,
+            y0: height,
+            x1: 0,
+            y1: 0,
+        };
+        for y in 0..height {
+            for x in 0..width {
+                if inside(y * width + x) {
+                    (r.x0, r.y0, r.x1, r.y1) =
+                        (r.x0.min(x), r.y0.min(y), r.x1.max(x + 1), r.y1.max(y + 1));
+                }
+            }
+        }
+        if r.is_empty() {
+            Rect {
+                x0: 0,
+                y0: 0,
+                x1: 0,
+                y1: 0,
+            }
+        } else {
+            r
+        }
+    }
+
     /// Grown by `by` pixels on every side, within a `width`×`height` image.
     pub fn dilate(&self, by: usize, width: usize, height: usize) -> Rect {
         if self.is_empty() {
@@ -131,24 +160,7 @@ impl SparseFlow {
         let (w, h) = (flow.width, flow.height);
         let t2 = threshold * threshold;
         let moves = |i: usize| flow.u[i] * flow.u[i] + flow.v[i] * flow.v[i] > t2;
-        let mut rect = Rect {
-            x0: w,
-            y0: h,
-            x1: 0,
-            y1: 0,
-        };
-        for y in 0..h {
-            for x in 0..w {
-                if moves(y * w + x) {
-                    rect = rect.union(&Rect {
-                        x0: x,
-                        y0: y,
-                        x1: x + 1,
-                        y1: y + 1,
-                    });
-                }
-            }
-        }
+        let rect = Rect::bounding(w, h, moves);
         if rect.is_empty() {
             return SparseFlow::none(w, h);
         }

@@ -8,7 +8,6 @@ use rayon::prelude::*;
 
 use super::{Error, FaceModel, Manifest, Viseme};
 use crate::flow::{self, Flow, Plane, Rect, SparseFlow};
-use crate::phoneme::Phoneme;
 
 /// Told (pairs done, pairs in all) as the flows complete, from any thread.
 pub type BuildProgress<'a> = &'a (dyn Fn(usize, usize) + Sync);
@@ -36,16 +35,7 @@ pub fn build(manifest_path: &Path, progress: BuildProgress) -> Result<FaceModel,
                 return Err(Error::Size(name, image.width(), image.height(), w0, h0));
             }
         }
-        let phonemes = entry
-            .phonemes
-            .iter()
-            .filter_map(|l| Phoneme::from_label(l))
-            .collect();
-        visemes.push(Viseme {
-            name: entry.name.clone(),
-            phonemes,
-            image,
-        });
+        visemes.push(Viseme::new(entry, image));
     }
     let lumas: Vec<Plane> = visemes.iter().map(|v| Plane::luma(&v.image)).collect();
     let active = active_region(&lumas);
@@ -93,34 +83,14 @@ pub fn viseme_flow(
 /// smoothness term spreads a little beyond the moving parts) are cut to it.
 pub fn active_region(lumas: &[Plane]) -> Rect {
     let (w, h) = (lumas[0].width, lumas[0].height);
-    let mut rect = Rect {
-        x0: w,
-        y0: h,
-        x1: 0,
-        y1: 0,
+    let changed = |i: usize| {
+        lumas[1..]
+            .iter()
+            .any(|other| (other.data[i] - lumas[0].data[i]).abs() > CHANGED)
     };
-    for other in &lumas[1..] {
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if (other.data[i] - lumas[0].data[i]).abs() > CHANGED {
-                    rect = rect.union(&Rect {
-                        x0: x,
-                        y0: y,
-                        x1: x + 1,
-                        y1: y + 1,
-                    });
-                }
-            }
-        }
-    }
+    let rect = Rect::bounding(w, h, changed);
     if rect.is_empty() {
-        return Rect {
-            x0: 0,
-            y0: 0,
-            x1: 0,
-            y1: 0,
-        };
+        return rect;
     }
     let margin = (0.05 * ((w * w + h * h) as f32).sqrt()).ceil() as usize;
     rect.dilate(margin, w, h)

@@ -13,7 +13,6 @@ use std::path::Path;
 
 use super::{Error, FaceModel, Manifest, Viseme};
 use crate::flow::{Rect, SparseFlow};
-use crate::phoneme::Phoneme;
 
 pub const MAGIC: &[u8; 8] = b"MIKETALK";
 pub const FORMAT_VERSION: u32 = 1;
@@ -161,16 +160,7 @@ fn parse(r: &mut Reader) -> Result<FaceModel, String> {
     for entry in &manifest.visemes {
         let raw = r.take(wu * hu * 3)?.to_vec();
         let image = image::RgbImage::from_raw(w, h, raw).ok_or("bad image")?;
-        let phonemes = entry
-            .phonemes
-            .iter()
-            .filter_map(|l| Phoneme::from_label(l))
-            .collect();
-        visemes.push(Viseme {
-            name: entry.name.clone(),
-            phonemes,
-            image,
-        });
+        visemes.push(Viseme::new(entry, image));
     }
     let n = visemes.len();
     let mut flows = Vec::with_capacity(n * n);

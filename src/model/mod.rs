@@ -49,6 +49,23 @@ pub struct Viseme {
     pub image: RgbImage,
 }
 
+impl Viseme {
+    /// The viseme a manifest entry describes, with its image. Labels were checked when
+    /// the manifest was validated.
+    pub fn new(entry: &manifest::VisemeEntry, image: RgbImage) -> Viseme {
+        let phonemes = entry
+            .phonemes
+            .iter()
+            .filter_map(|l| Phoneme::from_label(l))
+            .collect();
+        Viseme {
+            name: entry.name.clone(),
+            phonemes,
+            image,
+        }
+    }
+}
+
 /// A talking face: visemes of one size and the flows of every ordered pair.
 #[derive(Debug, Clone)]
 pub struct FaceModel {
