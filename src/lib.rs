@@ -4,6 +4,7 @@
 pub mod cli;
 pub mod festival;
 pub mod flow;
+pub mod lipsync;
 pub mod model;
 pub mod morph;
 pub mod paths;

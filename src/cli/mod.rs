@@ -5,6 +5,7 @@ mod input;
 mod model;
 mod output;
 mod phonemes;
+mod visemes;
 mod visual;
 
 use std::fmt;
@@ -33,6 +34,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the phones (and words) Festival says TEXT with, with their start and end times.
     Phonemes(phonemes::PhonemesArgs),
+    /// Print the viseme timeline of TEXT for animation tools (Rhubarb, Polly) or as TSV.
+    Visemes(visemes::VisemesArgs),
     /// List the installed Festival voices, marking the default.
     Voices,
     /// Compute the optical flow from image A to image B (Middlebury .flo).
@@ -117,6 +120,7 @@ impl From<std::io::Error> for Failure {
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Phonemes(args) => phonemes::run(args),
+        Command::Visemes(args) => visemes::run(args),
         Command::Voices => voices(),
         Command::Flow(args) => visual::flow(args),
         Command::Morph(args) => visual::morph(args),

@@ -1,0 +1,361 @@
+//! Lip sync (paper §5): the viseme transition stream. Each phone's viseme is reached at
+//! the phone's midpoint; a transition runs from one midpoint to the next (a diphone);
+//! frame k, at time k/fps, shows the transition containing its time at
+//! α = (t − start) / duration. Frame times come from the frame index, never from a sum.
+
+pub mod export;
+
+use std::collections::VecDeque;
+
+use crate::festival::Utterance;
+use crate::phoneme::Phoneme;
+
+/// The moment a viseme is fully shown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Keyframe {
+    /// Seconds from the start of the stream.
+    pub time: f64,
+    pub viseme: usize,
+}
+
+/// What one frame shows: the morph from viseme `from` to viseme `to` at `alpha`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    pub index: u64,
+    pub from: usize,
+    pub to: usize,
+    pub alpha: f32,
+}
+
+/// Which viseme (or, for a diphthong without one, which two) a phoneme shows.
+pub type VisemeMap<'a> = &'a dyn Fn(Phoneme) -> (usize, Option<usize>);
+
+/// The keyframes of one utterance, in time order. A pause holds the silence viseme over
+/// its middle half (so the lips close and stay closed between sentences rather than
+/// drifting through them); a diphthong without its own viseme glides between two, reached
+/// at a quarter and three quarters of its length.
+pub fn keyframes(utterance: &Utterance, map: VisemeMap) -> Vec<Keyframe> {
+    let offset = utterance.start();
+    let mut keys = Vec::with_capacity(utterance.phones.len() + 4);
+    for phone in &utterance.phones {
+        let (start, end) = (offset + phone.start, offset + phone.end);
+        let length = end - start;
+        let at = |fraction: f64| start + fraction * length;
+        match (phone.phoneme, map(phone.phoneme)) {
+            (Phoneme::Silence, (v, _)) => {
+                keys.push(Keyframe {
+                    time: at(0.25),
+                    viseme: v,
+                });
+                keys.push(Keyframe {
+                    time: at(0.75),
+                    viseme: v,
+                });
+            }
+            (_, (v, None)) => keys.push(Keyframe {
+                time: at(0.5),
+                viseme: v,
+            }),
+            (_, (a, Some(b))) => {
+                keys.push(Keyframe {
+                    time: at(0.25),
+                    viseme: a,
+                });
+                keys.push(Keyframe {
+                    time: at(0.75),
+                    viseme: b,
+                });
+            }
+        }
+    }
+    keys
+}
+
+/// The frames of a stream whose utterances arrive one after another: frames are handed
+/// out as soon as the keyframes around their times are known, and the stream ends with
+/// exactly ⌈duration × fps⌉ frames. Holds only the keyframes still ahead.
+#[derive(Debug)]
+pub struct Lipsync {
+    fps: u32,
+    keys: VecDeque<Keyframe>,
+    next: u64,
+    total: Option<u64>,
+}
+
+impl Lipsync {
+    /// A stream at `fps` frames a second that starts at rest on `silence`.
+    pub fn new(fps: u32, silence: usize) -> Lipsync {
+        assert!(fps > 0, "a frame rate of zero");
+        let mut keys = VecDeque::new();
+        keys.push_back(Keyframe {
+            time: 0.0,
+            viseme: silence,
+        });
+        Lipsync {
+            fps,
+            keys,
+            next: 0,
+            total: None,
+        }
+    }
+
+    pub fn fps(&self) -> u32 {
+        self.fps
+    }
+
+    /// The time of frame `index`, in seconds.
+    pub fn frame_time(&self, index: u64) -> f64 {
+        index as f64 / f64::from(self.fps)
+    }
+
+    /// The number of frames for `duration` seconds: ⌈duration × fps⌉.
+    pub fn frame_count(&self, duration: f64) -> u64 {
+        // A hair of tolerance so that an exact multiple is not rounded up by float error.
+        (duration * f64::from(self.fps) - 1e-9).ceil().max(0.0) as u64
+    }
+
+    /// Adds the keyframes of the next utterance (which starts where the last one ended).
+    pub fn push(&mut self, utterance: &Utterance, map: VisemeMap) {
+        let last = self.keys.back().map_or(0.0, |k| k.time);
+        // Keyframes never go back in time, even if Festival's times overlap a little.
+        self.keys
+            .extend(keyframes(utterance, map).into_iter().map(|mut k| {
+                k.time = k.time.max(last);
+                k
+            }));
+    }
+
+    /// Declares the stream over after `duration` seconds (the length of the audio).
+    pub fn finish(&mut self, duration: f64) {
+        self.total = Some(self.frame_count(duration));
+    }
+
+    /// The next frame, or `None` when it needs the next utterance (or the stream is over).
+    pub fn next_frame(&mut self) -> Option<Frame> {
+        if self.total.is_some_and(|total| self.next >= total) {
+            return None;
+        }
+        let t = self.frame_time(self.next);
+        // Drop keyframes wholly behind us, keeping the one at or before t.
+        while self.keys.len() > 1 && self.keys[1].time <= t {
+            self.keys.pop_front();
+        }
+        let current = *self.keys.front()?;
+        let frame = match self.keys.get(1) {
+            Some(next) => {
+                let span = next.time - current.time;
+                let alpha = if span > 0.0 {
+                    ((t - current.time) / span).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                Frame {
+                    index: self.next,
+                    from: current.viseme,
+                    to: next.viseme,
+                    alpha: alpha as f32,
+                }
+            }
+            // Past the last keyframe: only once the stream is over do we know it holds.
+            None if self.total.is_some() => Frame {
+                index: self.next,
+                from: current.viseme,
+                to: current.viseme,
+                alpha: 0.0,
+            },
+            None => return None,
+        };
+        self.next += 1;
+        Some(frame)
+    }
+}
+
+/// Every frame of a finished set of utterances (their offsets already set), for tests
+/// and exports.
+pub fn frames(utterances: &[Utterance], map: VisemeMap, silence: usize, fps: u32) -> Vec<Frame> {
+    let mut sync = Lipsync::new(fps, silence);
+    let mut out = Vec::new();
+    let mut duration = 0.0;
+    for u in utterances {
+        sync.push(u, map);
+        out.extend(std::iter::from_fn(|| sync.next_frame()));
+        duration = u.start() + u.duration();
+    }
+    sync.finish(duration);
+    out.extend(std::iter::from_fn(|| sync.next_frame()));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::festival::Phone;
+
+    /// An utterance of phones given as (label, start, end), at 1000 samples a second.
+    fn utterance(phones: &[(&str, f64, f64)], offset: u64) -> Utterance {
+        let end = phones.last().map_or(0.0, |p| p.2);
+        Utterance {
+            text: String::new(),
+            phones: phones
+                .iter()
+                .map(|&(l, s, e)| Phone {
+                    name: l.into(),
+                    phoneme: Phoneme::from_label(l).unwrap(),
+                    start: s,
+                    end: e,
+                })
+                .collect(),
+            words: Vec::new(),
+            sample_rate: 1000,
+            samples: vec![0; (end * 1000.0).round() as usize],
+            offset,
+        }
+    }
+
+    /// Visemes: 0 silence, 1 for m, 2 for aa, 3 for i; "ai" glides from 2 to 3.
+    fn map(p: Phoneme) -> (usize, Option<usize>) {
+        match p {
+            Phoneme::Silence => (0, None),
+            Phoneme::M => (1, None),
+            Phoneme::Aa => (2, None),
+            Phoneme::I => (3, None),
+            Phoneme::Ai => (2, Some(3)),
+            _ => (0, None),
+        }
+    }
+
+    /// Whether `frame` shows viseme `v` itself (at either end of its transition).
+    fn shows(frame: &Frame, v: usize) -> bool {
+        (frame.from == v && frame.alpha < 1e-4) || (frame.to == v && frame.alpha > 1.0 - 1e-4)
+    }
+
+    #[test]
+    fn visemes_are_reached_at_phone_midpoints() {
+        let u = utterance(
+            &[
+                ("sil", 0.0, 0.2),
+                ("m", 0.2, 0.3),
+                ("aa", 0.3, 0.5),
+                ("sil", 0.5, 0.7),
+            ],
+            0,
+        );
+        let keys = keyframes(&u, &map);
+        let times: Vec<(f64, usize)> = keys
+            .iter()
+            .map(|k| ((k.time * 1e6).round() / 1e6, k.viseme))
+            .collect();
+        assert_eq!(
+            times,
+            [
+                (0.05, 0),
+                (0.15, 0),
+                (0.25, 1),
+                (0.4, 2),
+                (0.55, 0),
+                (0.65, 0)
+            ]
+        );
+        let f = frames(&[u], &map, 0, 100);
+        // Frame 25 (t = 0.25) is the m viseme itself; frame 30 is a third of m → aa.
+        assert!(shows(&f[25], 1), "{:?}", f[25]);
+        assert_eq!((f[30].from, f[30].to), (1, 2));
+        assert!((f[30].alpha - 1.0 / 3.0).abs() < 1e-5);
+        // Leading and trailing silence show the silence viseme.
+        assert_eq!((f[0].from, f[0].to), (0, 0));
+        assert_eq!((f[69].from, f[69].to), (0, 0));
+    }
+
+    #[test]
+    fn frame_count_is_the_ceiling_of_duration_times_fps() {
+        let u = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 1.003)], 0);
+        assert_eq!(frames(&[u.clone()], &map, 0, 25).len(), 26); // 1.003 s × 25 = 25.075
+        let exact = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 1.0)], 0);
+        assert_eq!(frames(&[exact], &map, 0, 25).len(), 25);
+        let sync = Lipsync::new(30, 0);
+        assert_eq!(sync.frame_count(0.0), 0);
+        assert_eq!(sync.frame_count(1.0 / 30.0), 1);
+    }
+
+    #[test]
+    fn indices_are_consecutive_and_alphas_in_range() {
+        let a = utterance(
+            &[
+                ("sil", 0.0, 0.21),
+                ("m", 0.21, 0.33),
+                ("ai", 0.33, 0.61),
+                ("sil", 0.61, 0.8),
+            ],
+            0,
+        );
+        let b = utterance(
+            &[("sil", 0.0, 0.2), ("i", 0.2, 0.37), ("sil", 0.37, 0.5)],
+            800,
+        );
+        let f = frames(&[a, b], &map, 0, 24);
+        assert_eq!(f.len(), 32); // 1.3 s × 24 = 31.2
+        for (k, frame) in f.iter().enumerate() {
+            assert_eq!(frame.index, k as u64);
+            assert!((0.0..=1.0).contains(&frame.alpha), "{frame:?}");
+        }
+        // The diphthong glides from aa (2) to i (3) inside its phone.
+        assert!(f.iter().any(|fr| fr.from == 2 && fr.to == 3));
+    }
+
+    #[test]
+    fn continuity_across_sentences() {
+        // Two utterances back to back, the second at offset 0.8 s: frames on both sides
+        // of the join follow one timeline, with no repeated or skipped index.
+        let a = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 0.6), ("sil", 0.6, 0.8)], 0);
+        let b = utterance(
+            &[("sil", 0.0, 0.2), ("m", 0.2, 0.4), ("sil", 0.4, 0.6)],
+            800,
+        );
+        let joined = frames(&[a.clone(), b.clone()], &map, 0, 50);
+        assert_eq!(joined.len(), 70);
+        // Around the join (0.8 s) the face rests on silence.
+        for frame in &joined[38..44] {
+            assert_eq!((frame.from, frame.to), (0, 0), "{frame:?}");
+        }
+        // m's midpoint is at 0.8 + 0.3 = 1.1 s: frame 55 shows m exactly.
+        assert!(shows(&joined[55], 1), "{:?}", joined[55]);
+    }
+
+    #[test]
+    fn no_drift_over_an_hour() {
+        // Frame k's time is k / fps however many frames came before.
+        let mut sync = Lipsync::new(30, 0);
+        let hour = utterance(&[("sil", 0.0, 1800.0), ("aa", 1800.0, 3600.0)], 0);
+        sync.push(&hour, &map);
+        sync.finish(3600.0);
+        let mut last = None;
+        while let Some(f) = sync.next_frame() {
+            last = Some(f);
+        }
+        let last = last.unwrap();
+        assert_eq!(last.index, 107_999);
+        assert_eq!(sync.frame_time(108_000), 3600.0);
+        // The aa keyframe is at 2700 s: frame 81,000 shows it exactly.
+        let mut again = Lipsync::new(30, 0);
+        again.push(&hour, &map);
+        again.finish(3600.0);
+        let f = std::iter::from_fn(|| again.next_frame())
+            .find(|f| f.index == 81_000)
+            .unwrap();
+        assert!(shows(&f, 2), "{f:?}");
+    }
+
+    #[test]
+    fn frames_wait_for_the_next_utterance() {
+        let mut sync = Lipsync::new(10, 0);
+        let a = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 0.6)], 0);
+        sync.push(&a, &map);
+        let before: Vec<Frame> = std::iter::from_fn(|| sync.next_frame()).collect();
+        // The last keyframe is aa's midpoint (0.4 s): frames up to t < 0.4 are known.
+        assert_eq!(before.len(), 4);
+        sync.finish(0.6);
+        let after: Vec<Frame> = std::iter::from_fn(|| sync.next_frame()).collect();
+        assert_eq!(after.iter().map(|f| f.index).collect::<Vec<_>>(), [4, 5]);
+        assert_eq!((after[1].from, after[1].to), (2, 2));
+    }
+}
