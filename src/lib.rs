@@ -9,4 +9,6 @@ pub mod model;
 pub mod morph;
 pub mod paths;
 pub mod phoneme;
+pub mod pipeline;
+pub mod render;
 pub mod video;

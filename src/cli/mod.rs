@@ -5,6 +5,7 @@ mod input;
 mod model;
 mod output;
 mod phonemes;
+mod say;
 mod visemes;
 mod visual;
 
@@ -32,6 +33,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Speak TEXT with the talking face: an MP4 file by default, or any pipeline.
+    Say(say::SayArgs),
     /// Print the phones (and words) Festival says TEXT with, with their start and end times.
     Phonemes(phonemes::PhonemesArgs),
     /// Print the viseme timeline of TEXT for animation tools (Rhubarb, Polly) or as TSV.
@@ -120,6 +123,7 @@ impl From<std::io::Error> for Failure {
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Phonemes(args) => phonemes::run(args),
+        Command::Say(args) => say::run(args),
         Command::Visemes(args) => visemes::run(args),
         Command::Voices => voices(),
         Command::Flow(args) => visual::flow(args),

@@ -196,6 +196,7 @@ pub struct Festival {
     phone_set: PhoneSet,
     starts: u64,
     requests: u64,
+    sample_rate: Option<u32>,
     workdir: tempfile::TempDir,
     wav_literal: String,
 }
@@ -236,6 +237,7 @@ impl Festival {
             phone_set: PhoneSet::Radio,
             starts: 0,
             requests: 0,
+            sample_rate: None,
             workdir,
             wav_literal,
         };
@@ -261,6 +263,15 @@ impl Festival {
     /// How many times Festival was started again after it died or hung.
     pub fn restarts(&self) -> u64 {
         self.starts.saturating_sub(1)
+    }
+
+    /// The voice's sample rate: known from the first utterance, or learnt by speaking one
+    /// word (and not kept) the first time it is asked for before any.
+    pub fn sample_rate(&mut self) -> Result<u32, Error> {
+        match self.sample_rate {
+            Some(rate) => Ok(rate),
+            None => Ok(self.synthesize("a")?.sample_rate),
+        }
     }
 
     /// How many utterances were sent to Festival.
@@ -306,6 +317,7 @@ impl Festival {
             utterance.words = parsed.words;
             utterance.sample_rate = sample_rate;
             utterance.samples = samples;
+            self.sample_rate = Some(sample_rate);
             reply::reconcile_tail(&mut utterance);
         }
         Ok(utterance)

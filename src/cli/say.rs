@@ -1,0 +1,193 @@
+//! `miketalk say`: a text spoken by the talking face, through a pipeline template (an MP4
+//! file by default) or any gst-launch description with `appsrc name=video` and
+//! `appsrc name=audio`.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use clap::Args;
+
+use super::model::{load_model, progress_bar as build_progress};
+use super::output::Output;
+use super::{Failure, TextArgs, VoiceArgs, input, start_festival};
+use crate::pipeline::{self, Format, Pipeline, template};
+use crate::render;
+
+#[derive(Debug, Args)]
+pub struct SayArgs {
+    #[command(flatten)]
+    pub text: TextArgs,
+    #[command(flatten)]
+    pub voice: VoiceArgs,
+    /// The file to write, for pipelines that write one (mp4). It appears once complete.
+    #[arg(short, long, value_name = "OUT.mp4")]
+    pub output: Option<PathBuf>,
+    /// A template from pipelines/: mp4, rtp, preview, fakesink, or one of your own.
+    #[arg(long, default_value = "mp4", value_name = "NAME")]
+    pub pipeline: String,
+    /// Any gst-launch description with `appsrc name=video` and `appsrc name=audio`,
+    /// instead of a template.
+    #[arg(long, value_name = "DESCRIPTION", conflicts_with = "pipeline")]
+    pub pipeline_string: Option<String>,
+    /// The face model (default: the default model).
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<PathBuf>,
+    /// Frames per second.
+    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
+    pub fps: u32,
+    /// Where the rtp pipeline sends to.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// The rtp pipeline's video port; audio goes to the port two above.
+    #[arg(long, default_value_t = 5004)]
+    pub port: u16,
+    /// Where to write the rtp pipeline's SDP file.
+    #[arg(long, value_name = "FILE", default_value = "miketalk.sdp")]
+    pub sdp: PathBuf,
+}
+
+pub fn run(args: SayArgs) -> Result<(), Failure> {
+    let text = input::read_text(&args.text)?;
+    let raw = match &args.pipeline_string {
+        Some(s) => s.clone(),
+        None => template::load(&args.pipeline).map_err(Failure::input)?,
+    };
+    let placeholders = template::placeholders(&raw);
+    let mut values = BTreeMap::new();
+    let output = if placeholders.iter().any(|p| p == "output") {
+        let target = args.output.as_deref().ok_or_else(|| {
+            Failure::input(format!(
+                "the {} pipeline writes a file: give it with -o",
+                args.pipeline
+            ))
+        })?;
+        let out = Output::create(target)?;
+        values.insert("output", out.path().display().to_string());
+        Some(out)
+    } else {
+        None
+    };
+    if !args
+        .host
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || ".:-".contains(c))
+        || args.host.is_empty()
+    {
+        return Err(Failure::input(format!(
+            "{:?} is not a host name or address",
+            args.host
+        )));
+    }
+    let audio_port = args
+        .port
+        .checked_add(2)
+        .ok_or_else(|| Failure::input("the port must leave room for audio two above it"))?;
+    values.insert("host", args.host.clone());
+    values.insert("port", args.port.to_string());
+    values.insert("audio_port", audio_port.to_string());
+    let description = template::render(&raw, &values).map_err(Failure::input)?;
+
+    let model = load_model(
+        args.model.as_deref(),
+        &build_progress("building the placeholder model"),
+    )?;
+    let mut festival = start_festival(&args.voice)?;
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps: args.fps,
+        sample_rate: festival.sample_rate()?,
+    };
+    let pipeline = Pipeline::new(&description, format).map_err(|e| match e {
+        pipeline::Error::Parse(_) | pipeline::Error::NoSource(_) | pipeline::Error::Template(_) => {
+            Failure::input(e)
+        }
+        _ => Failure::runtime(e),
+    })?;
+    if args.pipeline_string.is_none() && args.pipeline == "rtp" {
+        std::fs::write(&args.sdp, pipeline::sdp(&args.host, args.port, audio_port))
+            .map_err(|e| Failure::runtime(format!("can't write {}: {e}", args.sdp.display())))?;
+        eprintln!(
+            "streaming to {}:{} (video) and {audio_port} (audio); open {}",
+            args.host,
+            args.port,
+            args.sdp.display()
+        );
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
+    }
+    let bar = progress(output.is_some(), text.len() as u64);
+    let (tx, rx) = crossbeam_channel::bounded(8);
+    let started = Instant::now();
+    let producer = {
+        let stop = Arc::clone(&stop);
+        let bar = bar.clone();
+        std::thread::Builder::new()
+            .name("render".into())
+            .spawn(move || {
+                let result = render::render(
+                    &mut festival,
+                    &text,
+                    &model,
+                    format.fps,
+                    &tx,
+                    &stop,
+                    &|done| bar.set_position(done as u64),
+                );
+                drop(tx);
+                result
+            })
+            .map_err(|e| Failure::runtime(format!("can't start the renderer: {e}")))?
+    };
+    let played = pipeline.run(rx, &stop);
+    let rendered = producer
+        .join()
+        .map_err(|_| Failure::runtime("the renderer failed"))?;
+    bar.finish_and_clear();
+    let summary = played.map_err(Failure::runtime)?;
+    let rendered = rendered?;
+    let seconds = summary.frames as f64 / f64::from(format.fps);
+    if let Some(out) = output {
+        let target = out.path().to_owned();
+        let _ = target;
+        let name = args
+            .output
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        out.commit()?;
+        let note = if summary.stopped || rendered.cut {
+            " (stopped early)"
+        } else {
+            ""
+        };
+        eprintln!(
+            "wrote {name}: {seconds:.2} s, {} frames at {} fps{note}, in {:.2} s",
+            summary.frames,
+            format.fps,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+fn progress(to_file: bool, len: u64) -> indicatif::ProgressBar {
+    if !to_file || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} rendering {bytes}/{total_bytes} of text [{elapsed}, {eta} left]",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}

@@ -1,0 +1,334 @@
+//! The media pipeline: two appsrc elements, `video` and `audio`, feeding any
+//! gst-launch-style description (a template from `pipelines/` or the user's own), with
+//! explicit timestamps from frame indices and sample counts, and the bus watched for
+//! errors, which come back naming the element.
+
+pub mod template;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError};
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use gstreamer_app as gst_app;
+use gstreamer_video as gst_video;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{0}")]
+    Template(String),
+    #[error("GStreamer can't start: {0}")]
+    Init(String),
+    #[error("GStreamer element {element} is missing: install the Debian package {package}")]
+    MissingElement {
+        element: String,
+        package: &'static str,
+    },
+    #[error("the pipeline description is invalid: {0}")]
+    Parse(String),
+    #[error(
+        "the pipeline has no appsrc named {0:?}: it needs `appsrc name=video` and `appsrc name=audio`"
+    )]
+    NoSource(&'static str),
+    #[error("{element}: {message}")]
+    Element { element: String, message: String },
+    #[error("the pipeline did not finish within {0:?} of its end")]
+    Stalled(Duration),
+}
+
+/// Elements the templates use, with the Debian package that provides each.
+const PACKAGES: &[(&str, &str)] = &[
+    ("x264enc", "gstreamer1.0-plugins-ugly"),
+    ("avenc_aac", "gstreamer1.0-libav"),
+    ("h264parse", "gstreamer1.0-plugins-bad"),
+    ("aacparse", "gstreamer1.0-plugins-good"),
+    ("mp4mux", "gstreamer1.0-plugins-good"),
+    ("splitmuxsink", "gstreamer1.0-plugins-good"),
+    ("rtph264pay", "gstreamer1.0-plugins-good"),
+    ("rtpopuspay", "gstreamer1.0-plugins-good"),
+    ("udpsink", "gstreamer1.0-plugins-good"),
+    ("autovideosink", "gstreamer1.0-plugins-good"),
+    ("autoaudiosink", "gstreamer1.0-plugins-good"),
+    ("v4l2sink", "gstreamer1.0-plugins-good"),
+    ("opusenc", "gstreamer1.0-plugins-base"),
+    ("videoconvert", "gstreamer1.0-plugins-base"),
+    ("audioconvert", "gstreamer1.0-plugins-base"),
+    ("audioresample", "gstreamer1.0-plugins-base"),
+    ("appsrc", "gstreamer1.0-plugins-base"),
+];
+
+fn package_of(element: &str) -> &'static str {
+    PACKAGES.iter().find(|(e, _)| *e == element).map_or(
+        "that provides it (gst-inspect-1.0 lists what is installed)",
+        |(_, p)| *p,
+    )
+}
+
+/// What the producer hands the pipeline, in presentation order.
+pub enum Media {
+    /// Frame `index` (shown at index / fps), RGB rows without padding.
+    Video { index: u64, rgb: Vec<u8> },
+    /// Mono samples starting at sample `offset`.
+    Audio { offset: u64, samples: Vec<i16> },
+}
+
+/// The shape of the two streams.
+#[derive(Debug, Clone, Copy)]
+pub struct Format {
+    pub width: u32,
+    pub height: u32,
+    pub fps: u32,
+    pub sample_rate: u32,
+}
+
+/// What went through the pipeline.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Summary {
+    pub frames: u64,
+    pub samples: u64,
+    /// Whether it ended early because it was asked to stop.
+    pub stopped: bool,
+}
+
+pub struct Pipeline {
+    pipeline: gst::Pipeline,
+    video: gst_app::AppSrc,
+    audio: gst_app::AppSrc,
+    info: gst_video::VideoInfo,
+    format: Format,
+}
+
+/// How much each source may hold before a push waits: enough to absorb the skew between
+/// the streams, little enough to keep memory flat.
+const SOURCE_QUEUE: gst::ClockTime = gst::ClockTime::from_mseconds(500);
+
+impl Pipeline {
+    /// Builds the pipeline of `description` and sets up its two sources for `format`.
+    pub fn new(description: &str, format: Format) -> Result<Pipeline, Error> {
+        gst::init().map_err(|e| Error::Init(e.to_string()))?;
+        let element = gst::parse::launch(description).map_err(|e| {
+            let message = e.to_string();
+            if let Some(gst::ParseError::NoSuchElement) = e.kind::<gst::ParseError>() {
+                let element = message.split('"').nth(1).unwrap_or(&message).to_owned();
+                let package = package_of(&element);
+                return Error::MissingElement { element, package };
+            }
+            Error::Parse(message)
+        })?;
+        let pipeline = element
+            .downcast::<gst::Pipeline>()
+            .map_err(|_| Error::Parse("the description must have more than one element".into()))?;
+        let source = |name: &'static str| {
+            pipeline
+                .by_name(name)
+                .and_then(|e| e.downcast::<gst_app::AppSrc>().ok())
+                .ok_or(Error::NoSource(name))
+        };
+        let (video, audio) = (source("video")?, source("audio")?);
+        let info =
+            gst_video::VideoInfo::builder(gst_video::VideoFormat::Rgb, format.width, format.height)
+                .fps(gst::Fraction::new(format.fps as i32, 1))
+                .build()
+                .map_err(|e| {
+                    Error::Parse(format!(
+                        "video format {}×{}: {e}",
+                        format.width, format.height
+                    ))
+                })?;
+        let audio_caps = gst::Caps::builder("audio/x-raw")
+            .field("format", "S16LE")
+            .field("layout", "interleaved")
+            .field("rate", format.sample_rate as i32)
+            .field("channels", 1)
+            .build();
+        let video_caps = info.to_caps().map_err(|e| Error::Parse(e.to_string()))?;
+        for (src, caps) in [(&video, video_caps), (&audio, audio_caps)] {
+            src.set_caps(Some(&caps));
+            src.set_format(gst::Format::Time);
+            src.set_stream_type(gst_app::AppStreamType::Stream);
+            src.set_block(true);
+            src.set_max_bytes(0);
+            src.set_max_buffers(0);
+            src.set_max_time(SOURCE_QUEUE);
+        }
+        Ok(Pipeline {
+            pipeline,
+            video,
+            audio,
+            info,
+            format,
+        })
+    }
+
+    /// An element of the pipeline by name (a test's fakesink, say).
+    pub fn element(&self, name: &str) -> Option<gst::Element> {
+        self.pipeline.by_name(name)
+    }
+
+    pub fn format(&self) -> Format {
+        self.format
+    }
+
+    /// Plays the pipeline, pushing what arrives on `media` until the channel closes (or
+    /// `stop` is set), then ends both streams and waits for the pipeline to finish.
+    pub fn run(self, media: Receiver<Media>, stop: &AtomicBool) -> Result<Summary, Error> {
+        let bus = self
+            .pipeline
+            .bus()
+            .ok_or_else(|| Error::Init("a pipeline without a bus".into()))?;
+        let result = self.play(&bus, media, stop);
+        let _ = self.pipeline.set_state(gst::State::Null);
+        result
+    }
+
+    fn play(
+        &self,
+        bus: &gst::Bus,
+        media: Receiver<Media>,
+        stop: &AtomicBool,
+    ) -> Result<Summary, Error> {
+        self.pipeline.set_state(gst::State::Playing).map_err(|_| {
+            bus_error(bus).unwrap_or(Error::Element {
+                element: "pipeline".into(),
+                message: "can't start playing".into(),
+            })
+        })?;
+        let mut summary = Summary::default();
+        loop {
+            if let Some(e) = bus_error(bus) {
+                return Err(e);
+            }
+            if stop.load(Ordering::Relaxed) {
+                summary.stopped = true;
+                break;
+            }
+            match media.recv_timeout(Duration::from_millis(50)) {
+                Ok(item) => {
+                    if self.push(item, &mut summary).is_err() {
+                        // A refused push means the pipeline failed: the bus says why.
+                        return Err(wait_error(bus));
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+        }
+        let _ = self.video.end_of_stream();
+        let _ = self.audio.end_of_stream();
+        // Encoders and muxers finish what they hold; a file is complete at EOS.
+        let limit = Duration::from_secs(30);
+        let started = Instant::now();
+        while started.elapsed() < limit {
+            let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(100)) else {
+                continue;
+            };
+            match msg.view() {
+                gst::MessageView::Eos(_) => return Ok(summary),
+                gst::MessageView::Error(err) => return Err(element_error(&err)),
+                _ => {}
+            }
+        }
+        Err(Error::Stalled(limit))
+    }
+
+    fn push(&self, item: Media, summary: &mut Summary) -> Result<(), gst::FlowError> {
+        match item {
+            Media::Video { index, rgb } => {
+                let fps = u64::from(self.format.fps);
+                let pts = gst::ClockTime::SECOND
+                    .mul_div_floor(index, fps)
+                    .unwrap_or_default();
+                let next = gst::ClockTime::SECOND
+                    .mul_div_floor(index + 1, fps)
+                    .unwrap_or_default();
+                let mut buffer =
+                    gst::Buffer::with_size(self.info.size()).map_err(|_| gst::FlowError::Error)?;
+                {
+                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
+                    buffer.set_pts(pts);
+                    buffer.set_duration(next - pts);
+                    let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
+                    let stride = self.info.stride()[0] as usize;
+                    let row = self.format.width as usize * 3;
+                    for (dst, src) in map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row)) {
+                        dst[..row].copy_from_slice(src);
+                    }
+                }
+                self.video.push_buffer(buffer)?;
+                summary.frames += 1;
+            }
+            Media::Audio { offset, samples } => {
+                let rate = u64::from(self.format.sample_rate);
+                let n = samples.len() as u64;
+                let pts = gst::ClockTime::SECOND
+                    .mul_div_floor(offset, rate)
+                    .unwrap_or_default();
+                let end = gst::ClockTime::SECOND
+                    .mul_div_floor(offset + n, rate)
+                    .unwrap_or_default();
+                let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
+                let mut buffer = gst::Buffer::from_mut_slice(bytes);
+                {
+                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
+                    buffer.set_pts(pts);
+                    buffer.set_duration(end - pts);
+                    buffer.set_offset(offset);
+                    buffer.set_offset_end(offset + n);
+                }
+                self.audio.push_buffer(buffer)?;
+                summary.samples += n;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn element_error(err: &gst::message::Error) -> Error {
+    let element = err
+        .src()
+        .map_or_else(|| "pipeline".to_owned(), |s| s.name().to_string());
+    let mut message = err.error().to_string();
+    if let Some(debug) = err.debug() {
+        // The debug text's last line usually names the cause ("Permission denied").
+        if let Some(reason) = debug
+            .lines()
+            .last()
+            .filter(|l| !l.is_empty() && !message.contains(*l))
+        {
+            message = format!("{message} ({})", reason.trim());
+        }
+    }
+    Error::Element { element, message }
+}
+
+fn bus_error(bus: &gst::Bus) -> Option<Error> {
+    let msg = bus.pop_filtered(&[gst::MessageType::Error])?;
+    match msg.view() {
+        gst::MessageView::Error(err) => Some(element_error(&err)),
+        _ => None,
+    }
+}
+
+fn wait_error(bus: &gst::Bus) -> Error {
+    bus.timed_pop_filtered(gst::ClockTime::from_seconds(2), &[gst::MessageType::Error])
+        .and_then(|msg| match msg.view() {
+            gst::MessageView::Error(err) => Some(element_error(&err)),
+            _ => None,
+        })
+        .unwrap_or(Error::Element {
+            element: "pipeline".into(),
+            message: "it stopped taking data".into(),
+        })
+}
+
+/// The SDP description of the `rtp` template's streams, for VLC, ffplay or gst-launch to
+/// open: H.264 (payload 96) on `video_port`, Opus (payload 97) on `audio_port`.
+pub fn sdp(host: &str, video_port: u16, audio_port: u16) -> String {
+    let family = if host.contains(':') { "IP6" } else { "IP4" };
+    format!(
+        "v=0\r\no=- 0 0 IN {family} {host}\r\ns=miketalk\r\nc=IN {family} {host}\r\nt=0 0\r\n\
+         m=video {video_port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\na=fmtp:96 packetization-mode=1\r\n\
+         m=audio {audio_port} RTP/AVP 97\r\na=rtpmap:97 opus/48000/2\r\n"
+    )
+}

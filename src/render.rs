@@ -1,0 +1,147 @@
+//! Text to a talking face: the stages wired together — Festival's utterances, the lip-sync
+//! timeline, the morph — producing video frames and audio in presentation order for the
+//! pipeline. Runs on the producer thread.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam_channel::Sender;
+
+use crate::festival::{self, Festival};
+use crate::lipsync::{Frame, Lipsync};
+use crate::model::FaceModel;
+use crate::morph::Morpher;
+use crate::pipeline::Media;
+
+/// Audio goes to the pipeline in chunks of this many samples.
+const AUDIO_CHUNK: usize = 1024;
+
+/// What was rendered.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rendered {
+    pub frames: u64,
+    pub samples: u64,
+    /// Whether it ended early: asked to stop, or the pipeline stopped taking media.
+    pub cut: bool,
+}
+
+/// Renders the frames of one model, reusing its morph buffers.
+pub struct Renderer<'m> {
+    model: &'m FaceModel,
+    morpher: Morpher,
+    frame: Vec<u8>,
+}
+
+impl<'m> Renderer<'m> {
+    pub fn new(model: &'m FaceModel) -> Renderer<'m> {
+        let (w, h) = (model.width as usize, model.height as usize);
+        Renderer {
+            model,
+            morpher: Morpher::new(w, h),
+            frame: vec![0; w * h * 3],
+        }
+    }
+
+    /// The picture of `frame`, RGB.
+    pub fn draw(&mut self, frame: &Frame) -> &[u8] {
+        let m = self.model;
+        let (a, b) = (&m.visemes[frame.from].image, &m.visemes[frame.to].image);
+        self.morpher.morph(
+            a.as_raw(),
+            b.as_raw(),
+            m.flow(frame.from, frame.to),
+            m.flow(frame.to, frame.from),
+            frame.alpha,
+            &mut self.frame,
+        );
+        &self.frame
+    }
+}
+
+/// Speaks `text` with `model` at `fps`, sending media to `out` in presentation order:
+/// audio in chunks, each frame once the audio before it is sent. `progress` is told the
+/// bytes of text done after each sentence.
+pub fn render(
+    festival: &mut Festival,
+    text: &str,
+    model: &FaceModel,
+    fps: u32,
+    out: &Sender<Media>,
+    stop: &AtomicBool,
+    progress: &dyn Fn(usize),
+) -> Result<Rendered, festival::Error> {
+    let mut renderer = Renderer::new(model);
+    let mut sync = Lipsync::new(fps, model.silence());
+    let map = |p| model.visemes_for(p);
+    let mut audio: VecDeque<(u64, Vec<i16>)> = VecDeque::new();
+    let mut done = Rendered::default();
+    let mut rate = 0u32;
+    let mut speech = festival.speak(text);
+    let send = |item: Media, done: &mut Rendered| {
+        let ok = out.send(item).is_ok();
+        done.cut |= !ok;
+        ok
+    };
+    // Sends audio up to frame `index`'s time, then the frame.
+    let mut emit = |sync: &mut Lipsync,
+                    audio: &mut VecDeque<(u64, Vec<i16>)>,
+                    rate: u32,
+                    done: &mut Rendered| {
+        while let Some(frame) = sync.next_frame() {
+            while let Some((offset, _)) = audio.front() {
+                // offset / rate <= index / fps, in integers.
+                if *offset * u64::from(fps) > frame.index * u64::from(rate) {
+                    break;
+                }
+                let (offset, samples) = audio.pop_front().expect("front exists");
+                done.samples += samples.len() as u64;
+                if !send(Media::Audio { offset, samples }, done) {
+                    return false;
+                }
+            }
+            let rgb = renderer.draw(&frame).to_vec();
+            done.frames += 1;
+            if !send(
+                Media::Video {
+                    index: frame.index,
+                    rgb,
+                },
+                done,
+            ) {
+                return false;
+            }
+            if stop.load(Ordering::Relaxed) {
+                done.cut = true;
+                return false;
+            }
+        }
+        true
+    };
+    let mut end = 0u64;
+    while let Some(utterance) = speech.next() {
+        let u = utterance?;
+        rate = u.sample_rate;
+        sync.push(&u, &map);
+        for (i, chunk) in u.samples.chunks(AUDIO_CHUNK).enumerate() {
+            audio.push_back((u.offset + (i * AUDIO_CHUNK) as u64, chunk.to_vec()));
+        }
+        end = u.offset + u.samples.len() as u64;
+        if !emit(&mut sync, &mut audio, rate, &mut done) {
+            return Ok(done);
+        }
+        progress(speech.consumed());
+    }
+    if rate > 0 {
+        sync.finish(end as f64 / f64::from(rate));
+        if !emit(&mut sync, &mut audio, rate, &mut done) {
+            return Ok(done);
+        }
+    }
+    while let Some((offset, samples)) = audio.pop_front() {
+        done.samples += samples.len() as u64;
+        if !send(Media::Audio { offset, samples }, &mut done) {
+            break;
+        }
+    }
+    Ok(done)
+}
