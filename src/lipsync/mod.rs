@@ -30,10 +30,13 @@ pub struct Frame {
 /// Which viseme (or, for a diphthong without one, which two) a phoneme shows.
 pub type VisemeMap<'a> = &'a dyn Fn(Phoneme) -> (usize, Option<usize>);
 
-/// The keyframes of one utterance, in time order. A pause holds the silence viseme over
-/// its middle half (so the lips close and stay closed between sentences rather than
-/// drifting through them); a diphthong without its own viseme glides between two, reached
-/// at a quarter and three quarters of its length.
+/// The keyframes of one utterance, in time order. Beyond the paper's one keyframe per
+/// phone midpoint: a pause holds the silence viseme over its middle half (so the lips
+/// close and stay closed between sentences rather than drifting through them); /m/, /b/
+/// and /p/ hold the closed lips over 80 % of the phone, as real lips do — reached only at
+/// the midpoint, a 70 ms closure often falls between two frames at 25 fps and is never
+/// seen; a diphthong without its own viseme glides between two, reached at a quarter and
+/// three quarters of its length.
 pub fn keyframes(utterance: &Utterance, map: VisemeMap) -> Vec<Keyframe> {
     let offset = utterance.start();
     let mut keys = Vec::with_capacity(utterance.phones.len() + 4);
@@ -41,30 +44,25 @@ pub fn keyframes(utterance: &Utterance, map: VisemeMap) -> Vec<Keyframe> {
         let (start, end) = (offset + phone.start, offset + phone.end);
         let length = end - start;
         let at = |fraction: f64| start + fraction * length;
+        let mut key = |fraction: f64, viseme: usize| {
+            keys.push(Keyframe {
+                time: at(fraction),
+                viseme,
+            })
+        };
         match (phone.phoneme, map(phone.phoneme)) {
             (Phoneme::Silence, (v, _)) => {
-                keys.push(Keyframe {
-                    time: at(0.25),
-                    viseme: v,
-                });
-                keys.push(Keyframe {
-                    time: at(0.75),
-                    viseme: v,
-                });
+                key(0.25, v);
+                key(0.75, v);
             }
-            (_, (v, None)) => keys.push(Keyframe {
-                time: at(0.5),
-                viseme: v,
-            }),
+            (Phoneme::M | Phoneme::B | Phoneme::P, (v, _)) => {
+                key(0.1, v);
+                key(0.9, v);
+            }
+            (_, (v, None)) => key(0.5, v),
             (_, (a, Some(b))) => {
-                keys.push(Keyframe {
-                    time: at(0.25),
-                    viseme: a,
-                });
-                keys.push(Keyframe {
-                    time: at(0.75),
-                    viseme: b,
-                });
+                key(0.25, a);
+                key(0.75, b);
             }
         }
     }
@@ -226,7 +224,8 @@ mod tests {
 
     /// Whether `frame` shows viseme `v` itself (at either end of its transition).
     fn shows(frame: &Frame, v: usize) -> bool {
-        (frame.from == v && frame.alpha < 1e-4) || (frame.to == v && frame.alpha > 1.0 - 1e-4)
+        (frame.from == v && (frame.alpha < 1e-4 || frame.to == v))
+            || (frame.to == v && frame.alpha > 1.0 - 1e-4)
     }
 
     #[test]
@@ -250,17 +249,20 @@ mod tests {
             [
                 (0.05, 0),
                 (0.15, 0),
-                (0.25, 1),
+                (0.21, 1),
+                (0.29, 1),
                 (0.4, 2),
                 (0.55, 0),
                 (0.65, 0)
             ]
         );
         let f = frames(&[u], &map, 0, 100);
-        // Frame 25 (t = 0.25) is the m viseme itself; frame 30 is a third of m → aa.
-        assert!(shows(&f[25], 1), "{:?}", f[25]);
-        assert_eq!((f[30].from, f[30].to), (1, 2));
-        assert!((f[30].alpha - 1.0 / 3.0).abs() < 1e-5);
+        // The lips stay closed over m (0.21–0.29 s); frame 33 is a third of m → aa.
+        for k in 21..=29 {
+            assert!(shows(&f[k], 1), "{:?}", f[k]);
+        }
+        assert_eq!((f[33].from, f[33].to), (1, 2));
+        assert!((f[33].alpha - 4.0 / 11.0).abs() < 1e-4, "{:?}", f[33]);
         // Leading and trailing silence show the silence viseme.
         assert_eq!((f[0].from, f[0].to), (0, 0));
         assert_eq!((f[69].from, f[69].to), (0, 0));
