@@ -1,0 +1,95 @@
+//! The real-time factor of `say` to MP4: seconds of talking face written per wall-clock
+//! second, Festival, morphing and encoding included, for a text of about a minute at the
+//! default model's size (the placeholder at 360×288), and the time from the start to the
+//! first frame reaching the file sink. A bench binary: one run of each, timed once.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use gstreamer::prelude::*;
+use miketalk::festival::{Festival, Settings};
+use miketalk::model::{self, placeholder::Recipe};
+use miketalk::pipeline::{Format, Pipeline, template};
+
+const TEXT: &str = "The quick brown fox jumps over the lazy dog near the bank of the river. \
+    A talking face is a collection of viseme images and the flows between them. \
+    Morphing along these flows gives smooth transitions from one mouth shape to the next. \
+    Festival tells us which phones are spoken and when, so the lips move with the voice. \
+    Each frame is a morph between two visemes at a point set by the time of the frame. \
+    The frames and the audio go through GStreamer into an MP4 file that any player opens. \
+    This sentence is here to make the text last about a minute when it is read aloud. \
+    So is this one, which talks about nothing in particular for a little while longer. \
+    Mama made a pie for Bob, and Bob ate the pie before anybody else could have a bite. \
+    Peter Piper picked a peck of pickled peppers, or so the old rhyme tells us anyway. \
+    She sells sea shells by the sea shore, and the shells she sells are surely sea shells. \
+    How much wood would a woodchuck chuck if a woodchuck could chuck wood all day long?";
+
+fn main() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").expect("the recipe");
+    let manifest = recipe.draw_into(dir.path()).expect("drawing");
+    let model = model::build(&manifest, &|_, _| {}).expect("building the model");
+    let out = dir.path().join("talk.mp4");
+    let fps = 25;
+
+    let started = Instant::now();
+    let mut festival = Festival::start(Settings::default()).expect("Festival");
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps,
+        sample_rate: festival.sample_rate().expect("rate"),
+    };
+    let mut values = BTreeMap::new();
+    values.insert("output", out.display().to_string());
+    let description = template::render(
+        &template::load("mp4")
+            .expect("mp4")
+            .replace("filesink", "filesink name=sink"),
+        &values,
+    )
+    .expect("rendering the template");
+    let pipeline = Pipeline::new(&description, format).expect("the pipeline");
+    let first = Arc::new(Mutex::new(None));
+    {
+        let first = Arc::clone(&first);
+        let pad = pipeline
+            .element("sink")
+            .expect("the file sink")
+            .static_pad("sink")
+            .expect("its pad");
+        pad.add_probe(gstreamer::PadProbeType::BUFFER, move |_, _| {
+            first.lock().unwrap().get_or_insert_with(Instant::now);
+            gstreamer::PadProbeReturn::Ok
+        });
+    }
+    let (tx, rx) = crossbeam_channel::bounded(8);
+    let model = Arc::new(model);
+    let producer = {
+        let model = Arc::clone(&model);
+        std::thread::spawn(move || {
+            let stop = AtomicBool::new(false);
+            miketalk::render::render(&mut festival, TEXT, &model, fps, &tx, &stop, &|_| {})
+                .expect("rendering")
+        })
+    };
+    let summary = pipeline
+        .run(rx, &AtomicBool::new(false))
+        .expect("the pipeline runs");
+    producer.join().expect("the renderer");
+    let wall = started.elapsed().as_secs_f64();
+    let seconds = summary.frames as f64 / f64::from(fps);
+    let first = first
+        .lock()
+        .unwrap()
+        .map(|t| (t - started).as_secs_f64() * 1e3)
+        .unwrap_or(f64::NAN);
+    println!(
+        "say/mp4/360x288: {seconds:.1} s of video in {wall:.2} s: {:.1}x real time; first frame written after {first:.0} ms ({} frames, {} bytes)",
+        seconds / wall,
+        summary.frames,
+        std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0)
+    );
+}
