@@ -132,6 +132,21 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     }
 }
 
+/// A bar of the text done, on stderr, drawn only when `show` and a person watches stderr.
+fn text_progress(verb: &str, len: u64, show: bool) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !show || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    let template =
+        format!("{{spinner}} {verb} {{bytes}}/{{total_bytes}} of text [{{elapsed}}, {{eta}} left]");
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&template) {
+        bar.set_style(style);
+    }
+    bar
+}
+
 fn start_festival(voice: &VoiceArgs) -> Result<Festival, Failure> {
     let settings = festival::Settings {
         voice: Some(voice.voice.clone()),

@@ -9,7 +9,7 @@ use super::output::Output;
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
-use super::{Failure, TextArgs, VoiceArgs, input, start_festival};
+use super::{Failure, TextArgs, VoiceArgs, input, start_festival, text_progress};
 use crate::festival::Utterance;
 
 #[derive(Debug, Args)]
@@ -42,7 +42,12 @@ pub fn run(args: PhonemesArgs) -> Result<(), Failure> {
         Format::Tsv => Box::new(Tsv),
         Format::Json => Box::new(Json::new()?),
     };
-    let progress = progress_bar(text.len() as u64);
+    // Only where a person watches stderr and the phones are not scrolling past on it.
+    let progress = text_progress(
+        "synthesizing",
+        text.len() as u64,
+        !io::stdout().is_terminal(),
+    );
     let (voice, phone_set) = (festival.voice().to_owned(), festival.phone_set().name());
     let mut speech = festival.speak(&text);
     let mut started = false;
@@ -70,20 +75,6 @@ pub fn run(args: PhonemesArgs) -> Result<(), Failure> {
         wav.finish()?;
     }
     Ok(())
-}
-
-fn progress_bar(len: u64) -> indicatif::ProgressBar {
-    // Only where a person watches stderr and the phones are not scrolling past on it.
-    if !io::stderr().is_terminal() || io::stdout().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(len);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{spinner} synthesizing {bytes}/{total_bytes} of text [{elapsed_precise}, {eta} left]",
-    ) {
-        bar.set_style(style);
-    }
-    bar
 }
 
 /// Times in the output are rounded to the microsecond, as Festival prints them.

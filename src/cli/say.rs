@@ -3,7 +3,6 @@
 //! `appsrc name=audio`.
 
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -13,7 +12,7 @@ use clap::Args;
 
 use super::model::{load_model, progress_bar as build_progress};
 use super::output::Output;
-use super::{Failure, TextArgs, VoiceArgs, input, start_festival};
+use super::{Failure, TextArgs, VoiceArgs, input, start_festival, text_progress};
 use crate::pipeline::{self, Format, Pipeline, template};
 use crate::render;
 
@@ -124,7 +123,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
     }
-    let bar = progress(output.is_some(), text.len() as u64);
+    let bar = text_progress("rendering", text.len() as u64, output.is_some());
     let (tx, rx) = crossbeam_channel::bounded(8);
     let started = Instant::now();
     let producer = {
@@ -156,8 +155,6 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     let rendered = rendered?;
     let seconds = summary.frames as f64 / f64::from(format.fps);
     if let Some(out) = output {
-        let target = out.path().to_owned();
-        let _ = target;
         let name = args
             .output
             .as_ref()
@@ -177,17 +174,4 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
-}
-
-fn progress(to_file: bool, len: u64) -> indicatif::ProgressBar {
-    if !to_file || !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(len);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{spinner} rendering {bytes}/{total_bytes} of text [{elapsed}, {eta} left]",
-    ) {
-        bar.set_style(style);
-    }
-    bar
 }

@@ -575,3 +575,26 @@ fn read_wave(path: &std::path::Path) -> Result<(u32, Vec<i16>), Error> {
     let samples = reader.samples::<i16>().collect::<Result<Vec<_>, _>>()?;
     Ok((spec.sample_rate, samples))
 }
+
+/// An utterance of phones given as (paper label, start, end) at 1000 samples a second,
+/// silent, starting at sample `offset`: for the tests of the stages after this one.
+#[cfg(test)]
+pub(crate) fn test_utterance(phones: &[(&str, f64, f64)], offset: u64) -> Utterance {
+    let end = phones.last().map_or(0.0, |p| p.2);
+    Utterance {
+        text: String::new(),
+        phones: phones
+            .iter()
+            .map(|&(l, s, e)| Phone {
+                name: l.into(),
+                phoneme: Phoneme::from_label(l).expect("a paper label"),
+                start: s,
+                end: e,
+            })
+            .collect(),
+        words: Vec::new(),
+        sample_rate: 1000,
+        samples: vec![0; (end * 1000.0).round() as usize],
+        offset,
+    }
+}

@@ -169,25 +169,9 @@ fn round3(t: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::festival::Phone;
 
     fn utt(phones: &[(&str, f64, f64)]) -> Utterance {
-        Utterance {
-            text: String::new(),
-            phones: phones
-                .iter()
-                .map(|&(l, s, e)| Phone {
-                    name: l.into(),
-                    phoneme: Phoneme::from_label(l).unwrap(),
-                    start: s,
-                    end: e,
-                })
-                .collect(),
-            words: Vec::new(),
-            sample_rate: 1000,
-            samples: vec![0; 1000],
-            offset: 0,
-        }
+        crate::festival::test_utterance(phones, 0)
     }
 
     #[test]

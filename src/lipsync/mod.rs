@@ -187,28 +187,8 @@ pub fn frames(utterances: &[Utterance], map: VisemeMap, silence: usize, fps: u32
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::festival::Phone;
 
-    /// An utterance of phones given as (label, start, end), at 1000 samples a second.
-    fn utterance(phones: &[(&str, f64, f64)], offset: u64) -> Utterance {
-        let end = phones.last().map_or(0.0, |p| p.2);
-        Utterance {
-            text: String::new(),
-            phones: phones
-                .iter()
-                .map(|&(l, s, e)| Phone {
-                    name: l.into(),
-                    phoneme: Phoneme::from_label(l).unwrap(),
-                    start: s,
-                    end: e,
-                })
-                .collect(),
-            words: Vec::new(),
-            sample_rate: 1000,
-            samples: vec![0; (end * 1000.0).round() as usize],
-            offset,
-        }
-    }
+    use crate::festival::test_utterance as utterance;
 
     /// Visemes: 0 silence, 1 for m, 2 for aa, 3 for i; "ai" glides from 2 to 3.
     fn map(p: Phoneme) -> (usize, Option<usize>) {
@@ -258,8 +238,8 @@ mod tests {
         );
         let f = frames(&[u], &map, 0, 100);
         // The lips stay closed over m (0.21–0.29 s); frame 33 is a third of m → aa.
-        for k in 21..=29 {
-            assert!(shows(&f[k], 1), "{:?}", f[k]);
+        for frame in &f[21..=29] {
+            assert!(shows(frame, 1), "{frame:?}");
         }
         assert_eq!((f[33].from, f[33].to), (1, 2));
         assert!((f[33].alpha - 4.0 / 11.0).abs() < 1e-4, "{:?}", f[33]);
@@ -271,7 +251,7 @@ mod tests {
     #[test]
     fn frame_count_is_the_ceiling_of_duration_times_fps() {
         let u = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 1.003)], 0);
-        assert_eq!(frames(&[u.clone()], &map, 0, 25).len(), 26); // 1.003 s × 25 = 25.075
+        assert_eq!(frames(std::slice::from_ref(&u), &map, 0, 25).len(), 26); // 1.003 s × 25 = 25.075
         let exact = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 1.0)], 0);
         assert_eq!(frames(&[exact], &map, 0, 25).len(), 25);
         let sync = Lipsync::new(30, 0);

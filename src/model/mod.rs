@@ -138,11 +138,6 @@ impl FaceModel {
     pub fn save(&self, path: &Path) -> Result<u64, Error> {
         file::save(self, path)
     }
-
-    /// Bytes the flows take on disk, summed over all pairs.
-    pub fn flow_bytes(&self) -> usize {
-        self.flows.iter().map(|f| f.u.len() * 4 + 8).sum()
-    }
 }
 
 /// Where built models live: `$MIKETALK_DATA/models`, else `$XDG_DATA_HOME/miketalk/models`,

@@ -225,7 +225,7 @@ impl Pipeline {
             };
             match msg.view() {
                 gst::MessageView::Eos(_) => return Ok(summary),
-                gst::MessageView::Error(err) => return Err(element_error(&err)),
+                gst::MessageView::Error(err) => return Err(element_error(err)),
                 _ => {}
             }
         }
@@ -305,7 +305,7 @@ fn element_error(err: &gst::message::Error) -> Error {
 fn bus_error(bus: &gst::Bus) -> Option<Error> {
     let msg = bus.pop_filtered(&[gst::MessageType::Error])?;
     match msg.view() {
-        gst::MessageView::Error(err) => Some(element_error(&err)),
+        gst::MessageView::Error(err) => Some(element_error(err)),
         _ => None,
     }
 }
@@ -313,7 +313,7 @@ fn bus_error(bus: &gst::Bus) -> Option<Error> {
 fn wait_error(bus: &gst::Bus) -> Error {
     bus.timed_pop_filtered(gst::ClockTime::from_seconds(2), &[gst::MessageType::Error])
         .and_then(|msg| match msg.view() {
-            gst::MessageView::Error(err) => Some(element_error(&err)),
+            gst::MessageView::Error(err) => Some(element_error(err)),
             _ => None,
         })
         .unwrap_or(Error::Element {
