@@ -2,6 +2,7 @@
 //! "Visual Speech Synthesis by Morphing Visemes"): text in, a talking face reading it out.
 
 pub mod cli;
+pub mod daemon;
 pub mod festival;
 pub mod flow;
 pub mod lipsync;

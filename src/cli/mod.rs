@@ -6,6 +6,7 @@ mod model;
 mod output;
 mod phonemes;
 mod say;
+mod serve;
 mod visemes;
 mod visual;
 
@@ -35,6 +36,8 @@ pub struct Cli {
 pub enum Command {
     /// Speak TEXT with the talking face: an MP4 file by default, or any pipeline.
     Say(say::SayArgs),
+    /// Run the live talking face: a pipeline that keeps playing and speaks what it is sent.
+    Serve(serve::ServeArgs),
     /// Print the phones (and words) Festival says TEXT with, with their start and end times.
     Phonemes(phonemes::PhonemesArgs),
     /// Print the viseme timeline of TEXT for animation tools (Rhubarb, Polly) or as TSV.
@@ -124,6 +127,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Phonemes(args) => phonemes::run(args),
         Command::Say(args) => say::run(args),
+        Command::Serve(args) => serve::run(args),
         Command::Visemes(args) => visemes::run(args),
         Command::Voices => voices(),
         Command::Flow(args) => visual::flow(args),

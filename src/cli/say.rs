@@ -22,6 +22,19 @@ pub struct SayArgs {
     pub text: TextArgs,
     #[command(flatten)]
     pub voice: VoiceArgs,
+    #[command(flatten)]
+    pub out: PipelineArgs,
+    /// The face model (default: the default model).
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<PathBuf>,
+    /// Frames per second.
+    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
+    pub fps: u32,
+}
+
+/// Where the stream goes: a pipeline template with its values, or a description.
+#[derive(Debug, Args)]
+pub struct PipelineArgs {
     /// The file to write, for pipelines that write one (mp4). It appears once complete.
     #[arg(short, long, value_name = "OUT.mp4")]
     pub output: Option<PathBuf>,
@@ -32,12 +45,6 @@ pub struct SayArgs {
     /// instead of a template.
     #[arg(long, value_name = "DESCRIPTION", conflicts_with = "pipeline")]
     pub pipeline_string: Option<String>,
-    /// The face model (default: the default model).
-    #[arg(long, value_name = "MODEL")]
-    pub model: Option<PathBuf>,
-    /// Frames per second.
-    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
-    pub fps: u32,
     /// Where the rtp pipeline sends to.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
@@ -49,15 +56,15 @@ pub struct SayArgs {
     pub sdp: PathBuf,
 }
 
-pub fn run(args: SayArgs) -> Result<(), Failure> {
-    let text = input::read_text(&args.text)?;
+/// The description of `args` with its placeholders filled, and the output file it
+/// writes (if it has `{output}`), checked before any work.
+pub fn describe(args: &PipelineArgs) -> Result<(String, Option<Output>), Failure> {
     let raw = match &args.pipeline_string {
         Some(s) => s.clone(),
         None => template::load(&args.pipeline).map_err(Failure::input)?,
     };
-    let placeholders = template::placeholders(&raw);
     let mut values = BTreeMap::new();
-    let output = if placeholders.iter().any(|p| p == "output") {
+    let output = if template::placeholders(&raw).iter().any(|p| p == "output") {
         let target = args.output.as_deref().ok_or_else(|| {
             Failure::input(format!(
                 "the {} pipeline writes a file: give it with -o",
@@ -88,8 +95,48 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     values.insert("host", args.host.clone());
     values.insert("port", args.port.to_string());
     values.insert("audio_port", audio_port.to_string());
-    let description = template::render(&raw, &values).map_err(Failure::input)?;
+    Ok((
+        template::render(&raw, &values).map_err(Failure::input)?,
+        output,
+    ))
+}
 
+/// Builds the pipeline of `description` for `format`; for the rtp template, writes the
+/// SDP file that describes its streams.
+pub fn build(args: &PipelineArgs, description: &str, format: Format) -> Result<Pipeline, Failure> {
+    let pipeline = Pipeline::new(description, format).map_err(|e| match e {
+        pipeline::Error::Parse(_) | pipeline::Error::NoSource(_) | pipeline::Error::Template(_) => {
+            Failure::input(e)
+        }
+        _ => Failure::runtime(e),
+    })?;
+    if args.pipeline_string.is_none() && args.pipeline == "rtp" {
+        let audio_port = args.port + 2;
+        std::fs::write(&args.sdp, pipeline::sdp(&args.host, args.port, audio_port))
+            .map_err(|e| Failure::runtime(format!("can't write {}: {e}", args.sdp.display())))?;
+        eprintln!(
+            "streaming to {}:{} (video) and {audio_port} (audio); open {}",
+            args.host,
+            args.port,
+            args.sdp.display()
+        );
+    }
+    Ok(pipeline)
+}
+
+/// Sets a flag on Ctrl-C and SIGTERM.
+pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
+    }
+    Ok(stop)
+}
+
+pub fn run(args: SayArgs) -> Result<(), Failure> {
+    let text = input::read_text(&args.text)?;
+    let (description, output) = describe(&args.out)?;
     let model = load_model(
         args.model.as_deref(),
         &build_progress("building the placeholder model"),
@@ -101,28 +148,8 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
         fps: args.fps,
         sample_rate: festival.sample_rate()?,
     };
-    let pipeline = Pipeline::new(&description, format).map_err(|e| match e {
-        pipeline::Error::Parse(_) | pipeline::Error::NoSource(_) | pipeline::Error::Template(_) => {
-            Failure::input(e)
-        }
-        _ => Failure::runtime(e),
-    })?;
-    if args.pipeline_string.is_none() && args.pipeline == "rtp" {
-        std::fs::write(&args.sdp, pipeline::sdp(&args.host, args.port, audio_port))
-            .map_err(|e| Failure::runtime(format!("can't write {}: {e}", args.sdp.display())))?;
-        eprintln!(
-            "streaming to {}:{} (video) and {audio_port} (audio); open {}",
-            args.host,
-            args.port,
-            args.sdp.display()
-        );
-    }
-
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
-    }
+    let pipeline = build(&args.out, &description, format)?;
+    let stop = stop_on_signals()?;
     let bar = text_progress("rendering", text.len() as u64, output.is_some());
     let (tx, rx) = crossbeam_channel::bounded(8);
     let started = Instant::now();
@@ -156,6 +183,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     let seconds = summary.frames as f64 / f64::from(format.fps);
     if let Some(out) = output {
         let name = args
+            .out
             .output
             .as_ref()
             .map(|p| p.display().to_string())

@@ -1,0 +1,122 @@
+//! `miketalk serve`: the long-running talking face. A live pipeline plays from the start
+//! (the face at rest, silence), and speaks whatever text arrives over HTTP or, with
+//! `--stdin`, each line of standard input.
+
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use clap::Args;
+
+use super::model::{load_model, progress_bar as build_progress};
+use super::say::{PipelineArgs, build, describe, stop_on_signals};
+use super::{Failure, VoiceArgs, start_festival};
+use crate::daemon::{self, Daemon, Refusal};
+use crate::pipeline::Format;
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    #[command(flatten)]
+    pub voice: VoiceArgs,
+    #[command(flatten)]
+    pub out: PipelineArgs,
+    /// The control API's address (HTTP/1.1, JSON).
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8731")]
+    pub listen: String,
+    /// Speak each line of standard input instead of serving HTTP; exit once all is said.
+    #[arg(long)]
+    pub stdin: bool,
+    /// The face model (default: the default model).
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<PathBuf>,
+    /// Frames per second.
+    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
+    pub fps: u32,
+    /// How far ahead of real time the stream is produced, in milliseconds: what hides
+    /// synthesis and encoding (the sources' latency).
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(40..=5000))]
+    pub lead_ms: u64,
+    /// How many texts may wait; beyond, requests are refused (HTTP 429).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub queue: u64,
+}
+
+pub fn run(args: ServeArgs) -> Result<(), Failure> {
+    let (description, output) = describe(&args.out)?;
+    let model = Arc::new(load_model(
+        args.model.as_deref(),
+        &build_progress("building the placeholder model"),
+    )?);
+    let mut festival = start_festival(&args.voice)?;
+    let voice = festival.voice().to_owned();
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps: args.fps,
+        sample_rate: festival.sample_rate()?,
+    };
+    let pipeline = build(&args.out, &description, format)?;
+    let server = if args.stdin {
+        None
+    } else {
+        Some(daemon::http::bind(&args.listen).map_err(Failure::input)?)
+    };
+    let stop = stop_on_signals()?;
+    let settings = daemon::Settings {
+        fps: args.fps,
+        lead: Duration::from_millis(args.lead_ms),
+        queue: args.queue as usize,
+    };
+    let daemon = Daemon::start(festival, model, pipeline, settings);
+    let control = daemon.control.clone();
+    if let Some(server) = server {
+        eprintln!("miketalk: listening on http://{}", args.listen);
+        let (stop, control) = (Arc::clone(&stop), control.clone());
+        std::thread::Builder::new()
+            .name("http".into())
+            .spawn(move || daemon::http::serve(&server, &control, &voice, &stop))
+            .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
+    } else {
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("stdin".into())
+            .spawn(move || {
+                for line in std::io::stdin().lock().lines() {
+                    let Ok(line) = line else { break };
+                    loop {
+                        match control.say(&line, false) {
+                            Ok(_) | Err(Refusal::Empty) => break,
+                            Err(Refusal::QueueFull) => {
+                                std::thread::sleep(Duration::from_millis(50))
+                            }
+                        }
+                    }
+                }
+                // All read: stop once all is said.
+                loop {
+                    let (s, _) = control.status.snapshot();
+                    if s.speaking.is_none() && s.queued == 0 && control.idle() {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                stop.store(true, Ordering::SeqCst);
+            })
+            .map_err(|e| Failure::runtime(format!("can't read standard input: {e}")))?;
+    }
+    while !stop.load(Ordering::Relaxed) && daemon.is_running() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let summary = daemon.stop().map_err(Failure::runtime)?;
+    if let Some(out) = output {
+        out.commit()?;
+    }
+    eprintln!(
+        "miketalk: stopped after {} frames ({:.1} s)",
+        summary.frames,
+        summary.frames as f64 / f64::from(args.fps)
+    );
+    Ok(())
+}

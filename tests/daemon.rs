@@ -1,0 +1,338 @@
+//! `miketalk serve`: the daemon as a child process driven over real HTTP on loopback, the
+//! filter mode on standard input, and the live stream's continuity at a fakesink.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use gstreamer as gst;
+use gstreamer::prelude::*;
+
+/// A small placeholder model (96×72), built once per test binary.
+fn small_model() -> &'static Path {
+    static MODEL: OnceLock<(PathBuf, tempfile::TempDir)> = OnceLock::new();
+    let (path, _) = MODEL.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut recipe =
+            miketalk::model::placeholder::Recipe::parse(miketalk::model::placeholder::RECIPE, "r")
+                .unwrap();
+        (recipe.width, recipe.height) = (96, 72);
+        let manifest = recipe.draw_into(&dir.path().join("faces")).unwrap();
+        let path = dir.path().join("small.mtm");
+        miketalk::model::build(&manifest, &|_, _| {})
+            .unwrap()
+            .save(&path)
+            .unwrap();
+        (path, dir)
+    });
+    path
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+struct Served {
+    child: Child,
+    port: u16,
+}
+
+impl Served {
+    fn start(extra: &[&str]) -> Served {
+        let port = free_port();
+        let listen = format!("127.0.0.1:{port}");
+        let mut args = vec![
+            "serve",
+            "--listen",
+            &listen,
+            "--pipeline",
+            "fakesink",
+            "--model",
+            small_model().to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+            .args(&args)
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let served = Served { child, port };
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while served.request("GET", "/healthz", b"").is_none() {
+            assert!(Instant::now() < deadline, "the daemon did not come up");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        served
+    }
+
+    /// One HTTP/1.1 request; the status code and body, or None if nothing answers.
+    fn request(&self, method: &str, path: &str, body: &[u8]) -> Option<(u16, String)> {
+        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).ok()?;
+        stream
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .ok()?;
+        let head = format!(
+            "{method} {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+            body.len()
+        );
+        stream.write_all(head.as_bytes()).ok()?;
+        stream.write_all(body).ok()?;
+        let mut response = String::new();
+        stream.read_to_string(&mut response).ok()?;
+        let code = response.split_whitespace().nth(1)?.parse().ok()?;
+        let body = response.split("\r\n\r\n").nth(1).unwrap_or("").to_owned();
+        Some((code, body))
+    }
+
+    fn json(&self, method: &str, path: &str, body: &str) -> (u16, serde_json::Value) {
+        let (code, text) = self
+            .request(method, path, body.as_bytes())
+            .expect("an answer");
+        (
+            code,
+            serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
+        )
+    }
+
+    fn state(&self) -> String {
+        self.json("GET", "/v1/status", "").1["state"]
+            .as_str()
+            .unwrap_or("")
+            .to_owned()
+    }
+
+    fn stop(mut self) -> (std::process::ExitStatus, String) {
+        let ok = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+        let out = self.child.wait_with_output().unwrap();
+        (
+            out.status,
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    }
+}
+
+const LONG: &str = "This is a long text. It has several sentences. Each one takes a while to say. \
+                    The daemon keeps talking. Until it is told to stop.";
+
+#[test]
+fn the_http_api_speaks_reports_and_refuses_bad_input() {
+    let served = Served::start(&[]);
+    assert_eq!(served.json("GET", "/healthz", "").0, 200);
+    let (code, body) = served.json("POST", "/v1/say", r#"{"text": "Hello from the network."}"#);
+    assert_eq!(code, 202, "{body}");
+    let id = body["id"].as_u64().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while served.state() != "speaking" {
+        assert!(Instant::now() < deadline, "never started speaking");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(
+        served.json("GET", "/v1/status", "").1["current"].as_u64(),
+        Some(id)
+    );
+    // Bad input: each gets its code and a message, and the stream plays on.
+    let big = format!(r#"{{"text": "{}"}}"#, "a".repeat(70_000));
+    let cases: Vec<(&str, &str, Vec<u8>, u16)> = vec![
+        ("POST", "/v1/say", big.into_bytes(), 413),
+        ("POST", "/v1/say", b"{not json".to_vec(), 400),
+        ("POST", "/v1/say", b"{\"text\": \"caf\xe9\"}".to_vec(), 400),
+        ("POST", "/v1/say", br#"{"text": "   "}"#.to_vec(), 400),
+        (
+            "POST",
+            "/v1/say",
+            br#"{"text": "hi", "voice": "nobody"}"#.to_vec(),
+            400,
+        ),
+        ("POST", "/v1/say", br#"{"words": "hi"}"#.to_vec(), 400),
+        ("GET", "/v1/say", Vec::new(), 405),
+        ("GET", "/nowhere", Vec::new(), 404),
+    ];
+    for (method, path, body, expected) in cases {
+        let (code, text) = served.request(method, path, &body).unwrap();
+        assert_eq!(code, expected, "{method} {path}: {text}");
+        let message: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert!(
+            message["error"].as_str().is_some_and(|m| !m.is_empty()),
+            "{text}"
+        );
+    }
+    let frames_before = served.json("GET", "/v1/status", "").1["frames"]
+        .as_u64()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    let frames_after = served.json("GET", "/v1/status", "").1["frames"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        frames_after >= frames_before + 5,
+        "the stream stalled: {frames_before} → {frames_after}"
+    );
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("stopped after"), "{stderr}");
+}
+
+#[test]
+fn interrupting_rests_the_face_at_once_and_a_full_queue_refuses() {
+    let served = Served::start(&["--queue", "1"]);
+    assert_eq!(
+        served
+            .json("POST", "/v1/say", &format!(r#"{{"text": "{LONG}"}}"#))
+            .0,
+        202
+    );
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while served.state() != "speaking" {
+        assert!(Instant::now() < deadline, "never started speaking");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The worker holds the first text; one more waits; the next is refused.
+    let codes: Vec<u16> = (0..3)
+        .map(|_| {
+            served
+                .json("POST", "/v1/say", &format!(r#"{{"text": "{LONG}"}}"#))
+                .0
+        })
+        .collect();
+    assert!(codes.contains(&429), "{codes:?}");
+    // (How fast the face rests is measured in stream time by the in-process test below;
+    // here the API is checked with a bound wide enough for a loaded machine.)
+    let asked = Instant::now();
+    assert_eq!(served.json("POST", "/v1/interrupt", "").0, 200);
+    while served.state() != "idle" {
+        assert!(
+            asked.elapsed() < Duration::from_secs(2),
+            "still speaking after the interrupt"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}
+
+#[test]
+fn filter_mode_speaks_each_line_then_exits() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        .args([
+            "serve",
+            "--stdin",
+            "--pipeline",
+            "fakesink",
+            "--model",
+            small_model().to_str().unwrap(),
+        ])
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"First line.\n\nSecond line.\n")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let frames: u64 = stderr
+        .split("stopped after ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    // Two short sentences of about a second each, at 25 fps.
+    assert!(frames >= 40, "{frames} frames: {stderr}");
+}
+
+#[test]
+fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
+    use miketalk::festival::{Festival, Settings};
+    use miketalk::pipeline::{Format, Pipeline, template};
+    let model = Arc::new(miketalk::model::FaceModel::load(small_model()).unwrap());
+    let mut festival = Festival::start(Settings::default()).unwrap();
+    let fps = 25;
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps,
+        sample_rate: festival.sample_rate().unwrap(),
+    };
+    let pipeline = Pipeline::new(&template::load("fakesink").unwrap(), format).unwrap();
+    let video = Arc::new(Mutex::new(Vec::new()));
+    let audio = Arc::new(Mutex::new(Vec::new()));
+    {
+        let v = Arc::clone(&video);
+        let rest = model.visemes[model.silence()].image.as_raw().clone();
+        pipeline
+            .element("videosink")
+            .unwrap()
+            .connect("handoff", false, move |args| {
+                let b = args[1].get::<gst::Buffer>().unwrap();
+                let at_rest = b.map_readable().unwrap().as_slice() == rest.as_slice();
+                v.lock().unwrap().push((b.pts().unwrap(), at_rest));
+                None
+            });
+        let a = Arc::clone(&audio);
+        pipeline
+            .element("audiosink")
+            .unwrap()
+            .connect("handoff", false, move |args| {
+                let b = args[1].get::<gst::Buffer>().unwrap();
+                a.lock().unwrap().push((b.offset(), b.size() as u64 / 2));
+                None
+            });
+    }
+    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    std::thread::sleep(Duration::from_millis(300));
+    daemon.control.say(LONG, false).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    // The producer has made this many frames when the interrupt arrives.
+    let (status, cut_at) = daemon.control.status.snapshot();
+    assert!(
+        status.speaking.is_some(),
+        "still speaking before the interrupt"
+    );
+    daemon.control.interrupt();
+    std::thread::sleep(Duration::from_millis(800));
+    daemon.stop().unwrap();
+    let video = video.lock().unwrap();
+    assert!(video.len() > 50, "{} frames", video.len());
+    let speaking = video.iter().filter(|(_, rest)| !rest).count();
+    assert!(
+        speaking > 10,
+        "the face spoke: {speaking} frames not at rest"
+    );
+    // 100 ms at 25 fps is 3 frames, after the frame in progress.
+    let rested = cut_at as usize + 1 + 3;
+    for (k, (_, rest)) in video.iter().enumerate().skip(rested) {
+        assert!(
+            rest,
+            "frame {k} is not at rest; the interrupt came at frame {cut_at}"
+        );
+    }
+    for (k, (pts, _)) in video.iter().enumerate() {
+        let expected = gst::ClockTime::SECOND
+            .mul_div_floor(k as u64, u64::from(fps))
+            .unwrap();
+        assert_eq!(*pts, expected, "frame {k}");
+    }
+    let audio = audio.lock().unwrap();
+    let mut next = 0;
+    for (offset, samples) in audio.iter() {
+        assert_eq!(*offset, next, "audio continues where it left off");
+        next += samples;
+    }
+}
