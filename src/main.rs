@@ -7,7 +7,14 @@ use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
-    let cli = miketalk::cli::Cli::parse();
+    let args = match miketalk::cli::expand_config(std::env::args_os().collect()) {
+        Ok(args) => args,
+        Err(f) => {
+            eprintln!("miketalk: {}", f.message);
+            return ExitCode::from(f.code);
+        }
+    };
+    let cli = miketalk::cli::Cli::parse_from(args);
     let level = match cli.verbose {
         0 => "warn",
         1 => "info",

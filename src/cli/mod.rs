@@ -7,6 +7,7 @@ mod output;
 mod phonemes;
 mod say;
 mod serve;
+pub use serve::expand_config;
 mod visemes;
 mod visual;
 
@@ -22,7 +23,8 @@ use crate::festival::{self, Festival};
     name = "miketalk",
     version,
     about = "Text-to-audiovisual speech: a talking face reading text aloud (after MikeTalk, Ezzat & Poggio)",
-    long_about = None
+    long_about = None,
+    args_override_self = true
 )]
 pub struct Cli {
     /// More log output on stderr (-v info, -vv debug, -vvv trace); RUST_LOG overrides.

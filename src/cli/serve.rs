@@ -17,7 +17,18 @@ use crate::daemon::{self, Daemon, Refusal};
 use crate::pipeline::Format;
 
 #[derive(Debug, Args)]
+#[command(
+    after_help = "Options may also come from a TOML file given with --config (keys as the long \
+    options, with underscores: listen, pipeline, output, host, port, model, voice, fps, lead_ms, queue, \
+    token); options on the command line win. See systemd/miketalk.toml."
+)]
 pub struct ServeArgs {
+    /// A TOML file of options (see below); the only place for the bearer token.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Requests must carry `Authorization: Bearer TOKEN` (set it in the --config file).
+    #[arg(long, hide = true)]
+    pub token: Option<String>,
     #[command(flatten)]
     pub voice: VoiceArgs,
     #[command(flatten)]
@@ -73,10 +84,10 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let control = daemon.control.clone();
     if let Some(server) = server {
         eprintln!("miketalk: listening on http://{}", args.listen);
-        let (stop, control) = (Arc::clone(&stop), control.clone());
+        let (stop, control, token) = (Arc::clone(&stop), control.clone(), args.token.clone());
         std::thread::Builder::new()
             .name("http".into())
-            .spawn(move || daemon::http::serve(&server, &control, &voice, &stop))
+            .spawn(move || daemon::http::serve(&server, &control, &voice, token.as_deref(), &stop))
             .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
     } else {
         let stop = Arc::clone(&stop);
@@ -119,4 +130,56 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         summary.frames as f64 / f64::from(args.fps)
     );
     Ok(())
+}
+
+/// The keys a --config file may hold, each the long option of the same name.
+const CONFIG_KEYS: &[&str] = &[
+    "listen", "pipeline", "output", "host", "port", "model", "voice", "fps", "lead_ms", "queue",
+    "token", "sdp",
+];
+
+/// The command line with the options of a `serve --config FILE` inserted before the
+/// user's own (which, coming later, win). Other command lines come back as they are.
+pub fn expand_config(args: Vec<std::ffi::OsString>) -> Result<Vec<std::ffi::OsString>, Failure> {
+    if args.get(1).and_then(|a| a.to_str()) != Some("serve") {
+        return Ok(args);
+    }
+    let Some(at) = args.iter().position(|a| a == "--config") else {
+        return Ok(args);
+    };
+    let path = args
+        .get(at + 1)
+        .ok_or_else(|| Failure::input("--config needs a file"))?;
+    let name = std::path::Path::new(path).display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Failure::input(format!("can't read {name}: {e}")))?;
+    let table: toml::Table = toml::from_str(&text)
+        .map_err(|e| Failure::input(format!("{name} is not valid TOML: {}", e.message())))?;
+    let mut extra = Vec::new();
+    for (key, value) in &table {
+        if !CONFIG_KEYS.contains(&key.as_str()) {
+            return Err(Failure::input(format!(
+                "{name}: unknown option {key:?} (known: {})",
+                CONFIG_KEYS.join(", ")
+            )));
+        }
+        let value = match value {
+            toml::Value::String(s) => s.clone(),
+            toml::Value::Integer(i) => i.to_string(),
+            other => {
+                return Err(Failure::input(format!(
+                    "{name}: {key} must be a string or a number, not {other}"
+                )));
+            }
+        };
+        extra.push(std::ffi::OsString::from(format!(
+            "--{}",
+            key.replace('_', "-")
+        )));
+        extra.push(value.into());
+    }
+    let mut out = args[..2].to_vec();
+    out.extend(extra);
+    out.extend(args[2..].iter().cloned());
+    Ok(out)
 }

@@ -29,13 +29,32 @@ struct SayBody {
     voice: Option<String>,
 }
 
-/// Serves `control` on `server` until `stop` is set.
-pub fn serve(server: &Server, control: &Control, voice: &str, stop: &AtomicBool) {
+/// Serves `control` on `server` until `stop` is set. With a `token`, every request but
+/// `/healthz` must carry it as `Authorization: Bearer TOKEN`.
+pub fn serve(
+    server: &Server,
+    control: &Control,
+    voice: &str,
+    token: Option<&str>,
+    stop: &AtomicBool,
+) {
     while !stop.load(Ordering::Relaxed) {
         let Ok(Some(mut request)) = server.recv_timeout(Duration::from_millis(100)) else {
             continue;
         };
-        let (code, body) = answer(&mut request, control, voice);
+        let is_metrics = request.url() == "/metrics" && request.method() == &Method::Get;
+        if is_metrics && authorized(&request, token) {
+            let header = Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
+                .expect("a valid header");
+            let _ = request
+                .respond(Response::from_string(control.status.prometheus()).with_header(header));
+            continue;
+        }
+        let (code, body) = if request.url() != "/healthz" && !authorized(&request, token) {
+            error(401, "a valid bearer token is required")
+        } else {
+            answer(&mut request, control, voice)
+        };
         let header =
             Header::from_bytes("Content-Type", "application/json").expect("a valid header");
         let response = Response::from_string(body.to_string())
@@ -43,6 +62,17 @@ pub fn serve(server: &Server, control: &Control, voice: &str, stop: &AtomicBool)
             .with_header(header);
         let _ = request.respond(response);
     }
+}
+
+fn authorized(request: &tiny_http::Request, token: Option<&str>) -> bool {
+    let Some(token) = token else { return true };
+    request.headers().iter().any(|h| {
+        h.field.equiv("Authorization")
+            && h.value
+                .as_str()
+                .strip_prefix("Bearer ")
+                .is_some_and(|t| t.trim() == token)
+    })
 }
 
 fn error(code: u16, message: impl Into<String>) -> (u16, serde_json::Value) {
@@ -67,7 +97,15 @@ fn answer(
             };
             (
                 200,
-                json!({ "state": state, "current": s.speaking, "queue": s.queued, "spoken": s.spoken, "failed": s.failed, "frames": frames }),
+                json!({
+                    "state": state,
+                    "current": s.speaking,
+                    "queue": s.queued,
+                    "spoken": s.spoken,
+                    "failed": s.failed,
+                    "frames": frames,
+                    "latency_median_ms": control.status.median_latency().map(|l| (l * 1e3).round()),
+                }),
             )
         }
         ("/v1/interrupt", Method::Post) => {

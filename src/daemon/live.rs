@@ -1,7 +1,7 @@
 //! The live stream: frames and audio produced continuously at the frame rate, paced by the
 //! clock a configured lead ahead of real time. Idle, the face rests on the silence viseme
-//! in silence; when a sentence is ready it is spoken from the next frame, starting and
-//! ending at rest; an interruption takes the mouth back to rest within 100 ms.
+//! in silence; when a sentence is ready it is spoken from the next frame, morphing from
+//! the mouth shape shown; an interruption takes the mouth back to rest within 100 ms.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -18,6 +18,8 @@ use crate::render::Renderer;
 /// One sentence being spoken.
 struct Playing {
     id: u64,
+    /// When the request arrived, until its first frame is sent.
+    received: Option<Instant>,
     sync: Lipsync,
     samples: Vec<i16>,
     first_frame: u64,
@@ -85,7 +87,9 @@ pub fn produce(
                 }
             }
         }
-        if playing.is_none() && fading.is_none() {
+        // A sentence may start during a fade to rest: it starts from the shape shown,
+        // and its leading pause takes the mouth to rest within its first quarter.
+        if playing.is_none() {
             match spoken.try_recv() {
                 Ok(s) if s.generation != heard => {
                     if s.last {
@@ -93,12 +97,19 @@ pub fn produce(
                     }
                 }
                 Ok(s) => {
-                    let mut sync = Lipsync::new(pace.fps, silence);
+                    let nearest = if shown.alpha >= 0.5 {
+                        shown.to
+                    } else {
+                        shown.from
+                    };
+                    fading = None;
+                    let mut sync = Lipsync::new(pace.fps, nearest);
                     sync.push(&s.utterance, &|p| model.visemes_for(p));
                     sync.finish(s.utterance.duration());
                     status.set_speaking(Some(s.id));
                     playing = Some(Playing {
                         id: s.id,
+                        received: s.received,
                         sync,
                         samples: s.utterance.samples,
                         first_frame: k,
@@ -160,7 +171,8 @@ pub fn produce(
         shown = frame;
         let rgb = renderer.draw(&frame).to_vec();
         // Pace: media for time t is produced at t − lead.
-        let due = Duration::from_nanos(k * 1_000_000_000 / fps).saturating_sub(pace.lead);
+        let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
+        let due = pts.saturating_sub(pace.lead);
         if let Some(wait) = due.checked_sub(started.elapsed()) {
             std::thread::sleep(wait);
         }
@@ -174,6 +186,10 @@ pub fn produce(
         {
             break;
         }
-        status.frame();
+        // Late: the frame entered the pipeline a frame or more after its time came.
+        status.frame(started.elapsed() > pts + Duration::from_nanos(1_000_000_000 / fps));
+        if let Some(received) = playing.as_mut().and_then(|p| p.received.take()) {
+            status.latency(received.elapsed().as_secs_f64());
+        }
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod http;
 pub mod live;
+pub mod metrics;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -20,6 +21,7 @@ pub struct Request {
     pub id: u64,
     pub text: String,
     generation: u64,
+    received: std::time::Instant,
 }
 
 /// One synthesized sentence of a request, on its way to the stream.
@@ -28,14 +30,20 @@ pub struct Spoken {
     pub utterance: Utterance,
     /// Whether it is the request's last sentence.
     pub last: bool,
+    /// When the request arrived, on its first sentence only: for the latency metric.
+    received: Option<std::time::Instant>,
     generation: u64,
 }
 
-/// What the daemon is doing, for `GET /v1/status`.
+/// What the daemon is doing, for `GET /v1/status` and `GET /metrics`.
 #[derive(Debug, Default)]
 pub struct Status {
     inner: Mutex<StatusInner>,
     frames: AtomicU64,
+    late_frames: AtomicU64,
+    requests: AtomicU64,
+    festival_restarts: AtomicU64,
+    latency: Mutex<metrics::Histogram>,
 }
 
 #[derive(Debug, Default, Clone, serde::Serialize)]
@@ -67,8 +75,93 @@ impl Status {
         }
     }
 
-    fn frame(&self) {
+    fn frame(&self, late: bool) {
         self.frames.fetch_add(1, Ordering::Relaxed);
+        if late {
+            self.late_frames.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn latency(&self, seconds: f64) {
+        self.latency
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .observe(seconds);
+    }
+
+    /// The median of the recent latencies from a request to its first frame, in seconds.
+    pub fn median_latency(&self) -> Option<f64> {
+        self.latency
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .median()
+    }
+
+    /// The metrics in Prometheus's text format.
+    pub fn prometheus(&self) -> String {
+        let (s, frames) = self.snapshot();
+        let mut out = String::new();
+        let counter = |out: &mut String, name: &str, help: &str, value: u64| {
+            out.push_str(&format!(
+                "# HELP {name} {help}\n# TYPE {name} counter\n{name} {value}\n"
+            ));
+        };
+        counter(
+            &mut out,
+            "miketalk_requests_total",
+            "Texts accepted for speaking.",
+            self.requests.load(Ordering::Relaxed),
+        );
+        counter(
+            &mut out,
+            "miketalk_utterances_spoken_total",
+            "Texts spoken to the end.",
+            s.spoken,
+        );
+        counter(
+            &mut out,
+            "miketalk_utterances_failed_total",
+            "Texts Festival failed to synthesize.",
+            s.failed,
+        );
+        counter(
+            &mut out,
+            "miketalk_frames_total",
+            "Video frames sent into the pipeline.",
+            frames,
+        );
+        counter(
+            &mut out,
+            "miketalk_late_frames_total",
+            "Frames produced after their due time.",
+            self.late_frames.load(Ordering::Relaxed),
+        );
+        counter(
+            &mut out,
+            "miketalk_dropped_frames_total",
+            "Frames dropped (none are: late frames are sent late).",
+            0,
+        );
+        counter(
+            &mut out,
+            "miketalk_festival_restarts_total",
+            "Times Festival was restarted.",
+            self.festival_restarts.load(Ordering::Relaxed),
+        );
+        out.push_str(&format!("# HELP miketalk_queue_depth Texts waiting.\n# TYPE miketalk_queue_depth gauge\nmiketalk_queue_depth {}\n", s.queued));
+        out.push_str(&format!(
+            "# HELP miketalk_speaking Whether a text is being spoken.\n# TYPE miketalk_speaking gauge\nmiketalk_speaking {}\n",
+            u8::from(s.speaking.is_some())
+        ));
+        self.latency
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .write(
+                &mut out,
+                "miketalk_latency_seconds",
+                "From a request to its first frame entering the pipeline.",
+            );
+        out
     }
 }
 
@@ -104,10 +197,12 @@ impl Control {
             id,
             text: text.to_owned(),
             generation: self.generation.load(Ordering::SeqCst),
+            received: std::time::Instant::now(),
         };
         match self.requests.try_send(request) {
             Ok(()) => {
                 self.status.lock().queued = self.requests.len();
+                self.status.requests.fetch_add(1, Ordering::Relaxed);
                 Ok(id)
             }
             Err(TrySendError::Full(_)) => Err(Refusal::QueueFull),
@@ -291,13 +386,18 @@ fn speak(
         pending.fetch_add(1, Ordering::SeqCst);
         let sentences: Vec<&str> = crate::festival::Sentences::new(&request.text).collect();
         let mut produced = Vec::new();
+        let mut received = Some(request.received);
         for sentence in &sentences {
             if request.generation != generation.load(Ordering::SeqCst)
                 || stop.load(Ordering::Relaxed)
             {
                 break;
             }
-            match festival.synthesize(sentence) {
+            let result = festival.synthesize(sentence);
+            status
+                .festival_restarts
+                .store(festival.restarts(), Ordering::Relaxed);
+            match result {
                 Ok(u) if u.is_empty() => {}
                 Ok(u) => produced.push(u),
                 Err(e) => {
@@ -314,6 +414,7 @@ fn speak(
                     id: request.id,
                     utterance,
                     last: false,
+                    received: received.take(),
                     generation: request.generation,
                 };
                 if out.send(s).is_err() {
@@ -327,6 +428,7 @@ fn speak(
                     id: request.id,
                     utterance,
                     last: true,
+                    received: received.take(),
                     generation: request.generation,
                 };
                 if out.send(s).is_err() {
