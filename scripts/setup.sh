@@ -23,6 +23,9 @@ PACKAGES=(
   festvox-us-slt-hts
   # The font of the labels on contact sheets.
   fonts-dejavu-core
+  # systemd-analyze, which checks the unit in systemd/; kill and pgrep for the tests.
+  systemd
+  procps
 )
 # npm fetches the FG-NET clip (scripts/fetch-franck.sh); many machines already have it.
 command -v npm >/dev/null 2>&1 || PACKAGES+=(npm)

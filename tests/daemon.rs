@@ -336,3 +336,102 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
         next += samples;
     }
 }
+
+/// The Festival process the daemon `parent` started.
+fn festival_of(parent: u32) -> u32 {
+    let out = Command::new("pgrep")
+        .args(["-P", &parent.to_string(), "festival"])
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()
+        .expect("a festival child")
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
+    let served = Served::start(&[]);
+    let festival = festival_of(served.child.id());
+    // Stopped, Festival takes the request and never answers; killed, it never will.
+    assert!(
+        Command::new("kill")
+            .args(["-STOP", &festival.to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_eq!(
+        served
+            .json("POST", "/v1/say", r#"{"text": "This one is lost."}"#)
+            .0,
+        202
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        Command::new("kill")
+            .args(["-KILL", &festival.to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while served.json("GET", "/v1/status", "").1["failed"].as_u64() != Some(1) {
+        assert!(
+            Instant::now() < deadline,
+            "the lost utterance was not reported failed"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(
+        served
+            .json("POST", "/v1/say", r#"{"text": "But this one is said."}"#)
+            .0,
+        202
+    );
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while served.json("GET", "/v1/status", "").1["spoken"].as_u64() != Some(1) {
+        assert!(
+            Instant::now() < deadline,
+            "nothing was spoken after Festival's restart"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let metrics = served.request("GET", "/metrics", b"").unwrap().1;
+    assert!(
+        metrics.contains("miketalk_festival_restarts_total 1"),
+        "{metrics}"
+    );
+    assert!(
+        metrics.contains("miketalk_utterances_failed_total 1"),
+        "{metrics}"
+    );
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}
+
+#[test]
+fn a_token_guards_everything_but_healthz() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("miketalk.toml");
+    std::fs::write(&config, "token = \"open sesame\"\n").unwrap();
+    let served = Served::start(&["--config", config.to_str().unwrap()]);
+    assert_eq!(served.json("GET", "/v1/status", "").0, 401);
+    assert_eq!(served.json("POST", "/v1/say", r#"{"text": "hi"}"#).0, 401);
+    let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
+    let body = r#"{"text": "Let me in."}"#;
+    write!(
+        stream,
+        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer open sesame\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).unwrap();
+    assert!(response.starts_with("HTTP/1.1 202"), "{response}");
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}

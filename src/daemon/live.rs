@@ -186,6 +186,13 @@ pub fn produce(
         {
             break;
         }
+        if k == 0 {
+            // The pipeline has taken media: it plays.
+            super::notify::notify("READY=1");
+        }
+        if k % fps == 0 && super::notify::watchdog_enabled() {
+            super::notify::notify("WATCHDOG=1");
+        }
         // Late: the frame entered the pipeline a frame or more after its time came.
         status.frame(started.elapsed() > pts + Duration::from_nanos(1_000_000_000 / fps));
         if let Some(received) = playing.as_mut().and_then(|p| p.received.take()) {

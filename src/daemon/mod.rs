@@ -5,6 +5,7 @@
 pub mod http;
 pub mod live;
 pub mod metrics;
+pub mod notify;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};

@@ -1,0 +1,79 @@
+//! The systemd unit: `systemd-analyze verify` accepts it (with ExecStart pointing at the
+//! binary just built), and the example config is one `miketalk serve` takes.
+
+use std::process::Command;
+
+#[test]
+fn systemd_analyze_accepts_the_unit() {
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/systemd/miketalk.service"
+    ))
+    .unwrap();
+    assert!(
+        unit.contains("Type=notify")
+            && unit.contains("WatchdogSec=")
+            && unit.contains("DynamicUser=yes")
+    );
+    for hardening in [
+        "ProtectSystem=strict",
+        "ProtectHome=yes",
+        "PrivateTmp=yes",
+        "NoNewPrivileges=yes",
+        "RestrictAddressFamilies=",
+    ] {
+        assert!(unit.contains(hardening), "the unit lacks {hardening}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let local = unit.replace("/usr/local/bin/miketalk", env!("CARGO_BIN_EXE_miketalk"));
+    let path = dir.path().join("miketalk.service");
+    std::fs::write(&path, local).unwrap();
+    let out = Command::new("systemd-analyze")
+        .args(["verify", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // Lines about the host's own units are not ours; any about miketalk.service are.
+    let ours: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("miketalk.service"))
+        .collect();
+    assert!(
+        out.status.success() && ours.is_empty(),
+        "systemd-analyze: {err}"
+    );
+}
+
+#[test]
+fn the_example_config_is_accepted() {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/systemd/miketalk.toml");
+    let args = miketalk::cli::expand_config(vec![
+        "miketalk".into(),
+        "serve".into(),
+        "--config".into(),
+        config.into(),
+    ])
+    .unwrap();
+    let args: Vec<String> = args.into_iter().map(|a| a.into_string().unwrap()).collect();
+    assert!(
+        args.windows(2).any(|w| w == ["--listen", "127.0.0.1:8731"]),
+        "{args:?}"
+    );
+    assert!(
+        args.windows(2).any(|w| w == ["--pipeline", "rtp"]),
+        "{args:?}"
+    );
+    let bad = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(bad.path(), "colour = \"blue\"\n").unwrap();
+    let err = miketalk::cli::expand_config(vec![
+        "miketalk".into(),
+        "serve".into(),
+        "--config".into(),
+        bad.path().into(),
+    ]);
+    assert!(
+        err.unwrap_err()
+            .message
+            .contains("unknown option \"colour\"")
+    );
+}
