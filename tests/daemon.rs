@@ -435,3 +435,100 @@ fn a_token_guards_everything_but_healthz() {
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
 }
+
+#[test]
+fn a_recording_survives_sigkill_and_sigterm_finalizes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    for signal in ["-KILL", "-TERM"] {
+        let out = dir.path().join(format!("record{signal}.mp4"));
+        let served = Served::start(&["--pipeline", "record", "-o", out.to_str().unwrap()]);
+        assert_eq!(
+            served
+                .json(
+                    "POST",
+                    "/v1/say",
+                    r#"{"text": "Recording this for later."}"#
+                )
+                .0,
+            202
+        );
+        std::thread::sleep(Duration::from_millis(3500));
+        let mut child = served.child;
+        assert!(
+            Command::new("kill")
+                .args([signal, &child.id().to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let status = child.wait().unwrap();
+        assert_eq!(status.success(), signal == "-TERM", "{signal}: {status:?}");
+        // Either way the file plays: at least the fragments written before the end.
+        let frames = miketalk::video::Frames::open(&out).unwrap().count();
+        assert!(frames >= 25, "{signal}: {frames} frames playable");
+    }
+}
+
+/// Resident memory of a process, in KiB.
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// A soak bounded for CI: a request a second for a minute (`MIKETALK_SOAK_SECONDS` for a
+/// longer run), no late frames, no gaps, and flat memory.
+#[test]
+fn soak_a_request_a_second_with_flat_memory() {
+    let seconds: u64 = std::env::var("MIKETALK_SOAK_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60);
+    let served = Served::start(&[]);
+    let pid = served.child.id();
+    let started = Instant::now();
+    let mut baseline = None;
+    for i in 0..seconds {
+        let text =
+            format!(r#"{{"text": "Request number {i} of the soak test.", "interrupt": true}}"#);
+        assert_eq!(served.json("POST", "/v1/say", &text).0, 202);
+        if i == 10.min(seconds / 2) {
+            // Warmed up: every path has run and every buffer is allocated.
+            baseline = Some(rss_kib(pid));
+        }
+        let next = started + Duration::from_secs(i + 1);
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    let end = rss_kib(pid);
+    let baseline = baseline.unwrap();
+    let metrics = served.request("GET", "/metrics", b"").unwrap().1;
+    let value = |name: &str| -> u64 {
+        metrics
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (frames, late) = (
+        value("miketalk_frames_total "),
+        value("miketalk_late_frames_total "),
+    );
+    let elapsed = started.elapsed().as_secs_f64();
+    eprintln!(
+        "soak: {seconds} requests, {frames} frames in {elapsed:.1} s, {late} late, RSS {baseline} → {end} KiB"
+    );
+    assert_eq!(late, 0, "late frames");
+    // No gaps: the stream kept up with the clock (25 fps) within a second.
+    assert!(
+        frames as f64 >= (elapsed - 1.5) * 25.0,
+        "{frames} frames in {elapsed:.1} s"
+    );
+    assert!(
+        end as f64 <= baseline as f64 * 1.05,
+        "RSS grew from {baseline} to {end} KiB"
+    );
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}

@@ -51,14 +51,18 @@ pub struct PipelineArgs {
     /// The rtp pipeline's video port; audio goes to the port two above.
     #[arg(long, default_value_t = 5004)]
     pub port: u16,
+    /// The v4l2loopback pipeline's device.
+    #[arg(long, value_name = "DEVICE", default_value = "/dev/video10")]
+    pub device: String,
     /// Where to write the rtp pipeline's SDP file.
     #[arg(long, value_name = "FILE", default_value = "miketalk.sdp")]
     pub sdp: PathBuf,
 }
 
 /// The description of `args` with its placeholders filled, and the output file it
-/// writes (if it has `{output}`), checked before any work.
-pub fn describe(args: &PipelineArgs) -> Result<(String, Option<Output>), Failure> {
+/// writes (if it has `{output}`), checked before any work. With `direct`, the file is
+/// written in place as it grows (a recording) rather than renamed into place at the end.
+pub fn describe(args: &PipelineArgs, direct: bool) -> Result<(String, Option<Output>), Failure> {
     let raw = match &args.pipeline_string {
         Some(s) => s.clone(),
         None => template::load(&args.pipeline).map_err(Failure::input)?,
@@ -71,9 +75,15 @@ pub fn describe(args: &PipelineArgs) -> Result<(String, Option<Output>), Failure
                 args.pipeline
             ))
         })?;
-        let out = Output::create(target)?;
-        values.insert("output", out.path().display().to_string());
-        Some(out)
+        if direct {
+            super::output::check(target)?;
+            values.insert("output", target.display().to_string());
+            None
+        } else {
+            let out = Output::create(target)?;
+            values.insert("output", out.path().display().to_string());
+            Some(out)
+        }
     } else {
         None
     };
@@ -95,6 +105,7 @@ pub fn describe(args: &PipelineArgs) -> Result<(String, Option<Output>), Failure
     values.insert("host", args.host.clone());
     values.insert("port", args.port.to_string());
     values.insert("audio_port", audio_port.to_string());
+    values.insert("device", args.device.clone());
     Ok((
         template::render(&raw, &values).map_err(Failure::input)?,
         output,
@@ -136,7 +147,7 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
 
 pub fn run(args: SayArgs) -> Result<(), Failure> {
     let text = input::read_text(&args.text)?;
-    let (description, output) = describe(&args.out)?;
+    let (description, output) = describe(&args.out, false)?;
     let model = load_model(
         args.model.as_deref(),
         &build_progress("building the placeholder model"),

@@ -19,7 +19,7 @@ use crate::pipeline::Format;
 #[derive(Debug, Args)]
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
-    options, with underscores: listen, pipeline, output, host, port, model, voice, fps, lead_ms, queue, \
+    options, with underscores: listen, pipeline, output, host, port, device, model, voice, fps, lead_ms, queue, \
     token); options on the command line win. See systemd/miketalk.toml."
 )]
 pub struct ServeArgs {
@@ -55,7 +55,8 @@ pub struct ServeArgs {
 }
 
 pub fn run(args: ServeArgs) -> Result<(), Failure> {
-    let (description, output) = describe(&args.out)?;
+    // A recording grows in place, so that whatever stops the daemon leaves a playable file.
+    let (description, _) = describe(&args.out, true)?;
     let model = Arc::new(load_model(
         args.model.as_deref(),
         &build_progress("building the placeholder model"),
@@ -121,9 +122,6 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         std::thread::sleep(Duration::from_millis(50));
     }
     let summary = daemon.stop().map_err(Failure::runtime)?;
-    if let Some(out) = output {
-        out.commit()?;
-    }
     eprintln!(
         "miketalk: stopped after {} frames ({:.1} s)",
         summary.frames,
@@ -134,8 +132,8 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
 
 /// The keys a --config file may hold, each the long option of the same name.
 const CONFIG_KEYS: &[&str] = &[
-    "listen", "pipeline", "output", "host", "port", "model", "voice", "fps", "lead_ms", "queue",
-    "token", "sdp",
+    "listen", "pipeline", "output", "host", "port", "device", "model", "voice", "fps", "lead_ms",
+    "queue", "token", "sdp",
 ];
 
 /// The command line with the options of a `serve --config FILE` inserted before the

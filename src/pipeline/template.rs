@@ -16,6 +16,11 @@ const BUILT_IN: &[(&str, &str)] = &[
         include_str!("../../pipelines/fakesink.pipeline"),
     ),
     ("preview", include_str!("../../pipelines/preview.pipeline")),
+    ("record", include_str!("../../pipelines/record.pipeline")),
+    (
+        "v4l2loopback",
+        include_str!("../../pipelines/v4l2loopback.pipeline"),
+    ),
 ];
 
 /// The folders searched for `NAME.pipeline`: `$MIKETALK_PIPELINES`, then the project's
@@ -136,7 +141,14 @@ mod tests {
 
     #[test]
     fn shipped_templates_load_and_name_both_sources() {
-        for name in ["mp4", "rtp", "fakesink", "preview"] {
+        for name in [
+            "mp4",
+            "rtp",
+            "fakesink",
+            "preview",
+            "record",
+            "v4l2loopback",
+        ] {
             let t = load(name).unwrap();
             assert!(
                 t.contains("appsrc name=video") && t.contains("appsrc name=audio"),
