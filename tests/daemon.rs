@@ -432,8 +432,31 @@ fn a_token_guards_everything_but_healthz() {
     let mut response = String::new();
     stream.read_to_string(&mut response).unwrap();
     assert!(response.starts_with("HTTP/1.1 202"), "{response}");
+    // SIGHUP reloads the config: the old token stops working, the new one works.
+    std::fs::write(&config, "token = \"new one\"\n").unwrap();
+    assert!(
+        Command::new("kill")
+            .args(["-HUP", &served.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let with = |token: &str| {
+        let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
+        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).unwrap();
+        response.split_whitespace().nth(1).unwrap().to_owned()
+    };
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while with("new one") != "200" {
+        assert!(Instant::now() < deadline, "the new token never worked");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(with("open sesame"), "401");
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("reloaded"), "{stderr}");
 }
 
 #[test]

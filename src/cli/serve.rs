@@ -82,13 +82,17 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         queue: args.queue as usize,
     };
     let daemon = Daemon::start(festival, model, pipeline, settings);
+    let token = Arc::new(std::sync::RwLock::new(args.token.clone()));
+    let reload = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))
+        .map_err(|e| Failure::runtime(format!("can't handle SIGHUP: {e}")))?;
     let control = daemon.control.clone();
     if let Some(server) = server {
         eprintln!("miketalk: listening on http://{}", args.listen);
-        let (stop, control, token) = (Arc::clone(&stop), control.clone(), args.token.clone());
+        let (stop, control, token) = (Arc::clone(&stop), control.clone(), Arc::clone(&token));
         std::thread::Builder::new()
             .name("http".into())
-            .spawn(move || daemon::http::serve(&server, &control, &voice, token.as_deref(), &stop))
+            .spawn(move || daemon::http::serve(&server, &control, &voice, &token, &stop))
             .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
     } else {
         let stop = Arc::clone(&stop);
@@ -119,6 +123,9 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             .map_err(|e| Failure::runtime(format!("can't read standard input: {e}")))?;
     }
     while !stop.load(Ordering::Relaxed) && daemon.is_running() {
+        if reload.swap(false, Ordering::SeqCst) {
+            reload_config(args.config.as_deref(), &token);
+        }
         std::thread::sleep(Duration::from_millis(50));
     }
     let summary = daemon.stop().map_err(Failure::runtime)?;
@@ -180,4 +187,35 @@ pub fn expand_config(args: Vec<std::ffi::OsString>) -> Result<Vec<std::ffi::OsSt
     out.extend(extra);
     out.extend(args[2..].iter().cloned());
     Ok(out)
+}
+
+/// SIGHUP: reads the --config file again and applies what can change while the stream
+/// plays (the token); the rest takes a restart, which the log says.
+fn reload_config(config: Option<&std::path::Path>, token: &std::sync::RwLock<Option<String>>) {
+    let Some(path) = config else {
+        tracing::warn!("SIGHUP: no --config file to reload");
+        return;
+    };
+    let table = match std::fs::read_to_string(path)
+        .map_err(|e| e.to_string())
+        .and_then(|t| toml::from_str::<toml::Table>(&t).map_err(|e| e.message().to_owned()))
+    {
+        Ok(table) => table,
+        Err(e) => {
+            tracing::error!(
+                "SIGHUP: can't reload {}: {e}; keeping the running settings",
+                path.display()
+            );
+            return;
+        }
+    };
+    let new = table
+        .get("token")
+        .and_then(|v| v.as_str())
+        .map(str::to_owned);
+    *token.write().unwrap_or_else(|e| e.into_inner()) = new;
+    eprintln!(
+        "miketalk: reloaded {} (the token; other options take a restart)",
+        path.display()
+    );
 }

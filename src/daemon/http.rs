@@ -29,13 +29,13 @@ struct SayBody {
     voice: Option<String>,
 }
 
-/// Serves `control` on `server` until `stop` is set. With a `token`, every request but
-/// `/healthz` must carry it as `Authorization: Bearer TOKEN`.
+/// Serves `control` on `server` until `stop` is set. With a `token` (which a reload may
+/// change), every request but `/healthz` must carry it as `Authorization: Bearer TOKEN`.
 pub fn serve(
     server: &Server,
     control: &Control,
     voice: &str,
-    token: Option<&str>,
+    token: &std::sync::RwLock<Option<String>>,
     stop: &AtomicBool,
 ) {
     while !stop.load(Ordering::Relaxed) {
@@ -43,6 +43,8 @@ pub fn serve(
             continue;
         };
         let is_metrics = request.url() == "/metrics" && request.method() == &Method::Get;
+        let token = token.read().unwrap_or_else(|e| e.into_inner()).clone();
+        let token = token.as_deref();
         if is_metrics && authorized(&request, token) {
             let header = Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
                 .expect("a valid header");
