@@ -10,6 +10,7 @@ PACKAGES=(
   libgstreamer1.0-dev
   libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev
+  libgstrtspserver-1.0-dev
   # Run: the elements the pipelines use (x264enc, avenc_aac, mp4mux, rtp, opus ...).
   gstreamer1.0-tools
   gstreamer1.0-plugins-base

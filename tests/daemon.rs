@@ -555,3 +555,62 @@ fn soak_a_request_a_second_with_flat_memory() {
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
 }
+
+#[test]
+fn rtsp_clients_receive_the_live_face() {
+    gst::init().unwrap();
+    let rtsp_port = free_port();
+    let listen = format!("127.0.0.1:{rtsp_port}");
+    let served = Served::start(&["--pipeline", "rtsp", "--rtsp-listen", &listen]);
+    assert_eq!(
+        served
+            .json(
+                "POST",
+                "/v1/say",
+                r#"{"text": "Hello to every RTSP client."}"#
+            )
+            .0,
+        202
+    );
+    let receiver = gst::parse::launch(&format!(
+        "rtspsrc location=rtsp://{listen}/miketalk latency=100 name=s \
+         s. ! queue ! rtph264depay ! h264parse ! avdec_h264 ! fakesink name=v signal-handoffs=true sync=false \
+         s. ! queue ! rtpopusdepay ! opusdec ! fakesink name=a signal-handoffs=true sync=false"
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    let counts = Arc::new(Mutex::new((0u64, 0u64)));
+    for (name, audio) in [("v", false), ("a", true)] {
+        let c = Arc::clone(&counts);
+        receiver
+            .by_name(name)
+            .unwrap()
+            .connect("handoff", false, move |_| {
+                let mut c = c.lock().unwrap();
+                if audio {
+                    c.1 += 1
+                } else {
+                    c.0 += 1
+                }
+                None
+            });
+    }
+    receiver.set_state(gst::State::Playing).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while counts.lock().unwrap().0 < 25 || counts.lock().unwrap().1 < 10 {
+        assert!(
+            Instant::now() < deadline,
+            "decoded {:?} (video, audio) buffers",
+            *counts.lock().unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    receiver.set_state(gst::State::Null).unwrap();
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("rtsp://{listen}/miketalk")),
+        "{stderr}"
+    );
+}

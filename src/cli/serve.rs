@@ -36,6 +36,9 @@ pub struct ServeArgs {
     /// The control API's address (HTTP/1.1, JSON).
     #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8731")]
     pub listen: String,
+    /// Where the rtsp pipeline's RTSP server listens (rtsp://ADDR:PORT/miketalk).
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8554")]
+    pub rtsp_listen: String,
     /// Speak each line of standard input instead of serving HTTP; exit once all is said.
     #[arg(long)]
     pub stdin: bool,
@@ -80,6 +83,24 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         fps: args.fps,
         lead: Duration::from_millis(args.lead_ms),
         queue: args.queue as usize,
+    };
+    let _rtsp = if args.out.pipeline_string.is_none() && args.out.pipeline == "rtsp" {
+        let (host, port) = args
+            .rtsp_listen
+            .rsplit_once(':')
+            .and_then(|(h, p)| Some((h.to_owned(), p.parse::<u16>().ok()?)))
+            .ok_or_else(|| Failure::input(format!("{:?} is not ADDR:PORT", args.rtsp_listen)))?;
+        let server =
+            daemon::rtsp::Server::start(&host, port, format.width, format.height, format.fps)
+                .map_err(Failure::runtime)?;
+        eprintln!(
+            "miketalk: serving rtsp://{}{}",
+            args.rtsp_listen,
+            daemon::rtsp::PATH
+        );
+        Some(server)
+    } else {
+        None
     };
     let daemon = Daemon::start(festival, model, pipeline, settings);
     let token = Arc::new(std::sync::RwLock::new(args.token.clone()));
@@ -139,8 +160,20 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
 
 /// The keys a --config file may hold, each the long option of the same name.
 const CONFIG_KEYS: &[&str] = &[
-    "listen", "pipeline", "output", "host", "port", "device", "model", "voice", "fps", "lead_ms",
-    "queue", "token", "sdp",
+    "listen",
+    "pipeline",
+    "output",
+    "host",
+    "port",
+    "device",
+    "model",
+    "voice",
+    "fps",
+    "lead_ms",
+    "queue",
+    "token",
+    "sdp",
+    "rtsp_listen",
 ];
 
 /// The command line with the options of a `serve --config FILE` inserted before the

@@ -17,6 +17,7 @@ const BUILT_IN: &[(&str, &str)] = &[
     ),
     ("preview", include_str!("../../pipelines/preview.pipeline")),
     ("record", include_str!("../../pipelines/record.pipeline")),
+    ("rtsp", include_str!("../../pipelines/rtsp.pipeline")),
     (
         "v4l2loopback",
         include_str!("../../pipelines/v4l2loopback.pipeline"),
