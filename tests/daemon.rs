@@ -614,3 +614,30 @@ fn rtsp_clients_receive_the_live_face() {
         "{stderr}"
     );
 }
+
+#[test]
+fn on_stop_finish_says_what_was_taken_before_exiting() {
+    let served = Served::start(&["--on-stop", "finish"]);
+    assert_eq!(
+        served
+            .json(
+                "POST",
+                "/v1/say",
+                r#"{"text": "Finish this sentence before you go."}"#
+            )
+            .0,
+        202
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+    let frames: u64 = stderr
+        .split("stopped after ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    // The sentence lasts about two seconds: it was said to its end, not cut at 0.3 s.
+    assert!(frames >= 50, "{frames} frames: {stderr}");
+}

@@ -52,9 +52,19 @@ pub struct ServeArgs {
     /// synthesis and encoding (the sources' latency).
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(40..=5000))]
     pub lead_ms: u64,
+    /// On SIGTERM or Ctrl-C: cut what is being said, or finish saying it (and what is
+    /// queued; systemd's TimeoutStopSec bounds the wait).
+    #[arg(long, value_enum, default_value_t = OnStop::Cut)]
+    pub on_stop: OnStop,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub queue: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnStop {
+    Cut,
+    Finish,
 }
 
 pub fn run(args: ServeArgs) -> Result<(), Failure> {
@@ -149,6 +159,14 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+    if args.on_stop == OnStop::Finish {
+        // The control API has stopped taking requests; say what was already taken.
+        while daemon.is_running()
+            && !(daemon.control.idle() && daemon.control.status.snapshot().0.speaking.is_none())
+        {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
     let summary = daemon.stop().map_err(Failure::runtime)?;
     eprintln!(
         "miketalk: stopped after {} frames ({:.1} s)",
@@ -174,6 +192,7 @@ const CONFIG_KEYS: &[&str] = &[
     "token",
     "sdp",
     "rtsp_listen",
+    "on_stop",
 ];
 
 /// The command line with the options of a `serve --config FILE` inserted before the

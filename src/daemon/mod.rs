@@ -269,6 +269,7 @@ impl Daemon {
         let stop = Arc::new(AtomicBool::new(false));
         let pending = Arc::new(AtomicU64::new(0));
         let format = pipeline.format();
+        pipeline.set_live(settings.lead);
         let mut threads = Vec::new();
         {
             let (generation, status, stop) = (

@@ -161,6 +161,16 @@ impl Pipeline {
         })
     }
 
+    /// Makes both sources live sources whose media runs `lead` ahead of the clock: the
+    /// latency they report, which sinks and mixers downstream allow for.
+    pub fn set_live(&self, lead: std::time::Duration) {
+        let lead = gst::ClockTime::from_nseconds(lead.as_nanos() as u64);
+        for src in [&self.video, &self.audio] {
+            src.set_is_live(true);
+            src.set_latency(Some(lead), Some(lead));
+        }
+    }
+
     /// An element of the pipeline by name (a test's fakesink, say).
     pub fn element(&self, name: &str) -> Option<gst::Element> {
         self.pipeline.by_name(name)
