@@ -641,3 +641,61 @@ fn on_stop_finish_says_what_was_taken_before_exiting() {
     // The sentence lasts about two seconds: it was said to its end, not cut at 0.3 s.
     assert!(frames >= 50, "{frames} frames: {stderr}");
 }
+
+#[test]
+fn rtp_from_the_daemon_reaches_a_receiver_on_loopback() {
+    gst::init().unwrap();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = socket.local_addr().unwrap().port();
+    drop(socket);
+    let receiver = gst::parse::launch(&format!(
+        "udpsrc address=127.0.0.1 port={port} caps=\"application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000\" \
+         ! rtpjitterbuffer ! rtph264depay ! h264parse ! avdec_h264 ! fakesink name=v signal-handoffs=true sync=false"
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    let decoded = Arc::new(Mutex::new(0u64));
+    let d = Arc::clone(&decoded);
+    receiver
+        .by_name("v")
+        .unwrap()
+        .connect("handoff", false, move |_| {
+            *d.lock().unwrap() += 1;
+            None
+        });
+    receiver.set_state(gst::State::Playing).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let sdp = dir.path().join("live.sdp");
+    let served = Served::start(&[
+        "--pipeline",
+        "rtp",
+        "--port",
+        &port.to_string(),
+        "--sdp",
+        sdp.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        served
+            .json("POST", "/v1/say", r#"{"text": "Live over RTP."}"#)
+            .0,
+        202
+    );
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while *decoded.lock().unwrap() < 25 {
+        assert!(
+            Instant::now() < deadline,
+            "decoded {} frames",
+            *decoded.lock().unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    receiver.set_state(gst::State::Null).unwrap();
+    assert!(
+        std::fs::read_to_string(&sdp)
+            .unwrap()
+            .contains(&format!("m=video {port} RTP/AVP 96"))
+    );
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}
