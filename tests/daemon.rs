@@ -1,6 +1,8 @@
 //! `miketalk serve`: the daemon as a child process driven over real HTTP on loopback, the
 //! filter mode on standard input, and the live stream's continuity at a fakesink.
 
+mod common;
+
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -644,27 +646,8 @@ fn on_stop_finish_says_what_was_taken_before_exiting() {
 
 #[test]
 fn rtp_from_the_daemon_reaches_a_receiver_on_loopback() {
-    gst::init().unwrap();
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = socket.local_addr().unwrap().port();
-    drop(socket);
-    let receiver = gst::parse::launch(&format!(
-        "udpsrc address=127.0.0.1 port={port} caps=\"application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000\" \
-         ! rtpjitterbuffer ! rtph264depay ! h264parse ! avdec_h264 ! fakesink name=v signal-handoffs=true sync=false"
-    ))
-    .unwrap()
-    .downcast::<gst::Pipeline>()
-    .unwrap();
-    let decoded = Arc::new(Mutex::new(0u64));
-    let d = Arc::clone(&decoded);
-    receiver
-        .by_name("v")
-        .unwrap()
-        .connect("handoff", false, move |_| {
-            *d.lock().unwrap() += 1;
-            None
-        });
-    receiver.set_state(gst::State::Playing).unwrap();
+    let port = common::free_udp_port();
+    let (receiver, decoded) = common::rtp_receiver(port);
     let dir = tempfile::tempdir().unwrap();
     let sdp = dir.path().join("live.sdp");
     let served = Served::start(&[

@@ -264,28 +264,9 @@ fn say_writes_an_mp4_that_reads_back() {
 
 #[test]
 fn say_streams_rtp_to_a_receiver_on_loopback() {
-    gst::init().unwrap();
     let (_, model_path) = small_model();
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = socket.local_addr().unwrap().port();
-    drop(socket);
-    let receiver = gst::parse::launch(&format!(
-        "udpsrc address=127.0.0.1 port={port} caps=\"application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000\" \
-         ! rtpjitterbuffer ! rtph264depay ! h264parse ! avdec_h264 ! fakesink name=v signal-handoffs=true sync=false"
-    ))
-    .unwrap()
-    .downcast::<gst::Pipeline>()
-    .unwrap();
-    let decoded = Arc::new(Mutex::new(0u64));
-    let d = Arc::clone(&decoded);
-    receiver
-        .by_name("v")
-        .unwrap()
-        .connect("handoff", false, move |_| {
-            *d.lock().unwrap() += 1;
-            None
-        });
-    receiver.set_state(gst::State::Playing).unwrap();
+    let port = common::free_udp_port();
+    let (receiver, decoded) = common::rtp_receiver(port);
     let dir = tempfile::tempdir().unwrap();
     let sdp = dir.path().join("talk.sdp");
     let o = miketalk(&[

@@ -200,3 +200,37 @@ pub fn endpoint_error(
     }
     (sum / n as f64, over as f64 / n as f64)
 }
+
+/// A GStreamer receiver of H.264 over RTP on loopback `port`, playing, and the count of
+/// the frames it has decoded.
+pub fn rtp_receiver(port: u16) -> (gstreamer::Pipeline, std::sync::Arc<std::sync::Mutex<u64>>) {
+    use gstreamer::prelude::*;
+    gstreamer::init().unwrap();
+    let receiver = gstreamer::parse::launch(&format!(
+        "udpsrc address=127.0.0.1 port={port} caps=\"application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000\" \
+         ! rtpjitterbuffer ! rtph264depay ! h264parse ! avdec_h264 ! fakesink name=v signal-handoffs=true sync=false"
+    ))
+    .unwrap()
+    .downcast::<gstreamer::Pipeline>()
+    .unwrap();
+    let decoded = std::sync::Arc::new(std::sync::Mutex::new(0u64));
+    let d = std::sync::Arc::clone(&decoded);
+    receiver
+        .by_name("v")
+        .unwrap()
+        .connect("handoff", false, move |_| {
+            *d.lock().unwrap() += 1;
+            None
+        });
+    receiver.set_state(gstreamer::State::Playing).unwrap();
+    (receiver, decoded)
+}
+
+/// A UDP port free on loopback (bound, then released).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
