@@ -125,6 +125,15 @@ impl Served {
     }
 }
 
+/// The frame count in the daemon's closing line ("stopped after N frames").
+fn frames_said(stderr: &str) -> u64 {
+    let rest = stderr
+        .split("stopped after ")
+        .nth(1)
+        .expect("the closing line");
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
 const LONG: &str = "This is a long text. It has several sentences. Each one takes a while to say. \
                     The daemon keeps talking. Until it is told to stop.";
 
@@ -248,13 +257,7 @@ fn filter_mode_speaks_each_line_then_exits() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    let frames: u64 = stderr
-        .split("stopped after ")
-        .nth(1)
-        .and_then(|r| r.split_whitespace().next())
-        .unwrap()
-        .parse()
-        .unwrap();
+    let frames = frames_said(&stderr);
     // Two short sentences of about a second each, at 25 fps.
     assert!(frames >= 40, "{frames} frames: {stderr}");
 }
@@ -633,13 +636,7 @@ fn on_stop_finish_says_what_was_taken_before_exiting() {
     std::thread::sleep(Duration::from_millis(300));
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
-    let frames: u64 = stderr
-        .split("stopped after ")
-        .nth(1)
-        .and_then(|r| r.split_whitespace().next())
-        .unwrap()
-        .parse()
-        .unwrap();
+    let frames = frames_said(&stderr);
     // The sentence lasts about two seconds: it was said to its end, not cut at 0.3 s.
     assert!(frames >= 50, "{frames} frames: {stderr}");
 }

@@ -135,6 +135,23 @@ pub fn build(args: &PipelineArgs, description: &str, format: Format) -> Result<P
     Ok(pipeline)
 }
 
+/// The model, a started Festival, and the media format they make at `fps`.
+pub fn face_and_voice(
+    model: Option<&std::path::Path>,
+    voice: &VoiceArgs,
+    fps: u32,
+) -> Result<(crate::model::FaceModel, crate::festival::Festival, Format), Failure> {
+    let model = load_model(model, &build_progress("building the placeholder model"))?;
+    let mut festival = start_festival(voice)?;
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps,
+        sample_rate: festival.sample_rate()?,
+    };
+    Ok((model, festival, format))
+}
+
 /// Sets a flag on Ctrl-C and SIGTERM.
 pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -148,17 +165,8 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
 pub fn run(args: SayArgs) -> Result<(), Failure> {
     let text = input::read_text(&args.text)?;
     let (description, output) = describe(&args.out, false)?;
-    let model = load_model(
-        args.model.as_deref(),
-        &build_progress("building the placeholder model"),
-    )?;
-    let mut festival = start_festival(&args.voice)?;
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps: args.fps,
-        sample_rate: festival.sample_rate()?,
-    };
+    let (model, mut festival, format) =
+        face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
     let pipeline = build(&args.out, &description, format)?;
     let stop = stop_on_signals()?;
     let bar = text_progress("rendering", text.len() as u64, output.is_some());

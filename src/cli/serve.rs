@@ -10,11 +10,9 @@ use std::time::Duration;
 
 use clap::Args;
 
-use super::model::{load_model, progress_bar as build_progress};
-use super::say::{PipelineArgs, build, describe, stop_on_signals};
-use super::{Failure, VoiceArgs, start_festival};
+use super::say::{PipelineArgs, build, describe, face_and_voice, stop_on_signals};
+use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
-use crate::pipeline::Format;
 
 #[derive(Debug, Args)]
 #[command(
@@ -70,18 +68,9 @@ pub enum OnStop {
 pub fn run(args: ServeArgs) -> Result<(), Failure> {
     // A recording grows in place, so that whatever stops the daemon leaves a playable file.
     let (description, _) = describe(&args.out, true)?;
-    let model = Arc::new(load_model(
-        args.model.as_deref(),
-        &build_progress("building the placeholder model"),
-    )?);
-    let mut festival = start_festival(&args.voice)?;
+    let (model, festival, format) = face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
+    let model = Arc::new(model);
     let voice = festival.voice().to_owned();
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps: args.fps,
-        sample_rate: festival.sample_rate()?,
-    };
     let pipeline = build(&args.out, &description, format)?;
     let server = if args.stdin {
         None
