@@ -1,6 +1,8 @@
 //! `miketalk flow`, `morph` and `model …` as a user runs them, on images the project draws
 //! itself, with one clear line and exit code 2 for every kind of bad input.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -314,4 +316,71 @@ fn every_command_has_help() {
             assert!(help.contains(m), "{args:?} help lacks {m}: {help}");
         }
     }
+}
+
+#[test]
+fn video_sheet_numbers_the_frames_of_a_real_clip() {
+    let dir = tempfile::tempdir().unwrap();
+    let clip = common::franck_clip();
+    let sheet = dir.path().join("frames.png");
+    let args = [
+        "video",
+        "sheet",
+        s(&clip),
+        "--every",
+        "24",
+        "--start",
+        "100",
+        "--count",
+        "12",
+        "--scale",
+        "0.25",
+        "--columns",
+        "4",
+    ];
+    let mut args: Vec<&str> = args.to_vec();
+    args.extend(["-o", s(&sheet)]);
+    ok(&run(&args, dir.path()));
+    let image = image::open(&sheet).unwrap();
+    // 12 thumbnails of 90×72 in 4 columns and 3 rows, with gaps and number bands.
+    assert!(
+        image.width() >= 4 * 90 && image.width() < 4 * 90 + 40,
+        "{}",
+        image.width()
+    );
+    assert!(
+        image.height() >= 3 * 72 && image.height() < 3 * (72 + 30) + 20,
+        "{}",
+        image.height()
+    );
+    let notes = dir.path().join("notes.txt");
+    std::fs::write(&notes, "not a video").unwrap();
+    fails_with(
+        &run(
+            &["video", "sheet", "/no/clip.mp4", "-o", s(&sheet)],
+            dir.path(),
+        ),
+        "no such file",
+    );
+    fails_with(
+        &run(&["video", "sheet", s(&notes), "-o", s(&sheet)], dir.path()),
+        "can't decode",
+    );
+    fails_with(
+        &run(
+            &[
+                "video",
+                "sheet",
+                s(&clip),
+                "--start",
+                "999999",
+                "--count",
+                "1",
+                "-o",
+                s(&sheet),
+            ],
+            dir.path(),
+        ),
+        "has no frame 999999",
+    );
 }

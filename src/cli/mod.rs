@@ -53,6 +53,35 @@ pub enum Command {
     /// Build, inspect and draw face models.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Look at videos: numbered contact sheets of their frames.
+    #[command(subcommand)]
+    Video(VideoCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum VideoCommand {
+    /// Draw numbered frames of a video (every Nth) so a person can choose frames.
+    Sheet {
+        /// The video file (anything GStreamer decodes).
+        video: PathBuf,
+        /// Take every Nth frame.
+        #[arg(long, default_value_t = 24, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+        every: usize,
+        /// The first frame.
+        #[arg(long, default_value_t = 0)]
+        start: usize,
+        /// How many frames.
+        #[arg(long, default_value_t = 48, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=2000))]
+        count: usize,
+        /// Thumbnail size relative to the video.
+        #[arg(long, default_value_t = 0.5)]
+        scale: f32,
+        /// Frames per row.
+        #[arg(long, default_value_t = 8)]
+        columns: usize,
+        #[arg(short, long, value_name = "SHEET.png")]
+        output: PathBuf,
+    },
 }
 
 /// Where the text comes from.
@@ -135,6 +164,29 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Flow(args) => visual::flow(args),
         Command::Morph(args) => visual::morph(args),
         Command::Model(cmd) => model::run(cmd),
+        Command::Video(VideoCommand::Sheet {
+            video,
+            every,
+            start,
+            count,
+            scale,
+            columns,
+            output,
+        }) => {
+            output::check(&output)?;
+            if !video.is_file() {
+                return Err(Failure::input(format!(
+                    "can't read {}: no such file",
+                    video.display()
+                )));
+            }
+            let sheet = crate::video::contact_sheet(&video, start, every, count, scale, columns)
+                .map_err(|e| match e {
+                    crate::video::SheetError::Font(_) => Failure::runtime(e),
+                    _ => Failure::input(e),
+                })?;
+            output::save_png(&sheet, &output)
+        }
     }
 }
 

@@ -123,15 +123,26 @@ impl Iterator for Frames {
         if self.done {
             return None;
         }
-        let Ok(sample) = self.sink.pull_sample() else {
-            self.done = true;
-            // End of stream, or an error on the bus (not a video, truncated file …).
-            return self.bus_error().map(|reason| {
-                Err(Error::Decode {
+        // Wait for a frame, watching the bus: a file that is not a video ends in an error
+        // there, never in a sample or an end of stream.
+        let sample = loop {
+            if let Some(sample) = self
+                .sink
+                .try_pull_sample(gst::ClockTime::from_mseconds(100))
+            {
+                break sample;
+            }
+            if let Some(reason) = self.bus_error() {
+                self.done = true;
+                return Some(Err(Error::Decode {
                     path: self.path.clone(),
                     reason,
-                })
-            });
+                }));
+            }
+            if self.sink.is_eos() {
+                self.done = true;
+                return None;
+            }
         };
         let frame = sample_to_rgb(&sample).ok_or_else(|| Error::Decode {
             path: self.path.clone(),
@@ -198,4 +209,75 @@ pub fn read_frames(path: &Path, indices: &[usize]) -> Result<Vec<RgbImage>, Erro
                 last + 1
             ),
         })
+}
+
+/// A contact sheet of a video's frames, each labelled with its number, for a person
+/// choosing frames (the visemes of a model, say): frames `start`, `start + every`, … up to
+/// `count` of them, scaled by `scale`, in rows of `columns`.
+pub fn contact_sheet(
+    path: &Path,
+    start: usize,
+    every: usize,
+    count: usize,
+    scale: f32,
+    columns: usize,
+) -> Result<RgbImage, SheetError> {
+    let every = every.max(1);
+    let wanted: Vec<usize> = (0..count).map(|i| start + i * every).collect();
+    let mut thumbs = Vec::with_capacity(count);
+    for frame in Frames::open(path)? {
+        let (index, image) = frame?;
+        if index >= start && (index - start) % every == 0 {
+            let (w, h) = (
+                ((image.width() as f32 * scale).round() as u32).max(1),
+                ((image.height() as f32 * scale).round() as u32).max(1),
+            );
+            thumbs.push((
+                index,
+                image::imageops::resize(&image, w, h, image::imageops::FilterType::Triangle),
+            ));
+        }
+        if thumbs.len() == wanted.len() {
+            break;
+        }
+    }
+    let Some((_, first)) = thumbs.first() else {
+        return Err(SheetError::Empty(path.display().to_string(), start));
+    };
+    let (tw, th) = first.dimensions();
+    let font = crate::model::sheet::font()?;
+    let columns = columns.clamp(1, thumbs.len()) as u32;
+    let rows = (thumbs.len() as u32).div_ceil(columns);
+    let label = (th / 8).max(14);
+    let gap = 4;
+    let mut sheet = RgbImage::from_pixel(
+        columns * (tw + gap) + gap,
+        rows * (th + label + gap) + gap,
+        image::Rgb([245, 245, 240]),
+    );
+    for (i, (index, thumb)) in thumbs.iter().enumerate() {
+        let (col, row) = (i as u32 % columns, i as u32 / columns);
+        let (x, y) = (gap + col * (tw + gap), gap + row * (th + label + gap));
+        image::imageops::overlay(&mut sheet, thumb, i64::from(x), i64::from(y));
+        crate::model::sheet::draw_text(
+            &mut sheet,
+            &font,
+            label as f32 * 0.9,
+            x as f32 + 2.0,
+            (y + th) as f32,
+            [20, 20, 20],
+            &index.to_string(),
+        );
+    }
+    Ok(sheet)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SheetError {
+    #[error(transparent)]
+    Video(#[from] Error),
+    #[error(transparent)]
+    Font(#[from] crate::model::sheet::FontError),
+    #[error("{0} has no frame {1}")]
+    Empty(String, usize),
 }
