@@ -5,32 +5,17 @@ mod common;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use gstreamer as gst;
 use gstreamer::prelude::*;
 
-/// A small placeholder model (96×72), built once per test binary.
+/// The path of the small placeholder model.
 fn small_model() -> &'static Path {
-    static MODEL: OnceLock<(PathBuf, tempfile::TempDir)> = OnceLock::new();
-    let (path, _) = MODEL.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let mut recipe =
-            miketalk::model::placeholder::Recipe::parse(miketalk::model::placeholder::RECIPE, "r")
-                .unwrap();
-        (recipe.width, recipe.height) = (96, 72);
-        let manifest = recipe.draw_into(&dir.path().join("faces")).unwrap();
-        let path = dir.path().join("small.mtm");
-        miketalk::model::build(&manifest, &|_, _| {})
-            .unwrap()
-            .save(&path)
-            .unwrap();
-        (path, dir)
-    });
-    path
+    common::small_model().1
 }
 
 fn free_port() -> u16 {

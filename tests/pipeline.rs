@@ -4,33 +4,18 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 
 use gstreamer as gst;
 use gstreamer::prelude::*;
 use miketalk::festival::{Festival, Settings};
-use miketalk::model::{self, FaceModel, placeholder::Recipe};
 use miketalk::phoneme::Phoneme;
 use miketalk::pipeline::{Format, Pipeline, template};
 
-/// A small placeholder model (120×96), built once per test binary.
-fn small_model() -> (&'static FaceModel, &'static Path) {
-    static MODEL: OnceLock<(FaceModel, PathBuf, tempfile::TempDir)> = OnceLock::new();
-    let (m, p, _) = MODEL.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let mut recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").unwrap();
-        (recipe.width, recipe.height) = (120, 96);
-        let manifest = recipe.draw_into(&dir.path().join("faces")).unwrap();
-        let built = model::build(&manifest, &|_, _| {}).unwrap();
-        let path = dir.path().join("small.mtm");
-        built.save(&path).unwrap();
-        (built, path, dir)
-    });
-    (m, p)
-}
+use common::small_model;
 
 fn miketalk(args: &[&str]) -> std::process::Output {
     let data = tempfile::tempdir().unwrap();

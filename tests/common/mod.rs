@@ -234,3 +234,24 @@ pub fn free_udp_port() -> u16 {
         .unwrap()
         .port()
 }
+
+/// The placeholder face at 120×96, drawn, built and saved once per test binary: a real
+/// model, small enough to build in seconds.
+pub fn small_model() -> (
+    &'static miketalk::model::FaceModel,
+    &'static std::path::Path,
+) {
+    use miketalk::model::{self, FaceModel, placeholder::Recipe};
+    static MODEL: OnceLock<(FaceModel, PathBuf, tempfile::TempDir)> = OnceLock::new();
+    let (m, p, _) = MODEL.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").unwrap();
+        (recipe.width, recipe.height) = (120, 96);
+        let manifest = recipe.draw_into(&dir.path().join("faces")).unwrap();
+        let built = model::build(&manifest, &|_, _| {}).unwrap();
+        let path = dir.path().join("small.mtm");
+        built.save(&path).unwrap();
+        (built, path, dir)
+    });
+    (m, p)
+}
