@@ -11,5 +11,6 @@ pub mod morph;
 pub mod paths;
 pub mod phoneme;
 pub mod pipeline;
+pub mod register;
 pub mod render;
 pub mod video;

@@ -73,8 +73,11 @@ pub enum VideoCommand {
         /// How many frames.
         #[arg(long, default_value_t = 48, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=2000))]
         count: usize,
-        /// Thumbnail size relative to the video.
-        #[arg(long, default_value_t = 0.5)]
+        /// Show only this part of each frame: X,Y,WIDTH,HEIGHT in pixels (the mouth, say).
+        #[arg(long, value_name = "X,Y,W,H", value_parser = parse_region)]
+        crop: Option<crate::flow::Rect>,
+        /// Thumbnail size relative to the video (or the crop).
+        #[arg(long, default_value_t = 0.5, value_parser = parse_scale)]
         scale: f32,
         /// Frames per row.
         #[arg(long, default_value_t = 8)]
@@ -169,6 +172,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             every,
             start,
             count,
+            crop,
             scale,
             columns,
             output,
@@ -180,13 +184,45 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     video.display()
                 )));
             }
-            let sheet = crate::video::contact_sheet(&video, start, every, count, scale, columns)
-                .map_err(|e| match e {
-                    crate::video::SheetError::Font(_) => Failure::runtime(e),
-                    _ => Failure::input(e),
-                })?;
+            let layout = crate::video::SheetLayout {
+                start,
+                every,
+                count,
+                crop,
+                scale,
+                columns,
+            };
+            let sheet = crate::video::contact_sheet(&video, &layout).map_err(|e| match e {
+                crate::video::SheetError::Font(_) => Failure::runtime(e),
+                _ => Failure::input(e),
+            })?;
             output::save_png(&sheet, &output)
         }
+    }
+}
+
+/// `X,Y,W,H` (pixels) as a rectangle.
+fn parse_region(text: &str) -> Result<crate::flow::Rect, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let numbers: Option<Vec<usize>> = parts.iter().map(|p| p.parse().ok()).collect();
+    match numbers.as_deref() {
+        Some(&[x, y, w, h]) if w > 0 && h > 0 && w <= 1 << 15 && h <= 1 << 15 => {
+            Ok(crate::flow::Rect {
+                x0: x,
+                y0: y,
+                x1: x + w,
+                y1: y + h,
+            })
+        }
+        _ => Err("expected X,Y,WIDTH,HEIGHT: four whole numbers, the size above 0".into()),
+    }
+}
+
+/// A thumbnail scale between 1/100 and 4.
+fn parse_scale(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(s) if (0.01..=4.0).contains(&s) => Ok(s),
+        _ => Err("expected a number from 0.01 to 4".into()),
     }
 }
 

@@ -8,6 +8,7 @@ use clap::Subcommand;
 
 use super::Failure;
 use super::output::save_png;
+use crate::model::extract::{FrameList, Region, Size};
 use crate::model::{self, FaceModel, placeholder::Recipe};
 
 #[derive(Debug, Subcommand)]
@@ -20,6 +21,27 @@ pub enum ModelCommand {
         /// The folder for the images and manifest.toml.
         #[arg(short, long, value_name = "DIR")]
         output: PathBuf,
+    },
+    /// Prepare a model's visemes from a video of a face talking: align the frame listed
+    /// for each viseme to the reference frame, blend its lower face onto the reference,
+    /// and write the images with the manifest that `model build` takes.
+    Extract {
+        /// The video (anything GStreamer decodes).
+        #[arg(long, value_name = "FILE")]
+        video: PathBuf,
+        /// The frame list (TOML): the reference frame, the face and mouth regions, and a
+        /// frame for each viseme (see models/franck/frames.toml).
+        #[arg(long, value_name = "FRAMES.toml")]
+        frames: PathBuf,
+        /// The folder for the images, manifest.toml and registration.tsv.
+        #[arg(short, long, value_name = "DIR")]
+        output: PathBuf,
+        /// Keep only this part of the frame: X,Y,WIDTH,HEIGHT (overrides the list's crop).
+        #[arg(long, value_name = "X,Y,W,H", value_parser = parse_region)]
+        crop: Option<Region>,
+        /// The images' size, WIDTHxHEIGHT (overrides the list's size; default: the crop's).
+        #[arg(long, value_name = "WxH", value_parser = parse_size)]
+        size: Option<Size>,
     },
     /// Build a model: load the visemes of MANIFEST and compute the flows of every ordered
     /// pair, in parallel.
@@ -48,7 +70,10 @@ pub enum ModelCommand {
 impl From<model::Error> for Failure {
     fn from(e: model::Error) -> Failure {
         match e {
-            model::Error::Write(..) => Failure::runtime(e),
+            model::Error::Write(..)
+            | model::Error::Video(
+                crate::video::Error::Init(_) | crate::video::Error::MissingElement(_),
+            ) => Failure::runtime(e),
             _ => Failure::input(e),
         }
     }
@@ -83,6 +108,13 @@ pub fn run(cmd: ModelCommand) -> Result<(), Failure> {
             );
             Ok(())
         }
+        ModelCommand::Extract {
+            video,
+            frames,
+            output,
+            crop,
+            size,
+        } => extract(&video, &frames, &output, crop, size),
         ModelCommand::Info { model } => info(model.as_deref()),
         ModelCommand::Sheet {
             model,
@@ -97,6 +129,75 @@ pub fn run(cmd: ModelCommand) -> Result<(), Failure> {
             save_png(&sheet, &output)
         }
     }
+}
+
+fn extract(
+    video: &Path,
+    frames: &Path,
+    output: &Path,
+    crop: Option<Region>,
+    size: Option<Size>,
+) -> Result<(), Failure> {
+    let mut list = FrameList::load(frames)?;
+    list.crop = crop.or(list.crop);
+    list.size = size.or(list.size);
+    if !video.is_file() {
+        return Err(Failure::input(format!(
+            "can't read {}: no such file",
+            video.display()
+        )));
+    }
+    let started = Instant::now();
+    let bar = progress_bar("aligning frames");
+    let (manifest, reports) = model::extract::extract(&list, video, output, &bar)?;
+    for r in &reports {
+        eprintln!(
+            "{:<6} frame {:>5}: shift ({:+.1}, {:+.1}) px, scale {:.3}, rotation {:+.2}°; \
+             grey RMS {:.1} → {:.1}, residual {:.2} px, seam {:.1}",
+            r.viseme,
+            r.frame,
+            r.transform.m[2],
+            r.transform.m[5],
+            r.transform.scale(),
+            r.transform.rotation_degrees(),
+            r.rms_before,
+            r.rms_after,
+            r.residual,
+            r.seam
+        );
+    }
+    let mean = reports.iter().map(|r| r.residual).sum::<f32>() / reports.len().max(1) as f32;
+    let worst = reports.iter().map(|r| r.residual).fold(0.0, f32::max);
+    eprintln!(
+        "{} visemes in {:.1} s; registration residual {mean:.2} px mean, {worst:.2} px worst",
+        reports.len(),
+        started.elapsed().as_secs_f64()
+    );
+    println!("{}", manifest.display());
+    Ok(())
+}
+
+/// `X,Y,W,H` (pixels) as a region.
+fn parse_region(text: &str) -> Result<Region, String> {
+    let r = super::parse_region(text)?;
+    let n = |v: usize| u32::try_from(v).map_err(|_| "a number is too large".to_string());
+    Ok(Region {
+        x: n(r.x0)?,
+        y: n(r.y0)?,
+        width: n(r.width())?,
+        height: n(r.height())?,
+    })
+}
+
+/// `WIDTHxHEIGHT` as a size.
+fn parse_size(text: &str) -> Result<Size, String> {
+    let bad = || "expected WIDTHxHEIGHT, e.g. 360x288".to_string();
+    let (w, h) = text.split_once(['x', '×']).ok_or_else(bad)?;
+    let (width, height) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    Ok(Size { width, height })
 }
 
 /// A progress callback drawing a bar on stderr (where a person watches it).

@@ -2,6 +2,7 @@
 //! vectors defining the morph transition paths from every viseme to every other viseme".
 
 mod build;
+pub mod extract;
 mod file;
 pub mod manifest;
 pub mod placeholder;
@@ -39,6 +40,10 @@ pub enum Error {
     Size(String, u32, u32, u32, u32),
     #[error("model {0:?} has no viseme named {1:?}; it has {2}")]
     NoViseme(String, String, String),
+    #[error("{0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Video(#[from] crate::video::Error),
 }
 
 /// One viseme of a model: a name, its image, and the phonemes it stands for.

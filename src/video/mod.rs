@@ -10,6 +10,8 @@ use gstreamer_video as gst_video;
 use gstreamer_video::prelude::*;
 use image::RgbImage;
 
+use crate::flow::Rect;
+
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error("can't read {path}: {reason}")]
@@ -211,33 +213,60 @@ pub fn read_frames(path: &Path, indices: &[usize]) -> Result<Vec<RgbImage>, Erro
         })
 }
 
+/// What a contact sheet shows: frames `start`, `start + every`, … up to `count` of them,
+/// cut to `crop` (the whole frame when `None`), scaled by `scale`, in rows of `columns`.
+#[derive(Debug, Clone, Copy)]
+pub struct SheetLayout {
+    pub start: usize,
+    pub every: usize,
+    pub count: usize,
+    pub crop: Option<Rect>,
+    pub scale: f32,
+    pub columns: usize,
+}
+
 /// A contact sheet of a video's frames, each labelled with its number, for a person
-/// choosing frames (the visemes of a model, say): frames `start`, `start + every`, … up to
-/// `count` of them, scaled by `scale`, in rows of `columns`.
-pub fn contact_sheet(
-    path: &Path,
-    start: usize,
-    every: usize,
-    count: usize,
-    scale: f32,
-    columns: usize,
-) -> Result<RgbImage, SheetError> {
-    let every = every.max(1);
-    let wanted: Vec<usize> = (0..count).map(|i| start + i * every).collect();
-    let mut thumbs = Vec::with_capacity(count);
+/// choosing frames (the visemes of a model, say).
+pub fn contact_sheet(path: &Path, layout: &SheetLayout) -> Result<RgbImage, SheetError> {
+    let every = layout.every.max(1);
+    let start = layout.start;
+    let mut thumbs = Vec::with_capacity(layout.count);
     for frame in Frames::open(path)? {
         let (index, image) = frame?;
-        if index >= start && (index - start) % every == 0 {
+        if index >= start && (index - start).is_multiple_of(every) {
+            let image = match layout.crop {
+                Some(r) => {
+                    if r.x1 > image.width() as usize || r.y1 > image.height() as usize {
+                        return Err(SheetError::Crop {
+                            x: r.x0,
+                            y: r.y0,
+                            w: r.width(),
+                            h: r.height(),
+                            frame_w: image.width(),
+                            frame_h: image.height(),
+                        });
+                    }
+                    image::imageops::crop_imm(
+                        &image,
+                        r.x0 as u32,
+                        r.y0 as u32,
+                        r.width() as u32,
+                        r.height() as u32,
+                    )
+                    .to_image()
+                }
+                None => image,
+            };
             let (w, h) = (
-                ((image.width() as f32 * scale).round() as u32).max(1),
-                ((image.height() as f32 * scale).round() as u32).max(1),
+                ((image.width() as f32 * layout.scale).round() as u32).max(1),
+                ((image.height() as f32 * layout.scale).round() as u32).max(1),
             );
             thumbs.push((
                 index,
                 image::imageops::resize(&image, w, h, image::imageops::FilterType::Triangle),
             ));
         }
-        if thumbs.len() == wanted.len() {
+        if thumbs.len() == layout.count {
             break;
         }
     }
@@ -246,7 +275,7 @@ pub fn contact_sheet(
     };
     let (tw, th) = first.dimensions();
     let font = crate::model::sheet::font()?;
-    let columns = columns.clamp(1, thumbs.len()) as u32;
+    let columns = layout.columns.clamp(1, thumbs.len()) as u32;
     let rows = (thumbs.len() as u32).div_ceil(columns);
     let label = (th / 8).max(14);
     let gap = 4;
@@ -280,4 +309,13 @@ pub enum SheetError {
     Font(#[from] crate::model::sheet::FontError),
     #[error("{0} has no frame {1}")]
     Empty(String, usize),
+    #[error("the crop {w}×{h} at ({x}, {y}) reaches outside the {frame_w}×{frame_h} frame")]
+    Crop {
+        x: usize,
+        y: usize,
+        w: usize,
+        h: usize,
+        frame_w: u32,
+        frame_h: u32,
+    },
 }

@@ -1,0 +1,575 @@
+//! A model's visemes from a video of a face talking: the frame listed for each viseme is
+//! aligned to a reference frame by a global transform fitted on the face outside the
+//! mouth, and its lower face is blended onto the reference frame through a soft elliptical
+//! mask. Everything outside the mouth is then the same picture in every viseme, so the
+//! flows there are zero and the head and background stay still (as in Ezzat, Geiger and
+//! Poggio's later work), while the mouth, jaw and cheeks are the camera's.
+//!
+//! The frame list (TOML), with coordinates in pixels of the video's frames:
+//!
+//! ```toml
+//! name = "me"
+//! reference = 120                                   # rest face: head, eyes, background
+//! face = { x = 110, y = 60, width = 140, height = 120 }   # registration looks here…
+//! mouth = { x = 150, y = 170, width = 70, height = 60 }   # …less this, which is blended
+//! [[viseme]]
+//! name = "p"
+//! frame = 431
+//! phonemes = ["p", "b", "m"]
+//! reason = "lips pressed together before 'map'"
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use image::{Rgb, RgbImage};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Error;
+use super::manifest::{Manifest, VisemeEntry};
+use crate::flow::{self, Plane};
+use crate::register::{self, Affine, Motion};
+
+/// The frames a model is made of, and how to prepare them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameList {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub description: String,
+    /// The frame every viseme is aligned to; its head, eyes and background are every
+    /// viseme's.
+    pub reference: usize,
+    /// The transform fitted to align each frame.
+    #[serde(default = "default_motion")]
+    pub motion: Motion,
+    /// The region registration looks at (the mouth region is left out of it).
+    pub face: Region,
+    /// The lower face taken from each viseme's frame: the ellipse inscribed in this region.
+    pub mouth: Region,
+    /// Width of the mouth mask's soft edge, in pixels.
+    #[serde(default = "default_feather")]
+    pub feather: f32,
+    /// The part of the frame the model shows (default: all of it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop: Option<Region>,
+    /// The model's image size (default: the crop's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size: Option<Size>,
+    #[serde(rename = "viseme")]
+    pub visemes: Vec<FrameViseme>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameViseme {
+    pub name: String,
+    /// The frame's number, counting from 0 (as `miketalk video sheet` labels them).
+    pub frame: usize,
+    /// Paper labels (Figure 1), `sil` for silence.
+    pub phonemes: Vec<String>,
+    /// Why this frame: what a reader checks when they look at it.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub reason: String,
+}
+
+/// A rectangle of pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    pub x: u32,
+    pub y: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Size {
+    pub width: u32,
+    pub height: u32,
+}
+
+fn default_motion() -> Motion {
+    Motion::Similarity
+}
+
+fn default_feather() -> f32 {
+    10.0
+}
+
+impl Region {
+    fn fits(&self, width: u32, height: u32) -> bool {
+        self.width > 0
+            && self.height > 0
+            && u64::from(self.x) + u64::from(self.width) <= u64::from(width)
+            && u64::from(self.y) + u64::from(self.height) <= u64::from(height)
+    }
+
+    fn describe(&self) -> String {
+        format!("{}×{} at ({}, {})", self.width, self.height, self.x, self.y)
+    }
+}
+
+impl FrameList {
+    pub fn load(path: &Path) -> Result<FrameList, Error> {
+        let name = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| Error::Read(name.clone(), e.to_string()))?;
+        let list: FrameList = toml::from_str(&text).map_err(|e| {
+            Error::Invalid(format!("{name} is not a valid frame list: {}", e.message()))
+        })?;
+        list.manifest().validate()?;
+        if !(0.0..=64.0).contains(&list.feather) {
+            return Err(Error::Invalid(format!(
+                "{name}: feather is {} px; it must be from 0 to 64",
+                list.feather
+            )));
+        }
+        Ok(list)
+    }
+
+    /// The manifest of the images [`extract`] writes.
+    pub fn manifest(&self) -> Manifest {
+        Manifest {
+            name: self.name.clone(),
+            description: self.description.clone(),
+            visemes: self
+                .visemes
+                .iter()
+                .map(|v| VisemeEntry {
+                    name: v.name.clone(),
+                    image: format!("{}.png", v.name),
+                    phonemes: v.phonemes.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Checks the regions against the video's frame size.
+    fn check_regions(&self, width: u32, height: u32) -> Result<(), Error> {
+        let mut named = vec![("face", self.face), ("mouth", self.mouth)];
+        if let Some(crop) = self.crop {
+            named.push(("crop", crop));
+        }
+        for (what, region) in named {
+            if !region.fits(width, height) {
+                return Err(Error::Invalid(format!(
+                    "the {what} region {} is empty or reaches outside the video's {width}×{height} frames",
+                    region.describe()
+                )));
+            }
+        }
+        if let Some(size) = self.size
+            && (size.width < 16 || size.height < 16 || size.width > 4096 || size.height > 4096)
+        {
+            return Err(Error::Invalid(format!(
+                "the size {}×{} is out of range: each side from 16 to 4096 pixels",
+                size.width, size.height
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// How one viseme's frame was prepared.
+#[derive(Debug, Clone)]
+pub struct FrameReport {
+    pub viseme: String,
+    pub frame: usize,
+    /// Maps reference coordinates into the frame.
+    pub transform: Affine,
+    /// Grey-level RMS difference from the reference over the registration region, before
+    /// and after alignment.
+    pub rms_before: f32,
+    pub rms_after: f32,
+    /// The motion left between the aligned frame and the reference over the registration
+    /// region (mean optical-flow magnitude, pixels): the registration residual.
+    pub residual: f32,
+    /// Grey-level RMS difference between the aligned frame and the reference along the
+    /// mask's soft edge, after colour matching: how visible a seam could be.
+    pub seam: f32,
+}
+
+/// Told (frames done, frames in all).
+pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+/// Decodes `video`, prepares the frame of each viseme in `list` and writes the images and
+/// their `manifest.toml` into `dir`, with `registration.tsv` (one line per viseme).
+/// Returns the manifest's path and the reports.
+pub fn extract(
+    list: &FrameList,
+    video: &Path,
+    dir: &Path,
+    progress: Progress,
+) -> Result<(PathBuf, Vec<FrameReport>), Error> {
+    let mut wanted = vec![list.reference];
+    wanted.extend(list.visemes.iter().map(|v| v.frame));
+    let frames = crate::video::read_frames(video, &wanted)?;
+    let base = &frames[0];
+    let (w, h) = base.dimensions();
+    list.check_regions(w, h)?;
+
+    let reference = Plane::luma(base);
+    let mask = mouth_mask(w as usize, h as usize, &list.mouth, list.feather);
+    let weight = registration_weight(
+        w as usize,
+        h as usize,
+        &list.face,
+        &list.mouth,
+        list.feather,
+    );
+    let ring: Vec<bool> = mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect();
+
+    let done = AtomicUsize::new(0);
+    let total = list.visemes.len();
+    progress(0, total);
+    let prepared: Vec<(RgbImage, FrameReport)> = list
+        .visemes
+        .par_iter()
+        .zip(&frames[1..])
+        .map(|(viseme, frame)| {
+            let luma = Plane::luma(frame);
+            let fit = if viseme.frame == list.reference {
+                register::Registration {
+                    transform: Affine::IDENTITY,
+                    gain: 1.0,
+                    bias: 0.0,
+                    rms_before: 0.0,
+                    rms_after: 0.0,
+                }
+            } else {
+                register::register(&reference, &luma, &weight, list.motion)
+            };
+            let mut aligned = warp_rgb(frame, &fit.transform);
+            match_colour(&mut aligned, base, &ring);
+            let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
+            let seam = seam_rms(&aligned, base, &ring);
+            let image = composite(base, &aligned, &mask);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            let report = FrameReport {
+                viseme: viseme.name.clone(),
+                frame: viseme.frame,
+                transform: fit.transform,
+                rms_before: fit.rms_before,
+                rms_after: fit.rms_after,
+                residual,
+                seam,
+            };
+            (image, report)
+        })
+        .collect();
+
+    let werr = |p: &Path, e: String| Error::Write(p.display().to_string(), e);
+    std::fs::create_dir_all(dir).map_err(|e| werr(dir, e.to_string()))?;
+    let crop = list.crop.unwrap_or(Region {
+        x: 0,
+        y: 0,
+        width: w,
+        height: h,
+    });
+    let size = list.size.unwrap_or(Size {
+        width: crop.width,
+        height: crop.height,
+    });
+    let mut reports = Vec::with_capacity(prepared.len());
+    for (image, report) in prepared {
+        let cut =
+            image::imageops::crop_imm(&image, crop.x, crop.y, crop.width, crop.height).to_image();
+        let out = if (size.width, size.height) == cut.dimensions() {
+            cut
+        } else {
+            image::imageops::resize(
+                &cut,
+                size.width,
+                size.height,
+                image::imageops::FilterType::CatmullRom,
+            )
+        };
+        let path = dir.join(format!("{}.png", report.viseme));
+        out.save(&path).map_err(|e| werr(&path, e.to_string()))?;
+        reports.push(report);
+    }
+    let manifest = dir.join("manifest.toml");
+    let text = toml::to_string(&list.manifest()).map_err(|e| werr(&manifest, e.to_string()))?;
+    std::fs::write(&manifest, text).map_err(|e| werr(&manifest, e.to_string()))?;
+    let table = dir.join("registration.tsv");
+    std::fs::write(&table, report_table(&reports)).map_err(|e| werr(&table, e.to_string()))?;
+    Ok((manifest, reports))
+}
+
+/// The reports as a table with a header line, tab-separated.
+pub fn report_table(reports: &[FrameReport]) -> String {
+    let mut out = String::from(
+        "viseme\tframe\tshift_x\tshift_y\tscale\trotation_deg\trms_before\trms_after\tresidual_px\tseam\n",
+    );
+    for r in reports {
+        let (dx, dy) = (r.transform.m[2], r.transform.m[5]);
+        out.push_str(&format!(
+            "{}\t{}\t{dx:.2}\t{dy:.2}\t{:.4}\t{:.2}\t{:.2}\t{:.2}\t{:.3}\t{:.2}\n",
+            r.viseme,
+            r.frame,
+            r.transform.scale(),
+            r.transform.rotation_degrees(),
+            r.rms_before,
+            r.rms_after,
+            r.residual,
+            r.seam
+        ));
+    }
+    out
+}
+
+/// 1 inside the ellipse inscribed in `region`, falling smoothly to 0 at its edge over
+/// `feather` pixels.
+pub fn mouth_mask(width: usize, height: usize, region: &Region, feather: f32) -> Plane {
+    let (rx, ry) = (region.width as f32 / 2.0, region.height as f32 / 2.0);
+    let (cx, cy) = (region.x as f32 + rx, region.y as f32 + ry);
+    let mut mask = Plane::new(width, height);
+    for y in 0..height {
+        for x in 0..width {
+            let (px, py) = (x as f32 + 0.5 - cx, y as f32 + 0.5 - cy);
+            let rho = ((px / rx).powi(2) + (py / ry).powi(2)).sqrt();
+            // Pixels inside the edge, along the ray from the centre: the ellipse's radius
+            // that way is d / ρ.
+            let d = px.hypot(py);
+            let inside = if rho > 0.0 { d / rho - d } else { f32::MAX };
+            mask.data[y * width + x] = if feather <= 0.0 {
+                f32::from(inside >= 0.0)
+            } else {
+                let t = (inside / feather).clamp(0.0, 1.0);
+                t * t * (3.0 - 2.0 * t)
+            };
+        }
+    }
+    mask
+}
+
+/// The face region, less the mouth's ellipse grown by a feather's width (and at least 2
+/// px) each way.
+pub fn registration_weight(
+    width: usize,
+    height: usize,
+    face: &Region,
+    mouth: &Region,
+    feather: f32,
+) -> Plane {
+    let grow = feather.ceil().max(2.0) as u32;
+    let around = Region {
+        x: mouth.x.saturating_sub(grow),
+        y: mouth.y.saturating_sub(grow),
+        width: mouth.width + 2 * grow,
+        height: mouth.height + 2 * grow,
+    };
+    let left_out = mouth_mask(width, height, &around, 0.0);
+    let mut weight = Plane::new(width, height);
+    for y in face.y as usize..(face.y + face.height) as usize {
+        for x in face.x as usize..(face.x + face.width) as usize {
+            if left_out.data[y * width + x] == 0.0 {
+                weight.data[y * width + x] = 1.0;
+            }
+        }
+    }
+    weight
+}
+
+/// The frame seen through `t`: out(x) = frame(t(x)), Catmull–Rom per channel, borders
+/// clamped.
+pub fn warp_rgb(frame: &RgbImage, t: &Affine) -> RgbImage {
+    let planes: Vec<Plane> = (0..3)
+        .map(|c| Plane {
+            width: frame.width() as usize,
+            height: frame.height() as usize,
+            data: frame.pixels().map(|p| f32::from(p[c])).collect(),
+        })
+        .collect();
+    RgbImage::from_fn(frame.width(), frame.height(), |x, y| {
+        let (sx, sy) = t.apply(f64::from(x), f64::from(y));
+        let (sx, sy) = (sx as f32, sy as f32);
+        let at = |c: usize| planes[c].bicubic(sx, sy).round().clamp(0.0, 255.0) as u8;
+        Rgb([at(0), at(1), at(2)])
+    })
+}
+
+/// Corrects the light of `aligned` to the base frame's: exposure drifts over a recording,
+/// and a turned head catches the light differently from one side to the other. For each
+/// channel a gain that varies linearly across the image is fitted to the ratios base /
+/// aligned along the mask's soft edge (least squares, then again without the ratios
+/// farther than three deviations from the fit: edge pixels where the two frames show
+/// different things, like background beside a jaw that moved).
+fn match_colour(aligned: &mut RgbImage, base: &RgbImage, ring: &[bool]) {
+    let (w, h) = (aligned.width() as usize, aligned.height() as usize);
+    let scale = w.max(h) as f64;
+    let mut samples: [Vec<(f64, f64, f64)>; 3] = Default::default();
+    for (i, ((a, b), &on)) in aligned.pixels().zip(base.pixels()).zip(ring).enumerate() {
+        if !on {
+            continue;
+        }
+        let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
+        for (c, s) in samples.iter_mut().enumerate() {
+            if a[c] >= 16 && b[c] >= 16 {
+                s.push((x, y, f64::from(b[c]) / f64::from(a[c])));
+            }
+        }
+    }
+    let fits = samples.map(|s| fit_plane(&s));
+    for (i, p) in aligned.pixels_mut().enumerate() {
+        let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
+        for (c, g) in fits.iter().enumerate() {
+            let gain = (g[0] + g[1] * x + g[2] * y).clamp(0.7, 1.4);
+            p[c] = (f64::from(p[c]) * gain).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// The plane g₀ + g₁x + g₂y fitting the samples (x, y, value), with one pass of outlier
+/// rejection; a constant 1 when there are too few.
+fn fit_plane(samples: &[(f64, f64, f64)]) -> [f64; 3] {
+    let solve = |keep: &dyn Fn(&(f64, f64, f64)) -> bool| -> Option<[f64; 3]> {
+        let (mut ata, mut atb) = ([[0.0f64; 8]; 8], [0.0f64; 8]);
+        let mut n = 0;
+        for s in samples.iter().filter(|s| keep(s)) {
+            let row = [1.0, s.0, s.1];
+            for (i, ri) in row.iter().enumerate() {
+                for (j, rj) in row.iter().enumerate() {
+                    ata[i][j] += ri * rj;
+                }
+                atb[i] += ri * s.2;
+            }
+            n += 1;
+        }
+        if n < 32 {
+            return None;
+        }
+        let g = crate::register::solve(&mut ata, &mut atb, 3)?;
+        Some([g[0], g[1], g[2]])
+    };
+    let Some(first) = solve(&|_| true) else {
+        return [1.0, 0.0, 0.0];
+    };
+    let at = |g: &[f64; 3], s: &(f64, f64, f64)| g[0] + g[1] * s.0 + g[2] * s.1;
+    let spread = (samples
+        .iter()
+        .map(|s| (s.2 - at(&first, s)).powi(2))
+        .sum::<f64>()
+        / samples.len() as f64)
+        .sqrt();
+    solve(&|s| (s.2 - at(&first, s)).abs() <= 3.0 * spread).unwrap_or(first)
+}
+
+fn seam_rms(aligned: &RgbImage, base: &RgbImage, ring: &[bool]) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for ((a, b), &on) in aligned.pixels().zip(base.pixels()).zip(ring) {
+        if on {
+            for c in 0..3 {
+                sum += (f64::from(a[c]) - f64::from(b[c])).powi(2);
+            }
+            n += 3;
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        (sum / n as f64).sqrt() as f32
+    }
+}
+
+/// The mean optical-flow magnitude from the reference to `aligned` over `weight`.
+fn residual_motion(reference: &Plane, aligned: &Plane, weight: &Plane) -> f32 {
+    let f = flow::compute(reference, aligned, &flow::Settings::default());
+    let (mut sum, mut total) = (0.0f64, 0.0f64);
+    for (i, &wt) in weight.data.iter().enumerate() {
+        if wt > 0.0 {
+            sum += f64::from(wt) * f64::from(f.u[i].hypot(f.v[i]));
+            total += f64::from(wt);
+        }
+    }
+    if total == 0.0 {
+        0.0
+    } else {
+        (sum / total) as f32
+    }
+}
+
+/// base·(1 − mask) + aligned·mask.
+fn composite(base: &RgbImage, aligned: &RgbImage, mask: &Plane) -> RgbImage {
+    let mut out = base.clone();
+    for ((o, a), &m) in out.pixels_mut().zip(aligned.pixels()).zip(&mask.data) {
+        if m > 0.0 {
+            for c in 0..3 {
+                let v = f32::from(o[c]) + m * (f32::from(a[c]) - f32::from(o[c]));
+                o[c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_mask_is_one_inside_zero_outside_and_soft_between() {
+        let region = Region {
+            x: 20,
+            y: 10,
+            width: 40,
+            height: 20,
+        };
+        let m = mouth_mask(80, 40, &region, 4.0);
+        assert_eq!(m.at(40, 20), 1.0);
+        assert_eq!(m.at(2, 2), 0.0);
+        assert_eq!(m.at(19, 20), 0.0);
+        // Along the horizontal axis the edge spans 4 px inside the ellipse.
+        let edge: Vec<f32> = (20..30).map(|x| m.at(x, 20)).collect();
+        assert!(edge.windows(2).all(|p| p[0] <= p[1]), "{edge:?}");
+        assert!(edge[1] > 0.0 && edge[1] < 1.0, "{edge:?}");
+        assert_eq!(edge[5], 1.0, "{edge:?}");
+    }
+
+    #[test]
+    fn registration_leaves_out_the_mouth_and_its_edge() {
+        let face = Region {
+            x: 0,
+            y: 0,
+            width: 80,
+            height: 40,
+        };
+        let mouth = Region {
+            x: 20,
+            y: 10,
+            width: 40,
+            height: 20,
+        };
+        let mask = mouth_mask(80, 40, &mouth, 4.0);
+        let weight = registration_weight(80, 40, &face, &mouth, 4.0);
+        for (i, (&wt, &m)) in weight.data.iter().zip(&mask.data).enumerate() {
+            assert!(!(wt > 0.0 && m > 0.0), "pixel {i} is in both");
+        }
+        assert_eq!(weight.at(2, 2), 1.0);
+        assert_eq!(weight.at(18, 20), 0.0);
+    }
+
+    #[test]
+    fn the_frame_list_is_checked() {
+        let text = r#"
+            name = "t"
+            reference = 0
+            face = { x = 0, y = 0, width = 10, height = 10 }
+            mouth = { x = 2, y = 2, width = 4, height = 4 }
+            viseme = []
+        "#;
+        let list: FrameList = toml::from_str(text).unwrap();
+        assert_eq!(list.motion, Motion::Similarity);
+        assert!(list.manifest().validate().is_err());
+        assert!(list.check_regions(10, 10).is_ok());
+        let err = list.check_regions(8, 8).unwrap_err().to_string();
+        assert!(err.contains("face region 10×10 at (0, 0)"), "{err}");
+        assert!(
+            toml::from_str::<FrameList>(&text.replace("viseme = []", "colour = 1\nviseme = []"))
+                .is_err()
+        );
+    }
+}
