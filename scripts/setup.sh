@@ -52,3 +52,4 @@ else
 fi
 
 "$(dirname "$0")/fetch-franck.sh"
+"$(dirname "$0")/build-franck.sh"

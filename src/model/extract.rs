@@ -185,7 +185,7 @@ pub struct FrameReport {
     pub rms_before: f32,
     pub rms_after: f32,
     /// The motion left between the aligned frame and the reference over the registration
-    /// region (mean optical-flow magnitude, pixels): the registration residual.
+    /// region (median optical-flow magnitude, pixels): the registration residual.
     pub residual: f32,
     /// Grey-level RMS difference between the aligned frame and the reference along the
     /// mask's soft edge, after colour matching: how visible a seam could be.
@@ -243,8 +243,8 @@ pub fn extract(
                 register::register(&reference, &luma, &weight, list.motion)
             };
             let mut aligned = warp_rgb(frame, &fit.transform);
-            match_colour(&mut aligned, base, &ring);
             let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
+            match_colour(&mut aligned, base, &mask);
             let seam = seam_rms(&aligned, base, &ring);
             let image = composite(base, &aligned, &mask);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
@@ -394,16 +394,21 @@ pub fn warp_rgb(frame: &RgbImage, t: &Affine) -> RgbImage {
 
 /// Corrects the light of `aligned` to the base frame's: exposure drifts over a recording,
 /// and a turned head catches the light differently from one side to the other. For each
-/// channel a gain that varies linearly across the image is fitted to the ratios base /
-/// aligned along the mask's soft edge (least squares, then again without the ratios
+/// channel a gain that varies linearly across the mask is fitted to the ratios base /
+/// aligned along its soft edge (least squares, then again without the ratios
 /// farther than three deviations from the fit: edge pixels where the two frames show
 /// different things, like background beside a jaw that moved).
-fn match_colour(aligned: &mut RgbImage, base: &RgbImage, ring: &[bool]) {
+fn match_colour(aligned: &mut RgbImage, base: &RgbImage, mask: &Plane) {
     let (w, h) = (aligned.width() as usize, aligned.height() as usize);
     let scale = w.max(h) as f64;
     let mut samples: [Vec<(f64, f64, f64)>; 3] = Default::default();
-    for (i, ((a, b), &on)) in aligned.pixels().zip(base.pixels()).zip(ring).enumerate() {
-        if !on {
+    for (i, ((a, b), &m)) in aligned
+        .pixels()
+        .zip(base.pixels())
+        .zip(&mask.data)
+        .enumerate()
+    {
+        if m <= 0.0 || m >= 1.0 {
             continue;
         }
         let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
@@ -415,6 +420,9 @@ fn match_colour(aligned: &mut RgbImage, base: &RgbImage, ring: &[bool]) {
     }
     let fits = samples.map(|s| fit_plane(&s));
     for (i, p) in aligned.pixels_mut().enumerate() {
+        if mask.data[i] <= 0.0 {
+            continue;
+        }
         let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
         for (c, g) in fits.iter().enumerate() {
             let gain = (g[0] + g[1] * x + g[2] * y).clamp(0.7, 1.4);
@@ -475,21 +483,23 @@ fn seam_rms(aligned: &RgbImage, base: &RgbImage, ring: &[bool]) -> f32 {
     }
 }
 
-/// The mean optical-flow magnitude from the reference to `aligned` over `weight`.
+/// The median optical-flow magnitude from the reference to `aligned` over `weight`: the
+/// median, because where the face itself changed (a blink, a smile's cheek) the flow is
+/// no measure of the registration.
 fn residual_motion(reference: &Plane, aligned: &Plane, weight: &Plane) -> f32 {
     let f = flow::compute(reference, aligned, &flow::Settings::default());
-    let (mut sum, mut total) = (0.0f64, 0.0f64);
-    for (i, &wt) in weight.data.iter().enumerate() {
-        if wt > 0.0 {
-            sum += f64::from(wt) * f64::from(f.u[i].hypot(f.v[i]));
-            total += f64::from(wt);
-        }
+    let mut magnitudes: Vec<f32> = weight
+        .data
+        .iter()
+        .enumerate()
+        .filter(|&(_, &wt)| wt > 0.0)
+        .map(|(i, _)| f.u[i].hypot(f.v[i]))
+        .collect();
+    if magnitudes.is_empty() {
+        return 0.0;
     }
-    if total == 0.0 {
-        0.0
-    } else {
-        (sum / total) as f32
-    }
+    let mid = magnitudes.len() / 2;
+    *magnitudes.select_nth_unstable_by(mid, f32::total_cmp).1
 }
 
 /// base·(1 − mask) + aligned·mask.

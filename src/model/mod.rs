@@ -151,11 +151,14 @@ pub fn models_dir() -> PathBuf {
     crate::paths::data_dir().join("models")
 }
 
+/// The real face's file name in [`models_dir`], as `scripts/build-franck.sh` builds it.
+pub const FRANCK: &str = "franck.mtm";
+
 /// The default model's path: the real face (`franck.mtm`) once it is built, else the
 /// placeholder face.
 pub fn default_path() -> PathBuf {
     let dir = models_dir();
-    let franck = dir.join("franck.mtm");
+    let franck = dir.join(FRANCK);
     if franck.is_file() {
         franck
     } else {
@@ -170,6 +173,12 @@ pub fn load_or_default(path: Option<&Path>, progress: BuildProgress) -> Result<F
         return FaceModel::load(path);
     }
     let path = default_path();
+    if path.file_name() != Some(FRANCK.as_ref()) {
+        tracing::warn!(
+            "the real face is not built ({} is missing): using the drawn placeholder face; scripts/setup.sh builds it",
+            models_dir().join(FRANCK).display()
+        );
+    }
     if path.is_file() {
         return FaceModel::load(&path);
     }

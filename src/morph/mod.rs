@@ -1,7 +1,12 @@
 //! The viseme morph (paper §3): both images are forward-warped along their scaled flows,
-//! cross-dissolved where both land, the one warp taken where only one lands, the
-//! remaining holes filled along scanlines between their ends (Chen & Williams), and the
-//! filled pixels median-filtered. Work is limited to the region the flows can reach.
+//! the holes of each warp filled along scanlines between their ends (Chen & Williams),
+//! the two cross-dissolved, and the filled pixels median-filtered. Work is limited to the
+//! region the flows can reach.
+//!
+//! Each warp is completed before the dissolve, rather than taking one warp alone where
+//! only it lands: when a mouth closes, the dark of the open mouth lands where the closed
+//! one has nothing, and taken alone it showed as dark specks on the lips until the very
+//! last frame; dissolved at the frame's α it fades as it should.
 
 use crate::flow::{Rect, SparseFlow};
 
@@ -47,7 +52,8 @@ impl Default for Settings {
     /// 25.60 / 0.8438, over the whole region 25.43 / 0.8389 (it blurs), none 25.60 /
     /// 0.8436. Depth and consistency weights change the real triplets by < 0.001 SSIM,
     /// but on the placeholder a depth of 1 scatters mis-matched pixels over the chin
-    /// where 0.3 with consistency 1 keeps them in place.
+    /// where 0.3 with consistency 1 keeps them in place. (Measured when one warp alone
+    /// was taken where only it lands; with each warp completed first: 25.49 / 0.8440.)
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
@@ -112,6 +118,12 @@ pub struct Morpher {
     settings: Settings,
     warp0: Vec<f32>,
     warp1: Vec<f32>,
+    /// Each warp resolved to colour, and where it left holes.
+    image0: Vec<u8>,
+    image1: Vec<u8>,
+    hole0: Vec<bool>,
+    hole1: Vec<bool>,
+    /// Holes of either warp: what the median filter smooths.
     hole: Vec<bool>,
     mask: Vec<bool>,
     filled: Vec<u8>,
@@ -130,6 +142,10 @@ impl Morpher {
             settings,
             warp0: vec![0.0; n * ACC],
             warp1: vec![0.0; n * ACC],
+            image0: vec![0; n * 3],
+            image1: vec![0; n * 3],
+            hole0: vec![false; n],
+            hole1: vec![false; n],
             hole: vec![false; n],
             mask: vec![false; n],
             filled: vec![0; n * 3],
@@ -172,8 +188,28 @@ impl Morpher {
         let s = self.settings;
         forward_warp(i0, c0, c1, alpha, region, w, &s, &mut self.warp0);
         forward_warp(i1, c1, c0, 1.0 - alpha, region, w, &s, &mut self.warp1);
+        let min = s.min_weight;
+        resolve(
+            &self.warp0,
+            i0,
+            min,
+            region,
+            w,
+            &mut self.image0,
+            &mut self.hole0,
+        );
+        resolve(
+            &self.warp1,
+            i1,
+            min,
+            region,
+            w,
+            &mut self.image1,
+            &mut self.hole1,
+        );
+        fill_holes(region, w, &self.hole0, &mut self.image0);
+        fill_holes(region, w, &self.hole1, &mut self.image1);
         self.combine(alpha, region, out);
-        self.fill_holes(region, out);
         match self.settings.median {
             Median::None => {}
             Median::Holes => self.median(region, out, true),
@@ -181,81 +217,19 @@ impl Morpher {
         }
     }
 
+    /// The two completed warps dissolved at α.
     fn combine(&mut self, alpha: f32, region: Rect, out: &mut [u8]) {
         let w = self.width;
-        let min = self.settings.min_weight;
         for y in region.y0..region.y1 {
             for x in region.x0..region.x1 {
                 let i = y * w + x;
-                let (a, b) = (
-                    &self.warp0[i * ACC..(i + 1) * ACC],
-                    &self.warp1[i * ACC..(i + 1) * ACC],
-                );
-                let (l0, l1) = (a[4] > min, b[4] > min);
-                let px = &mut out[i * 3..i * 3 + 3];
-                self.hole[i] = !(l0 || l1);
-                if l0 && l1 {
-                    let (s0, s1) = ((1.0 - alpha) / a[3], alpha / b[3]);
-                    for c in 0..3 {
-                        px[c] = to_u8(a[c] * s0 + b[c] * s1);
-                    }
-                } else if l0 {
-                    let s = 1.0 / a[3];
-                    for c in 0..3 {
-                        px[c] = to_u8(a[c] * s);
-                    }
-                } else if l1 {
-                    let s = 1.0 / b[3];
-                    for c in 0..3 {
-                        px[c] = to_u8(b[c] * s);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Chen & Williams: each run of holes along a row is interpolated linearly between
-    /// the pixels at its two ends (one end, at the image border).
-    fn fill_holes(&mut self, region: Rect, out: &mut [u8]) {
-        let w = self.width;
-        for y in region.y0..region.y1 {
-            let row = y * w;
-            let mut x = region.x0;
-            while x < region.x1 {
-                if !self.hole[row + x] {
-                    x += 1;
-                    continue;
-                }
-                let start = x;
-                while x < region.x1 && self.hole[row + x] {
-                    x += 1;
-                }
-                // Pixels just outside the region are never holes: they did not move.
-                let left = (start > 0).then(|| start - 1);
-                let right = (x < w).then_some(x);
-                let pixel = |p: usize| {
-                    [
-                        out[(row + p) * 3],
-                        out[(row + p) * 3 + 1],
-                        out[(row + p) * 3 + 2],
-                    ]
-                };
-                let (lc, rc) = match (left, right) {
-                    (Some(l), Some(r)) => (pixel(l), pixel(r)),
-                    (Some(l), None) => (pixel(l), pixel(l)),
-                    (None, Some(r)) => (pixel(r), pixel(r)),
-                    (None, None) => ([0; 3], [0; 3]),
-                };
-                let (lx, rx) = (
-                    left.map_or(start as f32 - 1.0, |l| l as f32),
-                    right.map_or(x as f32, |r| r as f32),
-                );
-                for p in start..x {
-                    let t = (p as f32 - lx) / (rx - lx);
-                    for c in 0..3 {
-                        out[(row + p) * 3 + c] =
-                            to_u8(f32::from(lc[c]) + t * (f32::from(rc[c]) - f32::from(lc[c])));
-                    }
+                self.hole[i] = self.hole0[i] || self.hole1[i];
+                for c in 0..3 {
+                    let (a, b) = (
+                        f32::from(self.image0[i * 3 + c]),
+                        f32::from(self.image1[i * 3 + c]),
+                    );
+                    out[i * 3 + c] = to_u8(a + alpha * (b - a));
                 }
             }
         }
@@ -308,6 +282,82 @@ impl Morpher {
                     let win = &mut window[c][..n];
                     win.sort_unstable();
                     out[i + c] = win[n / 2];
+                }
+            }
+        }
+    }
+}
+
+/// One warp's accumulator as colour over `region`, with its holes (total splat weight
+/// under `min`) marked. The pixels just left and right of the region, which nothing
+/// moves, are the source image's: the ends the hole filling reads there.
+fn resolve(
+    acc: &[f32],
+    source: &[u8],
+    min: f32,
+    region: Rect,
+    w: usize,
+    image: &mut [u8],
+    hole: &mut [bool],
+) {
+    for y in region.y0..region.y1 {
+        for x in region.x0.saturating_sub(1)..(region.x1 + 1).min(w) {
+            let i = y * w + x;
+            if x < region.x0 || x >= region.x1 {
+                image[i * 3..i * 3 + 3].copy_from_slice(&source[i * 3..i * 3 + 3]);
+                continue;
+            }
+            let a = &acc[i * ACC..(i + 1) * ACC];
+            hole[i] = a[4] <= min;
+            if !hole[i] {
+                let s = 1.0 / a[3];
+                for c in 0..3 {
+                    image[i * 3 + c] = to_u8(a[c] * s);
+                }
+            }
+        }
+    }
+}
+
+/// Chen & Williams: each run of holes along a row of `image` is interpolated linearly
+/// between the pixels at its two ends (one end, at the image border).
+fn fill_holes(region: Rect, w: usize, hole: &[bool], image: &mut [u8]) {
+    for y in region.y0..region.y1 {
+        let row = y * w;
+        let mut x = region.x0;
+        while x < region.x1 {
+            if !hole[row + x] {
+                x += 1;
+                continue;
+            }
+            let start = x;
+            while x < region.x1 && hole[row + x] {
+                x += 1;
+            }
+            let left = (start > 0).then(|| start - 1);
+            let right = (x < w).then_some(x);
+            let pixel = |p: usize| {
+                [
+                    image[(row + p) * 3],
+                    image[(row + p) * 3 + 1],
+                    image[(row + p) * 3 + 2],
+                ]
+            };
+            let (lc, rc) = match (left, right) {
+                (Some(l), Some(r)) => (pixel(l), pixel(r)),
+                (Some(l), None) => (pixel(l), pixel(l)),
+                (None, Some(r)) => (pixel(r), pixel(r)),
+                (None, None) => ([0; 3], [0; 3]),
+            };
+            let (lx, rx) = (
+                left.map_or(start as f32 - 1.0, |l| l as f32),
+                right.map_or(x as f32, |r| r as f32),
+            );
+            for p in start..x {
+                let t = (p as f32 - lx) / (rx - lx);
+                for c in 0..3 {
+                    image[(row + p) * 3 + c] =
+                        to_u8(f32::from(lc[c]) + t * (f32::from(rc[c]) - f32::from(lc[c])));
                 }
             }
         }
