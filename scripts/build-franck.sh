@@ -3,8 +3,8 @@
 # `miketalk model extract` with models/franck/frames.toml, then `miketalk model build`, into
 # miketalk's data folder (where `say` and `serve` look for it). Then draws the frames of a
 # rendered sentence into docs/franck-sentence.png for the README (not committed: frames of
-# the clip are not ours to publish). Skips the work when the model was built from the same
-# frame list and the same model code.
+# the clip are not ours to publish). Each step is skipped when what it is made from has not
+# changed. Run it as the user who will run miketalk: the model goes into their data folder.
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -12,32 +12,51 @@ CACHE="${MIKETALK_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/miketalk}"
 DATA="${MIKETALK_DATA:-${XDG_DATA_HOME:-$HOME/.local/share}/miketalk}"
 MODELS="$DATA/models"
 MODEL="$MODELS/franck.mtm"
-STAMP="$MODELS/franck.stamp"
 CLIP="$CACHE/franck.mp4"
+PICTURE="$ROOT/docs/franck-sentence.png"
 BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/miketalk"
 
-# What the model is made from: the frame list and the code that turns it into a model.
-stamp=$(cd "$ROOT" && cat models/franck/frames.toml src/register.rs src/flow/*.rs src/model/*.rs \
-  | sha256sum | cut -d' ' -f1)
-if [ -f "$MODEL" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$stamp" ] \
-  && [ -f "$ROOT/docs/franck-sentence.png" ]; then
-  echo "build-franck: $MODEL is up to date"
-  exit 0
+if [ ! -f "$CLIP" ]; then
+  echo "build-franck: $CLIP is missing: run scripts/fetch-franck.sh first" >&2
+  exit 1
 fi
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "build-franck: cargo is not on the PATH: install Rust (rustup) first" >&2
+  exit 1
+fi
+
+# What each product is made from: the frame list, the clip and the code that turns them
+# into a model; then the model and the code that renders it.
+digest() { (cd "$ROOT" && cat "$@" | sha256sum | cut -d' ' -f1); }
+model_stamp=$(digest models/franck/frames.toml Cargo.lock src/register.rs src/flow/*.rs \
+  src/model/*.rs src/video/*.rs; sha256sum "$CLIP" | cut -d' ' -f1)
+model_current() { [ -f "$MODEL" ] && [ "$(cat "$MODEL.stamp" 2>/dev/null)" = "$model_stamp" ]; }
 
 echo "build-franck: building miketalk"
 cargo build --release --quiet --manifest-path "$ROOT/Cargo.toml"
-visemes="$CACHE/franck-visemes"
-echo "build-franck: extracting the 16 visemes into $visemes"
-"$BIN" model extract --video "$CLIP" --frames "$ROOT/models/franck/frames.toml" -o "$visemes" >/dev/null
-mkdir -p "$MODELS"
-"$BIN" model build "$visemes/manifest.toml" -o "$MODEL"
-echo "$stamp" > "$STAMP"
 
-# The README's picture: every third frame of a rendered sentence, with the default model.
+if model_current; then
+  echo "build-franck: $MODEL is up to date"
+else
+  visemes="$CACHE/franck-visemes"
+  echo "build-franck: extracting the 16 visemes into $visemes"
+  "$BIN" model extract --video "$CLIP" --frames "$ROOT/models/franck/frames.toml" \
+    -o "$visemes" >/dev/null
+  mkdir -p "$MODELS"
+  "$BIN" model build "$visemes/manifest.toml" -o "$MODEL"
+  echo "$model_stamp" > "$MODEL.stamp"
+fi
+
+# The README's picture: every third frame of a rendered sentence.
+picture_stamp="$model_stamp $(sha256sum "$BIN" | cut -d' ' -f1)"
+if [ -f "$PICTURE" ] && [ "$(cat "$PICTURE.stamp" 2>/dev/null)" = "$picture_stamp" ]; then
+  echo "build-franck: $PICTURE is up to date"
+  exit 0
+fi
 sentence="$CACHE/franck-sentence.mp4"
-"$BIN" say "Mama made a pie for Bob." -o "$sentence"
+"$BIN" say "Mama made a pie for Bob." --model "$MODEL" -o "$sentence"
 mkdir -p "$ROOT/docs"
-"$BIN" video sheet "$sentence" --start 6 --every 3 --count 16 --crop 110,100,160,176 --scale 0.75 \
-  --columns 8 -o "$ROOT/docs/franck-sentence.png"
-echo "build-franck: $MODEL, and docs/franck-sentence.png"
+"$BIN" video sheet "$sentence" --start 6 --every 3 --count 16 --crop 110,100,160,176 \
+  --scale 0.75 --columns 8 -o "$PICTURE"
+echo "$picture_stamp" > "$PICTURE.stamp"
+echo "build-franck: $PICTURE"

@@ -170,7 +170,11 @@ pub fn register(reference: &Plane, image: &Plane, weight: &Plane, motion: Motion
     let (mut gain, mut bias) = (1.0f32, 0.0f32);
     for level in (0..levels).rev() {
         if level != top {
-            transform = finer(&transform);
+            transform = finer(
+                &transform,
+                (&refs[level + 1], &refs[level]),
+                (&imgs[level + 1], &imgs[level]),
+            );
         }
         let fit = refine(
             &refs[level],
@@ -228,13 +232,23 @@ fn mask_pyramid(weight: &Plane, levels: usize) -> Vec<Plane> {
     out
 }
 
-/// A transform of a level, on the next finer level (pixel centres: fine = 2·coarse + ½).
-fn finer(t: &Affine) -> Affine {
-    let up = Affine {
-        m: [2.0, 0.0, 0.5, 0.0, 2.0, 0.5],
+/// A transform between two images' coarser levels, on their finer levels. Levels are
+/// resampled with pixel centres aligned: fine = (coarse + ½)·ratio − ½ on each axis, the
+/// ratio of the sizes (not always 2: odd sizes round up).
+fn finer(t: &Affine, reference: (&Plane, &Plane), image: (&Plane, &Plane)) -> Affine {
+    let up = |coarse: &Plane, fine: &Plane| {
+        let (sx, sy) = (
+            fine.width as f64 / coarse.width as f64,
+            fine.height as f64 / coarse.height as f64,
+        );
+        Affine {
+            m: [sx, 0.0, 0.5 * sx - 0.5, 0.0, sy, 0.5 * sy - 0.5],
+        }
     };
-    let down = up.inverse().expect("invertible");
-    up.after(t).after(&down)
+    let down = up(reference.0, reference.1)
+        .inverse()
+        .expect("a scale is invertible");
+    up(image.0, image.1).after(t).after(&down)
 }
 
 /// The shift, searched exhaustively over a quarter of the image each way, that best
@@ -321,20 +335,23 @@ fn refine(
     let unknowns = n + 2;
 
     let (mut t, mut gain, mut bias) = (start, gain, bias);
-    let mut residuals = Vec::with_capacity(points.len());
+    let mut residuals;
+    // Steps are kept only while they lower the robust cost (with the Huber threshold of
+    // the first iterate, so costs compare): the best iterate is the answer.
+    let mut cost_threshold = None;
+    let mut best = (f64::INFINITY, t, gain, bias);
     for _ in 0..60 {
-        // Residuals at the current estimate, for the robust scale.
-        residuals.clear();
-        for &(x, y, _, r) in &points {
-            let (xw, yw) = t.apply(f64::from(x), f64::from(y));
-            residuals.push(if in_view(xw, yw, image) {
-                gain * image.bilinear(xw as f32, yw as f32) + bias - r
-            } else {
-                f32::NAN
-            });
-        }
+        // Residuals at the current estimate, for the robust scale and the cost.
+        residuals = residuals_at(&points, image, &t, gain, bias);
         let scale = robust_scale(&residuals).max(0.5 / 255.0);
         let huber = 1.345 * scale;
+        let threshold = *cost_threshold.get_or_insert(huber);
+        let cost = huber_cost(&points, &residuals, threshold);
+        if cost < best.0 {
+            best = (cost, t, gain, bias);
+        } else if cost > best.0 * 1.000_001 {
+            break; // the step made it worse: stop at the best
+        }
 
         let mut ata = [[0.0f64; 8]; 8];
         let mut atb = [0.0f64; 8];
@@ -397,14 +414,60 @@ fn refine(
         }
         gain += delta[n] as f32;
         bias += delta[n + 1] as f32;
-        if !gain.is_finite() || gain <= 0.1 {
-            return (start, 1.0, 0.0);
+        if !gain.is_finite() || gain <= 0.1 || t.m.iter().any(|m| !m.is_finite()) {
+            break;
         }
         if t.distance(&before, 0.0, 0.0, w as f64, h as f64) < 0.002 {
+            // Converged: score the last step too.
+            let last = residuals_at(&points, image, &t, gain, bias);
+            if huber_cost(&points, &last, threshold) < best.0 {
+                best = (0.0, t, gain, bias);
+            }
             break;
         }
     }
-    (t, gain, bias)
+    (best.1, best.2, best.3)
+}
+
+fn residuals_at(
+    points: &[(f32, f32, f32, f32)],
+    image: &Plane,
+    t: &Affine,
+    gain: f32,
+    bias: f32,
+) -> Vec<f32> {
+    points
+        .iter()
+        .map(|&(x, y, _, r)| {
+            let (xw, yw) = t.apply(f64::from(x), f64::from(y));
+            if in_view(xw, yw, image) {
+                gain * image.bilinear(xw as f32, yw as f32) + bias - r
+            } else {
+                f32::NAN
+            }
+        })
+        .collect()
+}
+
+/// The weighted mean Huber cost of the residuals; a point out of view costs as much as
+/// the largest difference there can be.
+fn huber_cost(points: &[(f32, f32, f32, f32)], residuals: &[f32], threshold: f32) -> f64 {
+    let rho = |r: f32| {
+        let r = f64::from(r.abs());
+        let c = f64::from(threshold);
+        if r <= c {
+            0.5 * r * r
+        } else {
+            c * (r - 0.5 * c)
+        }
+    };
+    let (mut sum, mut total) = (0.0, 0.0);
+    for (p, &r) in points.iter().zip(residuals) {
+        let w = f64::from(p.2);
+        sum += w * if r.is_nan() { rho(1.0) } else { rho(r) };
+        total += w;
+    }
+    sum / total
 }
 
 fn in_view(x: f64, y: f64, plane: &Plane) -> bool {
@@ -418,16 +481,20 @@ fn robust_scale(residuals: &[f32]) -> f32 {
         .filter(|r| !r.is_nan())
         .map(|r| r.abs())
         .collect();
-    if abs.is_empty() {
-        return 0.0;
-    }
-    let mid = abs.len() / 2;
-    let (_, m, _) = abs.select_nth_unstable_by(mid, f32::total_cmp);
-    1.4826 * *m
+    median(&mut abs).map_or(0.0, |m| 1.4826 * m)
 }
 
-/// Solves the symmetric positive system `a x = b` (first `n` unknowns) by Gaussian
-/// elimination with partial pivoting.
+/// The median of `values` (the upper one of an even count), reordering them.
+pub(crate) fn median(values: &mut [f32]) -> Option<f32> {
+    if values.is_empty() {
+        return None;
+    }
+    let mid = values.len() / 2;
+    Some(*values.select_nth_unstable_by(mid, f32::total_cmp).1)
+}
+
+/// Solves `a x = b` (the first `n` unknowns) by Gaussian elimination with partial
+/// pivoting; `None` when the system is singular.
 pub(crate) fn solve(a: &mut [[f64; 8]; 8], b: &mut [f64; 8], n: usize) -> Option<[f64; 8]> {
     for col in 0..n {
         let pivot = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
@@ -549,6 +616,18 @@ mod tests {
         assert!(err < 0.05, "corner error {err:.3} px: {fit:?}");
         assert!((fit.gain - 1.1).abs() < 0.02, "{fit:?}");
         assert!(fit.rms_after < 0.2 * fit.rms_before, "{fit:?}");
+    }
+
+    #[test]
+    fn odd_sizes_keep_the_levels_in_register() {
+        // 203×155 halves to 102×78, 51×39: ratios that are not 2.
+        let (w, h) = (203, 155);
+        let reference = texture(w, h, 5);
+        let truth = Affine::similarity(0.98, -2.0, 101.0, 77.0, -5.5, 3.25);
+        let image = warp(&reference, &truth, 1.0, 0.0);
+        let fit = register(&reference, &image, &centre_weight(w, h), Motion::Similarity);
+        let err = fit.transform.distance(&truth, 40.0, 31.0, 162.0, 124.0);
+        assert!(err < 0.05, "corner error {err:.3} px: {fit:?}");
     }
 
     #[test]

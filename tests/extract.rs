@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 
 use common::{franck_clip, franck_frames};
 use miketalk::flow::Plane;
-use miketalk::model::extract::{FrameList, mouth_mask, registration_weight};
+use miketalk::model::extract::{FrameList, mouth_mask, registration_weight, warp_rgb};
 use miketalk::register::{Affine, Motion, register};
 
 const FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/franck/frames.toml");
@@ -110,6 +110,63 @@ fn visemes_share_the_reference_outside_the_mouth_and_differ_inside() {
                 "viseme {} is the rest mouth ({mean:.2} grey levels apart)",
                 v.name
             );
+        }
+    }
+
+    // Inside the mouth each image is its own frame, aligned: nearer to that frame than to
+    // any other viseme's (frames swapped or misaligned would fail this).
+    let weight = registration_weight(
+        w as usize,
+        h as usize,
+        &list.face,
+        &list.mouth,
+        list.feather,
+    );
+    let luma = Plane::luma(reference);
+    let chosen = ["p", "aa", "uu", "ii"];
+    let aligned: Vec<image::RgbImage> = chosen
+        .iter()
+        .map(|name| {
+            let v = list.visemes.iter().find(|v| v.name == *name).unwrap();
+            let frame = &franck_frames(&[v.frame])[0];
+            let fit = register(&luma, &Plane::luma(frame), &weight, Motion::Similarity);
+            warp_rgb(frame, &fit.transform)
+        })
+        .collect();
+    let inner_difference = |a: &image::RgbImage, b: &image::RgbImage| {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for ((p, q), m) in a.pixels().zip(b.pixels()).zip(&mask.data) {
+            if *m >= 1.0 {
+                sum += (0..3)
+                    .map(|c| (f64::from(p[c]) - f64::from(q[c])).abs())
+                    .sum::<f64>();
+                n += 3;
+            }
+        }
+        sum / n as f64
+    };
+    for (k, name) in chosen.iter().enumerate() {
+        let i = manifest
+            .visemes
+            .iter()
+            .position(|v| v.name == *name)
+            .unwrap();
+        let own = inner_difference(&images[i], &aligned[k]);
+        // Up to the light correction: frames filmed far in time from the reference are
+        // corrected most.
+        eprintln!("{name}: {own:.1} grey levels from its own aligned frame");
+        assert!(
+            own < 15.0,
+            "{name}: {own:.1} grey levels from its own aligned frame"
+        );
+        for (j, other) in chosen.iter().enumerate() {
+            if j != k {
+                let theirs = inner_difference(&images[i], &aligned[j]);
+                assert!(
+                    own < theirs,
+                    "{name} is nearer {other}'s frame ({own:.1} vs {theirs:.1})"
+                );
+            }
         }
     }
 
@@ -266,6 +323,22 @@ fn bad_frame_lists_and_videos_get_one_line() {
         text.replace("mouth = { x = 160,", "mouth = { x = 300,"),
     );
     fails_with(&list(&wide, clip), "the mouth region 94×88 at (300, 180)");
+    let face = text
+        .lines()
+        .find(|l| l.starts_with("face = "))
+        .unwrap()
+        .to_owned();
+    let inside = write(
+        "inside.toml",
+        text.replace(
+            &face,
+            "face = { x = 190, y = 210, width = 20, height = 20 }",
+        ),
+    );
+    fails_with(
+        &list(&inside, clip),
+        "leaves almost nothing outside the mouth",
+    );
     let unknown = write("unknown.toml", format!("colour = 3\n{text}"));
     fails_with(&list(&unknown, clip), "unknown field");
     let gap = write(
@@ -277,7 +350,30 @@ fn bad_frame_lists_and_videos_get_one_line() {
         "feather.toml",
         text.replace("feather = 10", "feather = 500"),
     );
-    fails_with(&list(&feather, clip), "feather");
+    fails_with(&list(&feather, clip), "feather is 500 px");
+    let hard = write("hard.toml", text.replace("feather = 10", "feather = 0"));
+    fails_with(&list(&hard, clip), "feather is 0 px");
+    let path = write(
+        "path.toml",
+        text.replace("name = \"aa\"", "name = \"../aa\""),
+    );
+    fails_with(&list(&path, clip), "would not make a file name");
+    let crop = |c: &str| text.replace("feather = 10", &format!("feather = 10\ncrop = {c}"));
+    let tall = write(
+        "tall.toml",
+        crop("{ x = 0, y = 0, width = 8, height = 300 }"),
+    );
+    fails_with(&list(&tall, clip), "reaches outside");
+    let narrow = write(
+        "narrow.toml",
+        crop("{ x = 0, y = 0, width = 8, height = 200 }"),
+    );
+    fails_with(&list(&narrow, clip), "size 8×200 is out of range");
+    let zero = write("zero.toml", text.replace("width = 94,", "width = 0,"));
+    fails_with(
+        &list(&zero, clip),
+        "the mouth region 0×88 at (160, 180) is empty",
+    );
     fails_with(
         &run(
             &[

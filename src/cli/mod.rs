@@ -206,7 +206,12 @@ fn parse_region(text: &str) -> Result<crate::flow::Rect, String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     let numbers: Option<Vec<usize>> = parts.iter().map(|p| p.parse().ok()).collect();
     match numbers.as_deref() {
-        Some(&[x, y, w, h]) if w > 0 && h > 0 && w <= 1 << 15 && h <= 1 << 15 => {
+        Some(&[x, y, w, h])
+            if (1..=1 << 15).contains(&w)
+                && (1..=1 << 15).contains(&h)
+                && x <= 1 << 15
+                && y <= 1 << 15 =>
+        {
             Ok(crate::flow::Rect {
                 x0: x,
                 y0: y,
@@ -214,7 +219,9 @@ fn parse_region(text: &str) -> Result<crate::flow::Rect, String> {
                 y1: y + h,
             })
         }
-        _ => Err("expected X,Y,WIDTH,HEIGHT: four whole numbers, the size above 0".into()),
+        _ => Err(
+            "expected X,Y,WIDTH,HEIGHT: four whole numbers up to 32768, the size above 0".into(),
+        ),
     }
 }
 

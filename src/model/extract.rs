@@ -120,14 +120,37 @@ impl FrameList {
         let list: FrameList = toml::from_str(&text).map_err(|e| {
             Error::Invalid(format!("{name} is not a valid frame list: {}", e.message()))
         })?;
-        list.manifest().validate()?;
-        if !(0.0..=64.0).contains(&list.feather) {
+        list.check().map_err(|e| match e {
+            Error::Invalid(m) => Error::Invalid(format!("{name}: {m}")),
+            e => e,
+        })?;
+        Ok(list)
+    }
+
+    /// What can be checked before the video is opened: the manifest's rules, names that
+    /// make safe file names, the feather and the size.
+    pub fn check(&self) -> Result<(), Error> {
+        if let Some(v) = self.visemes.iter().find(|v| {
+            !v.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '@')
+        }) {
             return Err(Error::Invalid(format!(
-                "{name}: feather is {} px; it must be from 0 to 64",
-                list.feather
+                "viseme name {:?} would not make a file name: use letters, digits, _, - and @",
+                v.name
             )));
         }
-        Ok(list)
+        self.manifest().validate()?;
+        if !(1.0..=64.0).contains(&self.feather) {
+            return Err(Error::Invalid(format!(
+                "feather is {} px; it must be from 1 to 64",
+                self.feather
+            )));
+        }
+        if let Some(size) = self.size {
+            check_size(size)?;
+        }
+        Ok(())
     }
 
     /// The manifest of the images [`extract`] writes.
@@ -161,16 +184,36 @@ impl FrameList {
                 )));
             }
         }
-        if let Some(size) = self.size
-            && (size.width < 16 || size.height < 16 || size.width > 4096 || size.height > 4096)
-        {
-            return Err(Error::Invalid(format!(
-                "the size {}×{} is out of range: each side from 16 to 4096 pixels",
-                size.width, size.height
-            )));
-        }
-        Ok(())
+        check_size(self.output_size(width, height))
     }
+
+    /// The part of the frames kept, and the images' size.
+    fn crop(&self, width: u32, height: u32) -> Region {
+        self.crop.unwrap_or(Region {
+            x: 0,
+            y: 0,
+            width,
+            height,
+        })
+    }
+
+    fn output_size(&self, width: u32, height: u32) -> Size {
+        let crop = self.crop(width, height);
+        self.size.unwrap_or(Size {
+            width: crop.width,
+            height: crop.height,
+        })
+    }
+}
+
+fn check_size(size: Size) -> Result<(), Error> {
+    if size.width < 16 || size.height < 16 || size.width > 4096 || size.height > 4096 {
+        return Err(Error::Invalid(format!(
+            "the size {}×{} is out of range: each side from 16 to 4096 pixels",
+            size.width, size.height
+        )));
+    }
+    Ok(())
 }
 
 /// How one viseme's frame was prepared.
@@ -178,6 +221,8 @@ impl FrameList {
 pub struct FrameReport {
     pub viseme: String,
     pub frame: usize,
+    /// Where the centre of the face region moved, in pixels (frame − reference).
+    pub shift: (f64, f64),
     /// Maps reference coordinates into the frame.
     pub transform: Affine,
     /// Grey-level RMS difference from the reference over the registration region, before
@@ -204,12 +249,31 @@ pub fn extract(
     dir: &Path,
     progress: Progress,
 ) -> Result<(PathBuf, Vec<FrameReport>), Error> {
+    list.check()?;
+    let werr = |p: &Path, e: String| Error::Write(p.display().to_string(), e);
+    // The folder first: a bad output path fails before the work, not after.
+    std::fs::create_dir_all(dir).map_err(|e| werr(dir, e.to_string()))?;
     let mut wanted = vec![list.reference];
     wanted.extend(list.visemes.iter().map(|v| v.frame));
     let frames = crate::video::read_frames(video, &wanted)?;
     let base = &frames[0];
     let (w, h) = base.dimensions();
+    if let Some((frame, image)) = wanted
+        .iter()
+        .zip(&frames)
+        .find(|(_, f)| f.dimensions() != (w, h))
+    {
+        return Err(Error::Invalid(format!(
+            "frame {frame} is {}×{} but the reference frame is {w}×{h}: the video changes size",
+            image.width(),
+            image.height()
+        )));
+    }
     list.check_regions(w, h)?;
+    let face_centre = (
+        f64::from(list.face.x) + f64::from(list.face.width) / 2.0,
+        f64::from(list.face.y) + f64::from(list.face.height) / 2.0,
+    );
 
     let reference = Plane::luma(base);
     let mask = mouth_mask(w as usize, h as usize, &list.mouth, list.feather);
@@ -220,6 +284,12 @@ pub fn extract(
         &list.mouth,
         list.feather,
     );
+    if weight.data.iter().filter(|&&wt| wt > 0.0).count() < 64 {
+        return Err(Error::Invalid(format!(
+            "the face region {} leaves almost nothing outside the mouth to align on: give it the brows, eyes and nose",
+            list.face.describe()
+        )));
+    }
     let ring: Vec<bool> = mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect();
 
     let done = AtomicUsize::new(0);
@@ -229,7 +299,7 @@ pub fn extract(
         .visemes
         .par_iter()
         .zip(&frames[1..])
-        .map(|(viseme, frame)| {
+        .map(|(viseme, frame)| -> Result<(RgbImage, FrameReport), Error> {
             let luma = Plane::luma(frame);
             let fit = if viseme.frame == list.reference {
                 register::Registration {
@@ -242,37 +312,35 @@ pub fn extract(
             } else {
                 register::register(&reference, &luma, &weight, list.motion)
             };
+            let scale = fit.transform.scale();
+            if !(0.8..=1.25).contains(&scale) || fit.rms_after > fit.rms_before + 1.0 {
+                return Err(Error::Invalid(format!(
+                    "frame {} (viseme {}) does not align with the reference frame {} (scale {scale:.2}, grey RMS {:.1} → {:.1}): choose a frame with the head nearer the reference's pose, or check the face region",
+                    viseme.frame, viseme.name, list.reference, fit.rms_before, fit.rms_after
+                )));
+            }
             let mut aligned = warp_rgb(frame, &fit.transform);
             let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
             match_colour(&mut aligned, base, &mask);
             let seam = seam_rms(&aligned, base, &ring);
             let image = composite(base, &aligned, &mask);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            let moved = fit.transform.apply(face_centre.0, face_centre.1);
             let report = FrameReport {
                 viseme: viseme.name.clone(),
                 frame: viseme.frame,
+                shift: (moved.0 - face_centre.0, moved.1 - face_centre.1),
                 transform: fit.transform,
                 rms_before: fit.rms_before,
                 rms_after: fit.rms_after,
                 residual,
                 seam,
             };
-            (image, report)
+            Ok((image, report))
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
 
-    let werr = |p: &Path, e: String| Error::Write(p.display().to_string(), e);
-    std::fs::create_dir_all(dir).map_err(|e| werr(dir, e.to_string()))?;
-    let crop = list.crop.unwrap_or(Region {
-        x: 0,
-        y: 0,
-        width: w,
-        height: h,
-    });
-    let size = list.size.unwrap_or(Size {
-        width: crop.width,
-        height: crop.height,
-    });
+    let (crop, size) = (list.crop(w, h), list.output_size(w, h));
     let mut reports = Vec::with_capacity(prepared.len());
     for (image, report) in prepared {
         let cut =
@@ -305,7 +373,7 @@ pub fn report_table(reports: &[FrameReport]) -> String {
         "viseme\tframe\tshift_x\tshift_y\tscale\trotation_deg\trms_before\trms_after\tresidual_px\tseam\n",
     );
     for r in reports {
-        let (dx, dy) = (r.transform.m[2], r.transform.m[5]);
+        let (dx, dy) = r.shift;
         out.push_str(&format!(
             "{}\t{}\t{dx:.2}\t{dy:.2}\t{:.4}\t{:.2}\t{:.2}\t{:.2}\t{:.3}\t{:.2}\n",
             r.viseme,
@@ -495,11 +563,7 @@ fn residual_motion(reference: &Plane, aligned: &Plane, weight: &Plane) -> f32 {
         .filter(|&(_, &wt)| wt > 0.0)
         .map(|(i, _)| f.u[i].hypot(f.v[i]))
         .collect();
-    if magnitudes.is_empty() {
-        return 0.0;
-    }
-    let mid = magnitudes.len() / 2;
-    *magnitudes.select_nth_unstable_by(mid, f32::total_cmp).1
+    register::median(&mut magnitudes).unwrap_or(0.0)
 }
 
 /// base·(1 − mask) + aligned·mask.
@@ -574,9 +638,21 @@ mod tests {
         let list: FrameList = toml::from_str(text).unwrap();
         assert_eq!(list.motion, Motion::Similarity);
         assert!(list.manifest().validate().is_err());
-        assert!(list.check_regions(10, 10).is_ok());
+        assert!(list.check_regions(32, 32).is_ok());
         let err = list.check_regions(8, 8).unwrap_err().to_string();
         assert!(err.contains("face region 10×10 at (0, 0)"), "{err}");
+        // A frame (or crop) smaller than 16 px would make images too small for a model.
+        let err = list.check_regions(12, 12).unwrap_err().to_string();
+        assert!(err.contains("size 12×12 is out of range"), "{err}");
+        let mut named = list.clone();
+        named.visemes.push(FrameViseme {
+            name: "../up".into(),
+            frame: 0,
+            phonemes: vec!["sil".into()],
+            reason: String::new(),
+        });
+        let err = named.check().unwrap_err().to_string();
+        assert!(err.contains("would not make a file name"), "{err}");
         assert!(
             toml::from_str::<FrameList>(&text.replace("viseme = []", "colour = 1\nviseme = []"))
                 .is_err()

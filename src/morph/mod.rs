@@ -118,12 +118,10 @@ pub struct Morpher {
     settings: Settings,
     warp0: Vec<f32>,
     warp1: Vec<f32>,
-    /// Each warp resolved to colour, and where it left holes.
-    image0: Vec<u8>,
-    image1: Vec<u8>,
-    hole0: Vec<bool>,
-    hole1: Vec<bool>,
-    /// Holes of either warp: what the median filter smooths.
+    /// One row of each warp's hole-filled colour (RGB), valid at its holes.
+    fill0: Vec<f32>,
+    fill1: Vec<f32>,
+    /// Where neither warp landed: what the median filter smooths.
     hole: Vec<bool>,
     mask: Vec<bool>,
     filled: Vec<u8>,
@@ -142,10 +140,8 @@ impl Morpher {
             settings,
             warp0: vec![0.0; n * ACC],
             warp1: vec![0.0; n * ACC],
-            image0: vec![0; n * 3],
-            image1: vec![0; n * 3],
-            hole0: vec![false; n],
-            hole1: vec![false; n],
+            fill0: vec![0.0; width * 3],
+            fill1: vec![0.0; width * 3],
             hole: vec![false; n],
             mask: vec![false; n],
             filled: vec![0; n * 3],
@@ -188,28 +184,7 @@ impl Morpher {
         let s = self.settings;
         forward_warp(i0, c0, c1, alpha, region, w, &s, &mut self.warp0);
         forward_warp(i1, c1, c0, 1.0 - alpha, region, w, &s, &mut self.warp1);
-        let min = s.min_weight;
-        resolve(
-            &self.warp0,
-            i0,
-            min,
-            region,
-            w,
-            &mut self.image0,
-            &mut self.hole0,
-        );
-        resolve(
-            &self.warp1,
-            i1,
-            min,
-            region,
-            w,
-            &mut self.image1,
-            &mut self.hole1,
-        );
-        fill_holes(region, w, &self.hole0, &mut self.image0);
-        fill_holes(region, w, &self.hole1, &mut self.image1);
-        self.combine(alpha, region, out);
+        self.combine(i0, i1, alpha, region, out);
         match self.settings.median {
             Median::None => {}
             Median::Holes => self.median(region, out, true),
@@ -217,19 +192,68 @@ impl Morpher {
         }
     }
 
-    /// The two completed warps dissolved at α.
-    fn combine(&mut self, alpha: f32, region: Rect, out: &mut [u8]) {
+    /// The two warps dissolved at α, row by row: where both land directly, and where
+    /// either left a hole with that warp's hole filled along the row first.
+    fn combine(&mut self, i0: &[u8], i1: &[u8], alpha: f32, region: Rect, out: &mut [u8]) {
         let w = self.width;
+        let min = self.settings.min_weight;
         for y in region.y0..region.y1 {
+            let row = y * w;
+            let (mut holes0, mut holes1) = (false, false);
+            // The span of the row where a warp left a hole.
+            let (mut first, mut last) = (usize::MAX, 0);
             for x in region.x0..region.x1 {
-                let i = y * w + x;
-                self.hole[i] = self.hole0[i] || self.hole1[i];
+                let i = row + x;
+                let (a, b) = (
+                    &self.warp0[i * ACC..(i + 1) * ACC],
+                    &self.warp1[i * ACC..(i + 1) * ACC],
+                );
+                let (l0, l1) = (a[4] > min, b[4] > min);
+                // The median smooths what neither warp reached: filled from both sides.
+                self.hole[i] = !l0 && !l1;
+                if !(l0 && l1) {
+                    holes0 |= !l0;
+                    holes1 |= !l1;
+                    first = first.min(x);
+                    last = x;
+                    continue;
+                }
+                let (s0, s1) = ((1.0 - alpha) / a[3], alpha / b[3]);
                 for c in 0..3 {
-                    let (a, b) = (
-                        f32::from(self.image0[i * 3 + c]),
-                        f32::from(self.image1[i * 3 + c]),
-                    );
-                    out[i * 3 + c] = to_u8(a + alpha * (b - a));
+                    out[i * 3 + c] = to_u8(a[c] * s0 + b[c] * s1);
+                }
+            }
+            if !(holes0 || holes1) {
+                continue;
+            }
+            let span = first..last + 1;
+            if holes0 {
+                let warp = Warp {
+                    acc: &self.warp0,
+                    source: i0,
+                    width: w,
+                    min,
+                };
+                fill_row(&warp, region, y, span.clone(), &mut self.fill0);
+            }
+            if holes1 {
+                let warp = Warp {
+                    acc: &self.warp1,
+                    source: i1,
+                    width: w,
+                    min,
+                };
+                fill_row(&warp, region, y, span.clone(), &mut self.fill1);
+            }
+            for x in span {
+                let i = row + x;
+                if self.warp0[i * ACC + 4] > min && self.warp1[i * ACC + 4] > min {
+                    continue;
+                }
+                let v0 = colour(&self.warp0, &self.fill0, min, i, x);
+                let v1 = colour(&self.warp1, &self.fill1, min, i, x);
+                for c in 0..3 {
+                    out[i * 3 + c] = to_u8(v0[c] + alpha * (v1[c] - v0[c]));
                 }
             }
         }
@@ -257,8 +281,10 @@ impl Morpher {
                 return;
             }
         }
-        for y in region.y0..region.y1 {
-            let (s, e) = ((y * w + region.x0) * 3, (y * w + region.x1) * 3);
+        // The window reaches a pixel past the region, whose values are already in `out`.
+        let grown = region.dilate(1, w, h);
+        for y in grown.y0..grown.y1 {
+            let (s, e) = ((y * w + grown.x0) * 3, (y * w + grown.x1) * 3);
             self.filled[s..e].copy_from_slice(&out[s..e]);
         }
         for y in region.y0..region.y1 {
@@ -288,77 +314,86 @@ impl Morpher {
     }
 }
 
-/// One warp's accumulator as colour over `region`, with its holes (total splat weight
-/// under `min`) marked. The pixels just left and right of the region, which nothing
-/// moves, are the source image's: the ends the hole filling reads there.
-fn resolve(
-    acc: &[f32],
-    source: &[u8],
-    min: f32,
-    region: Rect,
-    w: usize,
-    image: &mut [u8],
-    hole: &mut [bool],
-) {
-    for y in region.y0..region.y1 {
-        for x in region.x0.saturating_sub(1)..(region.x1 + 1).min(w) {
-            let i = y * w + x;
-            if x < region.x0 || x >= region.x1 {
-                image[i * 3..i * 3 + 3].copy_from_slice(&source[i * 3..i * 3 + 3]);
-                continue;
-            }
-            let a = &acc[i * ACC..(i + 1) * ACC];
-            hole[i] = a[4] <= min;
-            if !hole[i] {
-                let s = 1.0 / a[3];
-                for c in 0..3 {
-                    image[i * 3 + c] = to_u8(a[c] * s);
-                }
-            }
-        }
+/// A warp's colour at pixel `i` (column `x`): what landed there, or its filled hole.
+#[inline]
+fn colour(acc: &[f32], fill: &[f32], min: f32, i: usize, x: usize) -> [f32; 3] {
+    let a = &acc[i * ACC..(i + 1) * ACC];
+    if a[4] > min {
+        let s = 1.0 / a[3];
+        [a[0] * s, a[1] * s, a[2] * s]
+    } else {
+        [fill[x * 3], fill[x * 3 + 1], fill[x * 3 + 2]]
     }
 }
 
-/// Chen & Williams: each run of holes along a row of `image` is interpolated linearly
-/// between the pixels at its two ends (one end, at the image border).
-fn fill_holes(region: Rect, w: usize, hole: &[bool], image: &mut [u8]) {
-    for y in region.y0..region.y1 {
-        let row = y * w;
-        let mut x = region.x0;
-        while x < region.x1 {
-            if !hole[row + x] {
-                x += 1;
+/// One warp's accumulator, the image it warps, and the splat weight it must reach.
+#[derive(Clone, Copy)]
+struct Warp<'a> {
+    acc: &'a [f32],
+    source: &'a [u8],
+    width: usize,
+    min: f32,
+}
+
+/// Chen & Williams on one row of one warp, over `span` (which holds all its holes on the
+/// row): each run of holes is interpolated linearly
+/// between the colours at its two ends (one end, at the image border), into `fill`. An
+/// end just outside the region is the source image's pixel: nothing moves there.
+fn fill_row(warp: &Warp, region: Rect, y: usize, span: std::ops::Range<usize>, fill: &mut [f32]) {
+    let Warp {
+        acc,
+        source,
+        width: w,
+        min,
+    } = *warp;
+    let row = y * w;
+    let landed = |x: usize| acc[(row + x) * ACC + 4] > min;
+    let end = |x: usize| -> [f32; 3] {
+        let i = row + x;
+        if x < region.x0 || x >= region.x1 {
+            let p = &source[i * 3..i * 3 + 3];
+            [f32::from(p[0]), f32::from(p[1]), f32::from(p[2])]
+        } else {
+            let a = &acc[i * ACC..(i + 1) * ACC];
+            let s = 1.0 / a[3];
+            [a[0] * s, a[1] * s, a[2] * s]
+        }
+    };
+    let mut x = span.start;
+    while x < span.end {
+        if landed(x) {
+            x += 1;
+            continue;
+        }
+        let start = x;
+        while x < region.x1 && !landed(x) {
+            x += 1;
+        }
+        let left = (start > 0).then(|| start - 1);
+        let right = (x < w).then_some(x);
+        let (lc, rc) = match (left, right) {
+            (Some(l), Some(r)) => (end(l), end(r)),
+            (Some(l), None) => (end(l), end(l)),
+            (None, Some(r)) => (end(r), end(r)),
+            (None, None) => {
+                // Nothing of this warp landed on the whole row: its source row is the
+                // best guess there is.
+                for p in start..x {
+                    for c in 0..3 {
+                        fill[p * 3 + c] = f32::from(source[(row + p) * 3 + c]);
+                    }
+                }
                 continue;
             }
-            let start = x;
-            while x < region.x1 && hole[row + x] {
-                x += 1;
-            }
-            let left = (start > 0).then(|| start - 1);
-            let right = (x < w).then_some(x);
-            let pixel = |p: usize| {
-                [
-                    image[(row + p) * 3],
-                    image[(row + p) * 3 + 1],
-                    image[(row + p) * 3 + 2],
-                ]
-            };
-            let (lc, rc) = match (left, right) {
-                (Some(l), Some(r)) => (pixel(l), pixel(r)),
-                (Some(l), None) => (pixel(l), pixel(l)),
-                (None, Some(r)) => (pixel(r), pixel(r)),
-                (None, None) => ([0; 3], [0; 3]),
-            };
-            let (lx, rx) = (
-                left.map_or(start as f32 - 1.0, |l| l as f32),
-                right.map_or(x as f32, |r| r as f32),
-            );
-            for p in start..x {
-                let t = (p as f32 - lx) / (rx - lx);
-                for c in 0..3 {
-                    image[(row + p) * 3 + c] =
-                        to_u8(f32::from(lc[c]) + t * (f32::from(rc[c]) - f32::from(lc[c])));
-                }
+        };
+        let (lx, rx) = (
+            left.map_or(start as f32 - 1.0, |l| l as f32),
+            right.map_or(x as f32, |r| r as f32),
+        );
+        for p in start..x {
+            let t = (p as f32 - lx) / (rx - lx);
+            for c in 0..3 {
+                fill[p * 3 + c] = lc[c] + t * (rc[c] - lc[c]);
             }
         }
     }
@@ -603,6 +638,39 @@ mod tests {
             }
         }
         assert!(at(2, 5) == 0 && at(14, 5) < 255 && at(10, 1) == 0);
+    }
+
+    #[test]
+    fn what_only_one_image_has_fades_with_alpha() {
+        // A closing mouth: I0 has a dark patch, I1 none; I1's pixels over the patch move
+        // away (its flow back to I0), so at α = 0.9 only I0's dark pixels land there. They
+        // must weigh 1 − α, not show alone until the last frame.
+        let (w, h) = (60, 10);
+        let mut i0 = vec![200u8; w * h * 3];
+        for y in 0..h {
+            for x in 20..30 {
+                i0[(y * w + x) * 3..(y * w + x) * 3 + 3].fill(20);
+            }
+        }
+        let i1 = vec![200u8; w * h * 3];
+        let c0 = SparseFlow::none(w, h);
+        let rect = Rect {
+            x0: 20,
+            y0: 0,
+            x1: 30,
+            y1: h,
+        };
+        let n = rect.width() * rect.height();
+        let c1 = SparseFlow::new(w, h, rect, vec![20.0; n], vec![0.0; n]);
+        let mut out = vec![0u8; w * h * 3];
+        Morpher::new(w, h).morph(&i0, &i1, &c0, &c1, 0.9, &mut out);
+        for x in 20..22 {
+            let v = out[(5 * w + x) * 3];
+            assert!(v > 150, "pixel {x} is {v}: the dark patch shows at α = 0.9");
+        }
+        // Where both land, the dissolve is the plain one.
+        let v = out[(5 * w + 25) * 3];
+        assert!((v as i32 - 182).abs() <= 2, "{v}");
     }
 
     #[test]
