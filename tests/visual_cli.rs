@@ -383,4 +383,45 @@ fn video_sheet_numbers_the_frames_of_a_real_clip() {
         ),
         "has no frame 999999",
     );
+
+    // A crop shows that part of the frame, at full size with --scale 1.
+    let crop = |c: &str| {
+        run(
+            &[
+                "video",
+                "sheet",
+                s(&clip),
+                "--start",
+                "4620",
+                "--count",
+                "1",
+                "--crop",
+                c,
+                "--scale",
+                "1",
+                "-o",
+                s(&sheet),
+            ],
+            dir.path(),
+        )
+    };
+    ok(&crop("150,170,100,80"));
+    let shown = image::open(&sheet).unwrap().to_rgb8();
+    let frame = &common::franck_frames(&[4620])[0];
+    let (mut diff, mut n) = (0u64, 0u64);
+    for y in 0..80 {
+        for x in 0..100 {
+            let (a, b) = (
+                shown.get_pixel(4 + x, 4 + y),
+                frame.get_pixel(150 + x, 170 + y),
+            );
+            diff += (0..3).map(|c| u64::from(a[c].abs_diff(b[c]))).sum::<u64>();
+            n += 3;
+        }
+    }
+    assert!(
+        diff as f64 / (n as f64) < 1.0,
+        "the crop is not the frame's part"
+    );
+    fails_with(&crop("300,250,100,80"), "reaches outside the 360×288 frame");
 }

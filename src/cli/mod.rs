@@ -82,6 +82,7 @@ pub enum VideoCommand {
         /// Frames per row.
         #[arg(long, default_value_t = 8)]
         columns: usize,
+        /// The PNG to write.
         #[arg(short, long, value_name = "SHEET.png")]
         output: PathBuf,
     },
