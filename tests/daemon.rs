@@ -178,6 +178,11 @@ fn the_http_api_speaks_reports_and_refuses_bad_input() {
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains("stopped after"), "{stderr}");
+    // It says which face and voice it speaks with (the small placeholder here).
+    assert!(
+        stderr.contains("the face \"placeholder\" (120×96 at"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -71,6 +71,10 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let (model, festival, format) = face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
     let model = Arc::new(model);
     let voice = festival.voice().to_owned();
+    eprintln!(
+        "miketalk: the face {:?} ({}×{} at {} fps), the voice {voice}",
+        model.name, model.width, model.height, args.fps
+    );
     let pipeline = build(&args.out, &description, format)?;
     let server = if args.stdin {
         None
