@@ -25,15 +25,22 @@ fn dissolve(a: &RgbImage, b: &RgbImage) -> RgbImage {
     out
 }
 
-/// (morph PSNR, morph SSIM, dissolve PSNR, dissolve SSIM) for one triplet.
-fn score(a: &RgbImage, truth: &RgbImage, b: &RgbImage) -> Option<[f64; 4]> {
+/// (morph PSNR, morph SSIM, dissolve PSNR, dissolve SSIM, median motion in px over the
+/// moving pixels) for one triplet.
+fn score(a: &RgbImage, truth: &RgbImage, b: &RgbImage) -> Option<[f64; 5]> {
     let mask = moving_mask(a, b);
     if mask.iter().filter(|&&m| m).count() < 200 {
         return None; // nothing moves: both predict the frame perfectly
     }
     let settings = flow::Settings::visemes();
     let (la, lb) = (Plane::luma(a), Plane::luma(b));
-    let c0 = SparseFlow::from_dense(&flow::compute(&la, &lb, &settings), 0.05);
+    let dense = flow::compute(&la, &lb, &settings);
+    let mut motion: Vec<f32> = (0..mask.len())
+        .filter(|&i| mask[i])
+        .map(|i| dense.u[i].hypot(dense.v[i]))
+        .collect();
+    motion.sort_by(f32::total_cmp);
+    let c0 = SparseFlow::from_dense(&dense, 0.05);
     let c1 = SparseFlow::from_dense(&flow::compute(&lb, &la, &settings), 0.05);
     let (w, h) = a.dimensions();
     let mut out = RgbImage::new(w, h);
@@ -44,6 +51,7 @@ fn score(a: &RgbImage, truth: &RgbImage, b: &RgbImage) -> Option<[f64; 4]> {
         ssim_masked(&out, truth, &mask),
         psnr_masked(&plain, truth, &mask),
         ssim_masked(&plain, truth, &mask),
+        f64::from(motion[motion.len() / 2]),
     ])
 }
 
@@ -70,7 +78,7 @@ fn main() {
             .filter(|&t| !used.iter().any(|&u| u >= t && u <= t + g))
             .collect();
         let t0 = Instant::now();
-        let scores: Vec<[f64; 4]> = starts
+        let scores: Vec<[f64; 5]> = starts
             .par_iter()
             .filter_map(|&t| score(&frames[t], &frames[t + g / 2], &frames[t + g]))
             .collect();
@@ -89,5 +97,22 @@ fn main() {
             100.0 * wins as f64 / n,
             t0.elapsed().as_secs_f64()
         );
+        // Where it wins and loses: by how far the moving pixels move.
+        for (lo, hi) in [(0.0, 1.0), (1.0, 3.0), (3.0, f64::INFINITY)] {
+            let bucket: Vec<&[f64; 5]> =
+                scores.iter().filter(|s| s[4] >= lo && s[4] < hi).collect();
+            if bucket.is_empty() {
+                continue;
+            }
+            let k = bucket.len() as f64;
+            let wins = bucket.iter().filter(|s| s[0] > s[2] && s[1] > s[3]).count();
+            println!(
+                "        median motion {lo}–{hi} px: {} triplets, morph − dissolve {:+.2} dB / {:+.4} SSIM, better in both on {:.0} %",
+                bucket.len(),
+                bucket.iter().map(|s| s[0] - s[2]).sum::<f64>() / k,
+                bucket.iter().map(|s| s[1] - s[3]).sum::<f64>() / k,
+                100.0 * wins as f64 / k
+            );
+        }
     }
 }
