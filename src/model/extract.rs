@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::Error;
-use super::manifest::{Manifest, VisemeEntry};
+use super::manifest::Manifest;
 use crate::flow::{self, Plane};
 use crate::register::{self, Affine, Motion};
 
@@ -155,19 +155,13 @@ impl FrameList {
 
     /// The manifest of the images [`extract`] writes.
     pub fn manifest(&self) -> Manifest {
-        Manifest {
-            name: self.name.clone(),
-            description: self.description.clone(),
-            visemes: self
-                .visemes
+        Manifest::with_png_images(
+            &self.name,
+            &self.description,
+            self.visemes
                 .iter()
-                .map(|v| VisemeEntry {
-                    name: v.name.clone(),
-                    image: format!("{}.png", v.name),
-                    phonemes: v.phonemes.clone(),
-                })
-                .collect(),
-        }
+                .map(|v| (v.name.as_str(), v.phonemes.as_slice())),
+        )
     }
 
     /// Checks the regions against the video's frame size.

@@ -47,6 +47,25 @@ pub enum Error {
 }
 
 impl Manifest {
+    /// A manifest naming each viseme's image `NAME.png`, from (name, phonemes) pairs.
+    pub fn with_png_images<'a>(
+        name: &str,
+        description: &str,
+        visemes: impl Iterator<Item = (&'a str, &'a [String])>,
+    ) -> Manifest {
+        Manifest {
+            name: name.to_owned(),
+            description: description.to_owned(),
+            visemes: visemes
+                .map(|(name, phonemes)| VisemeEntry {
+                    name: name.to_owned(),
+                    image: format!("{name}.png"),
+                    phonemes: phonemes.to_vec(),
+                })
+                .collect(),
+        }
+    }
+
     pub fn load(path: &Path) -> Result<Manifest, Error> {
         let name = path.display().to_string();
         let text =

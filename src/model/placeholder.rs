@@ -9,7 +9,7 @@ use image::RgbImage;
 use serde::Deserialize;
 
 use super::Error;
-use super::manifest::{Manifest, VisemeEntry};
+use super::manifest::Manifest;
 
 /// The recipe shipped in `models/placeholder/recipe.toml`, built into the binary.
 pub const RECIPE: &str = include_str!("../../models/placeholder/recipe.toml");
@@ -90,19 +90,13 @@ impl Recipe {
 
     /// The manifest of the drawn model: one `NAME.png` per viseme.
     pub fn manifest(&self) -> Manifest {
-        Manifest {
-            name: self.name.clone(),
-            description: self.description.clone(),
-            visemes: self
-                .visemes
+        Manifest::with_png_images(
+            &self.name,
+            &self.description,
+            self.visemes
                 .iter()
-                .map(|v| VisemeEntry {
-                    name: v.name.clone(),
-                    image: format!("{}.png", v.name),
-                    phonemes: v.phonemes.clone(),
-                })
-                .collect(),
-        }
+                .map(|v| (v.name.as_str(), v.phonemes.as_slice())),
+        )
     }
 
     /// Draws every viseme and writes the images and `manifest.toml` into `dir`; returns
