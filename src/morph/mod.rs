@@ -197,6 +197,13 @@ impl Morpher {
     fn combine(&mut self, i0: &[u8], i1: &[u8], alpha: f32, region: Rect, out: &mut [u8]) {
         let w = self.width;
         let min = self.settings.min_weight;
+        let warp = |acc, source| Warp {
+            acc,
+            source,
+            width: w,
+            min,
+        };
+        let (warp0, warp1) = (warp(&self.warp0, i0), warp(&self.warp1, i1));
         for y in region.y0..region.y1 {
             let row = y * w;
             let (mut holes0, mut holes1) = (false, false);
@@ -228,22 +235,10 @@ impl Morpher {
             }
             let span = first..last + 1;
             if holes0 {
-                let warp = Warp {
-                    acc: &self.warp0,
-                    source: i0,
-                    width: w,
-                    min,
-                };
-                fill_row(&warp, region, y, span.clone(), &mut self.fill0);
+                fill_row(&warp0, region, y, span.clone(), &mut self.fill0);
             }
             if holes1 {
-                let warp = Warp {
-                    acc: &self.warp1,
-                    source: i1,
-                    width: w,
-                    min,
-                };
-                fill_row(&warp, region, y, span.clone(), &mut self.fill1);
+                fill_row(&warp1, region, y, span.clone(), &mut self.fill1);
             }
             for x in span {
                 let i = row + x;
