@@ -6,35 +6,14 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-use common::{franck_clip, franck_frames};
+use common::{fails_with, franck_clip, franck_frames, ok, run};
 use miketalk::flow::Plane;
 use miketalk::model::extract::{FrameList, mouth_mask, registration_weight, warp_rgb};
 use miketalk::register::{Affine, Motion, register};
 
 const FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/franck/frames.toml");
-
-fn run(args: &[&str], data: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_miketalk"))
-        .args(args)
-        .env("MIKETALK_DATA", data)
-        .output()
-        .unwrap()
-}
-
-fn ok(o: &Output) -> String {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8(o.stdout.clone()).unwrap()
-}
-
-fn fails_with(o: &Output, expected: &str) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
-    assert!(err.contains(expected), "expected {expected:?} in {err:?}");
-}
 
 fn extract(out: &Path, extra: &[&str]) -> Output {
     let clip = franck_clip();

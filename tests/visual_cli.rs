@@ -4,28 +4,8 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn run(args: &[&str], data: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_miketalk"))
-        .args(args)
-        .env("MIKETALK_DATA", data)
-        .output()
-        .unwrap()
-}
-
-fn ok(o: &Output) -> String {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8(o.stdout.clone()).unwrap()
-}
-
-fn fails_with(o: &Output, expected: &str) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
-    assert!(err.contains(expected), "expected {expected:?} in {err:?}");
-}
+use common::{fails_with, ok, run};
 
 /// A small version of the placeholder face, drawn by `miketalk model draw` from a recipe.
 fn drawn(dir: &Path) -> PathBuf {

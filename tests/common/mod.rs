@@ -255,3 +255,27 @@ pub fn small_model() -> (
     });
     (m, p)
 }
+
+/// Runs the miketalk binary with `args`, its data folder `data`.
+pub fn run(args: &[&str], data: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        .args(args)
+        .env("MIKETALK_DATA", data)
+        .output()
+        .unwrap()
+}
+
+/// The standard output of a run that must have succeeded.
+pub fn ok(o: &std::process::Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout.clone()).unwrap()
+}
+
+/// A run refused as bad input: exit code 2 and one line on stderr saying `expected`.
+pub fn fails_with(o: &std::process::Output, expected: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
+    assert!(err.contains(expected), "expected {expected:?} in {err:?}");
+}
