@@ -127,7 +127,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
                     let Ok(line) = line else { break };
                     loop {
                         match control.say(&line, false) {
-                            Ok(_) | Err(Refusal::Empty) => break,
+                            Ok(_) | Err(Refusal::Empty | Refusal::Unavailable) => break,
                             Err(Refusal::QueueFull) => {
                                 std::thread::sleep(Duration::from_millis(50))
                             }

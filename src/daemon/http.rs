@@ -142,6 +142,7 @@ fn answer(
                 Ok(id) => (202, json!({ "id": id })),
                 Err(Refusal::Empty) => error(400, "the text is empty: there is nothing to say"),
                 Err(Refusal::QueueFull) => error(429, "the queue is full: try again later"),
+                Err(Refusal::Unavailable) => error(503, "the speaker has stopped: restart the daemon"),
             }
         }
         ("/healthz" | "/v1/status" | "/v1/interrupt" | "/v1/say", _) => {

@@ -172,6 +172,8 @@ impl Status {
 pub enum Refusal {
     Empty,
     QueueFull,
+    /// The speaker has stopped: nothing more can be said until the daemon restarts.
+    Unavailable,
 }
 
 /// The handle the control interfaces use.
@@ -208,7 +210,7 @@ impl Control {
                 Ok(id)
             }
             Err(TrySendError::Full(_)) => Err(Refusal::QueueFull),
-            Err(TrySendError::Disconnected(_)) => Err(Refusal::QueueFull),
+            Err(TrySendError::Disconnected(_)) => Err(Refusal::Unavailable),
         }
     }
 
