@@ -5,8 +5,7 @@ mod common;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -14,6 +13,9 @@ use gstreamer as gst;
 use gstreamer::prelude::*;
 
 use common::served::{Served, frames_said, free_port, small_model};
+
+const LONG: &str = "This is a long text. It has several sentences. Each one takes a while to say. \
+                    The daemon keeps talking. Until it is told to stop.";
 
 #[test]
 fn the_http_api_speaks_reports_and_refuses_bad_input() {

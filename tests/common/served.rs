@@ -112,7 +112,3 @@ pub fn frames_said(stderr: &str) -> u64 {
         .expect("the closing line");
     rest.split_whitespace().next().unwrap().parse().unwrap()
 }
-
-const LONG: &str = "This is a long text. It has several sentences. Each one takes a while to say. \
-                    The daemon keeps talking. Until it is told to stop.";
-
