@@ -35,8 +35,8 @@ fn main() {
             .expect("accepted");
         std::thread::sleep(Duration::from_secs(1));
     }
-    let median = daemon.control.status.median_latency().expect("latencies") * 1e3;
-    let metrics = daemon.control.status.prometheus();
+    let median = daemon.control.median_latency().expect("latencies") * 1e3;
+    let metrics = daemon.control.prometheus();
     let late = metrics
         .lines()
         .find(|l| l.starts_with("miketalk_late_frames_total"))

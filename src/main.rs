@@ -3,18 +3,16 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
-    let args = match miketalk::cli::expand_config(std::env::args_os().collect()) {
-        Ok(args) => args,
+    let cli = match miketalk::cli::parse(std::env::args_os().collect()) {
+        Ok(cli) => cli,
         Err(f) => {
             eprintln!("miketalk: {}", f.message);
             return ExitCode::from(f.code);
         }
     };
-    let cli = miketalk::cli::Cli::parse_from(args);
     let level = match cli.verbose {
         0 => "warn",
         1 => "info",

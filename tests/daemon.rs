@@ -190,7 +190,8 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));
     // The producer has made this many frames when the interrupt arrives.
-    let (status, cut_at) = daemon.control.status.snapshot();
+    let status = daemon.control.snapshot();
+    let cut_at = status.frames;
     assert!(
         status.speaking.is_some(),
         "still speaking before the interrupt"
@@ -307,7 +308,7 @@ fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
 fn a_token_guards_everything_but_healthz() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("miketalk.toml");
-    std::fs::write(&config, "token = \"open sesame\"\n").unwrap();
+    std::fs::write(&config, "token = \"open-sesame\"\n").unwrap();
     let served = Served::start(&["--config", config.to_str().unwrap()]);
     assert_eq!(served.json("GET", "/v1/status", "").0, 401);
     assert_eq!(served.json("POST", "/v1/say", r#"{"text": "hi"}"#).0, 401);
@@ -315,7 +316,7 @@ fn a_token_guards_everything_but_healthz() {
     let body = r#"{"text": "Let me in."}"#;
     write!(
         stream,
-        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer open sesame\r\nContent-Length: {}\r\n\r\n{body}",
+        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer open-sesame\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     )
     .unwrap();
@@ -323,7 +324,7 @@ fn a_token_guards_everything_but_healthz() {
     stream.read_to_string(&mut response).unwrap();
     assert!(response.starts_with("HTTP/1.1 202"), "{response}");
     // SIGHUP reloads the config: the old token stops working, the new one works.
-    std::fs::write(&config, "token = \"new one\"\n").unwrap();
+    std::fs::write(&config, "token = \"new-one\"\n").unwrap();
     assert!(
         Command::new("kill")
             .args(["-HUP", &served.child.id().to_string()])
@@ -339,11 +340,11 @@ fn a_token_guards_everything_but_healthz() {
         response.split_whitespace().nth(1).unwrap().to_owned()
     };
     let deadline = Instant::now() + Duration::from_secs(5);
-    while with("new one") != "200" {
+    while with("new-one") != "200" {
         assert!(Instant::now() < deadline, "the new token never worked");
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert_eq!(with("open sesame"), "401");
+    assert_eq!(with("open-sesame"), "401");
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains("reloaded"), "{stderr}");
@@ -366,15 +367,8 @@ fn a_recording_survives_sigkill_and_sigterm_finalizes_it() {
             202
         );
         std::thread::sleep(Duration::from_millis(3500));
-        let mut child = served.child;
-        assert!(
-            Command::new("kill")
-                .args([signal, &child.id().to_string()])
-                .status()
-                .unwrap()
-                .success()
-        );
-        let status = child.wait().unwrap();
+        served.signal(&signal[1..]);
+        let (status, _) = served.wait_exit(Duration::from_secs(30));
         assert_eq!(status.success(), signal == "-TERM", "{signal}: {status:?}");
         // Either way the file plays: at least the fragments written before the end.
         let frames = miketalk::video::Frames::open(&out).unwrap().count();
@@ -563,4 +557,164 @@ fn rtp_from_the_daemon_reaches_a_receiver_on_loopback() {
     );
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
+}
+
+/// A text of many sentences: the speaker is still synthesizing it while the first play.
+fn many_sentences() -> String {
+    // More than the speaker hands the stream ahead (four sentences and the one playing).
+    (1..=8)
+        .map(|i| format!("Sentence {i} is here."))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn config_with(text: &str) -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("miketalk.toml");
+    std::fs::write(&path, text).unwrap();
+    let path = path.to_str().unwrap().to_owned();
+    (dir, path)
+}
+
+#[test]
+fn festival_frozen_partway_through_a_text_fails_it_and_the_face_rests() {
+    let served = Served::start(&["--on-stop", "finish"]);
+    let text = serde_json::json!({ "text": many_sentences() }).to_string();
+    assert_eq!(served.json("POST", "/v1/say", &text).0, 202);
+    served.wait_for_status("the first sentence plays", Duration::from_secs(20), |s| {
+        s["state"] == "speaking"
+    });
+    // Some sentences are on their way to the stream, the rest are still to synthesize.
+    let festival = festival_of(served.child.id());
+    let ok = Command::new("kill")
+        .args(["-STOP", &festival.to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    // After Festival's timeout (15 s) the text fails, or, if the hang met the garbage
+    // collection between two sentences, Festival is restarted and the rest is said.
+    // Either way it ends, and the face rests.
+    let status = served.wait_for_status("the text ends", Duration::from_secs(90), |s| {
+        s["failed"].as_u64().unwrap_or(0) + s["spoken"].as_u64().unwrap_or(0) == 1
+    });
+    assert_eq!(status["state"], "idle", "{status}");
+    let metrics = served.request("GET", "/metrics", b"").unwrap().1;
+    assert!(metrics.contains("miketalk_speaking 0"), "{metrics}");
+    // --on-stop finish has nothing left to finish.
+    served.signal("TERM");
+    let (status, stderr) = served.wait_exit(Duration::from_secs(15));
+    assert!(status.success(), "{stderr}");
+}
+
+#[test]
+fn filter_mode_exits_when_festival_dies_partway_through_a_line() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        .args(["serve", "--stdin", "--pipeline", "fakesink", "--model"])
+        .arg(small_model())
+        .stdin(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    writeln!(stdin, "{}", many_sentences()).unwrap();
+    drop(stdin);
+    // Once Festival has written its first sentence's audio, kill it.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let festival = loop {
+        let pid = Command::new("pgrep")
+            .args(["-P", &child.id().to_string(), "festival"])
+            .output()
+            .unwrap();
+        let pid: Option<u32> = String::from_utf8_lossy(&pid.stdout).trim().parse().ok();
+        let wrote = pid.and_then(|p| std::fs::read_to_string(format!("/proc/{p}/io")).ok());
+        let wchar = wrote.as_deref().and_then(|io| {
+            io.lines()
+                .find_map(|l| l.strip_prefix("wchar: "))
+                .and_then(|v| v.trim().parse::<u64>().ok())
+        });
+        if let (Some(pid), Some(w)) = (pid, wchar)
+            && w > 16_000
+        {
+            break pid;
+        }
+        assert!(Instant::now() < deadline, "Festival never wrote audio");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(
+        Command::new("kill")
+            .args(["-KILL", &festival.to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("serve --stdin did not exit after Festival died partway");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "{status}");
+}
+
+#[test]
+fn the_config_file_is_read_whichever_way_it_is_given() {
+    let (_dir, config) = config_with("token = \"sesame\"\n");
+    let equals = format!("--config={config}");
+    for served in [
+        Served::start(&[&equals]),
+        Served::start_with(&["-v"], &["--config", &config]),
+    ] {
+        let (code, body) = served.json("POST", "/v1/say", r#"{"text": "hi"}"#);
+        assert_eq!(code, 401, "{body}");
+    }
+}
+
+#[test]
+fn a_token_that_is_not_a_non_empty_string_is_refused_at_start() {
+    for (text, expected) in [
+        ("token = 12345\n", "invalid type: integer"),
+        ("token = \"\"\n", "the token is empty"),
+        ("token = \"two words\"\n", "without spaces"),
+        ("fps = 0\n", "fps = 0 is outside 1..=120"),
+        ("colour = \"blue\"\n", "unknown field `colour`"),
+    ] {
+        let (_dir, config) = config_with(text);
+        let out = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+            .args(["serve", "--pipeline", "fakesink", "--config", &config])
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        common::fails_with(&out, expected);
+    }
+}
+
+#[test]
+fn a_reload_with_a_bad_token_keeps_the_old_one() {
+    let (_dir, config) = config_with("token = \"good-one\"\n");
+    let served = Served::start(&["--config", &config]);
+    let with = |token: &str| {
+        let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
+        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).unwrap();
+        response.split_whitespace().nth(1).unwrap().to_owned()
+    };
+    assert_eq!(with("good-one"), "200");
+    for (n, bad) in ["token = 12345\n", "token = \"\"\n"].iter().enumerate() {
+        std::fs::write(&config, bad).unwrap();
+        served.signal("HUP");
+        // Each refused reload says so; wait for the n-th.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while served.log().matches("keeping the running settings").count() <= n {
+            assert!(Instant::now() < deadline, "no reload: {}", served.log());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        assert_eq!(served.json("GET", "/v1/status", "").0, 401, "after {bad:?}");
+        assert_eq!(with("good-one"), "200", "after {bad:?}");
+    }
 }

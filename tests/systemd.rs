@@ -47,33 +47,18 @@ fn systemd_analyze_accepts_the_unit() {
 #[test]
 fn the_example_config_is_accepted() {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/systemd/miketalk.toml");
-    let args = miketalk::cli::expand_config(vec![
-        "miketalk".into(),
-        "serve".into(),
-        "--config".into(),
-        config.into(),
-    ])
-    .unwrap();
-    let args: Vec<String> = args.into_iter().map(|a| a.into_string().unwrap()).collect();
-    assert!(
-        args.windows(2).any(|w| w == ["--listen", "127.0.0.1:8731"]),
-        "{args:?}"
-    );
-    assert!(
-        args.windows(2).any(|w| w == ["--pipeline", "rtp"]),
-        "{args:?}"
-    );
+    let cli = miketalk::cli::parse(vec!["miketalk".into(), "serve".into(), "--config".into(), config.into()])
+        .unwrap();
+    let miketalk::cli::Command::Serve(args) = cli.command else {
+        panic!("not serve");
+    };
+    assert_eq!(args.listen, "127.0.0.1:8731");
+    assert_eq!(args.out.pipeline, "rtp");
+    assert_eq!(args.out.port, 5004);
     let bad = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(bad.path(), "colour = \"blue\"\n").unwrap();
-    let err = miketalk::cli::expand_config(vec![
-        "miketalk".into(),
-        "serve".into(),
-        "--config".into(),
-        bad.path().into(),
-    ]);
-    assert!(
-        err.unwrap_err()
-            .message
-            .contains("unknown option \"colour\"")
-    );
+    let err = miketalk::cli::parse(vec!["miketalk".into(), "serve".into(), "--config".into(), bad.path().into()])
+        .unwrap_err();
+    assert_eq!(err.code, 2);
+    assert!(err.message.contains("unknown field `colour`"), "{}", err.message);
 }

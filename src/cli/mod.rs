@@ -7,7 +7,7 @@ mod output;
 mod phonemes;
 mod say;
 mod serve;
-pub use serve::expand_config;
+pub use serve::{ConfigFile, OnStop, ServeArgs, Token};
 mod visemes;
 mod visual;
 
@@ -155,6 +155,20 @@ impl From<std::io::Error> for Failure {
             Failure::runtime(format!("can't write the output: {e}"))
         }
     }
+}
+
+/// Parses a command line as clap does (printing help, version or a usage error and
+/// exiting for those), with the options of `serve --config FILE` filled in from the file
+/// wherever the command line does not give them.
+pub fn parse(args: Vec<std::ffi::OsString>) -> Result<Cli, Failure> {
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = Cli::command().get_matches_from(args);
+    let mut cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    if let (Command::Serve(serve), Some(("serve", sub))) = (&mut cli.command, matches.subcommand())
+    {
+        serve::apply_config(serve, sub)?;
+    }
+    Ok(cli)
 }
 
 /// Runs a parsed command line.

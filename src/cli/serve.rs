@@ -9,24 +9,31 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Args;
+use clap::parser::{ArgMatches, ValueSource};
+use serde::Deserialize;
 
 use super::say::{PipelineArgs, build, describe, face_and_voice, stop_on_signals};
 use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
 
+const FPS: std::ops::RangeInclusive<i64> = 1..=120;
+const LEAD_MS: std::ops::RangeInclusive<u64> = 40..=5000;
+const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
+
 #[derive(Debug, Args)]
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
-    options, with underscores: listen, pipeline, output, host, port, device, model, voice, fps, lead_ms, queue, \
-    token); options on the command line win. See systemd/miketalk.toml."
+    options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
+    voice, fps, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
+    the token from it. See systemd/miketalk.toml."
 )]
 pub struct ServeArgs {
     /// A TOML file of options (see below); the only place for the bearer token.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Requests must carry `Authorization: Bearer TOKEN` (set it in the --config file).
-    #[arg(long, hide = true)]
-    pub token: Option<String>,
+    #[arg(long, hide = true, value_parser = Token::parse)]
+    pub token: Option<Token>,
     #[command(flatten)]
     pub voice: VoiceArgs,
     #[command(flatten)]
@@ -44,22 +51,26 @@ pub struct ServeArgs {
     #[arg(long, value_name = "MODEL")]
     pub model: Option<PathBuf>,
     /// Frames per second.
-    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
+    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(FPS))]
     pub fps: u32,
     /// How far ahead of real time the stream is produced, in milliseconds: what hides
     /// synthesis and encoding (the sources' latency).
-    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(40..=5000))]
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
     pub lead_ms: u64,
     /// On SIGTERM or Ctrl-C: cut what is being said, or finish saying it (and what is
     /// queued; systemd's TimeoutStopSec bounds the wait).
     #[arg(long, value_enum, default_value_t = OnStop::Cut)]
     pub on_stop: OnStop,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
-    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(QUEUE))]
     pub queue: u64,
+    /// Whether the token came from the command line, which a reload leaves alone.
+    #[arg(skip)]
+    pub token_from_command_line: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum OnStop {
     Cut,
     Finish,
@@ -106,7 +117,9 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         None
     };
     let daemon = Daemon::start(festival, model, pipeline, settings);
-    let token = Arc::new(std::sync::RwLock::new(args.token.clone()));
+    let token = Arc::new(std::sync::RwLock::new(
+        args.token.as_ref().map(|t| t.as_str().to_owned()),
+    ));
     let reload = Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))
         .map_err(|e| Failure::runtime(format!("can't handle SIGHUP: {e}")))?;
@@ -123,23 +136,20 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         std::thread::Builder::new()
             .name("stdin".into())
             .spawn(move || {
-                for line in std::io::stdin().lock().lines() {
+                'lines: for line in std::io::stdin().lock().lines() {
                     let Ok(line) = line else { break };
                     loop {
                         match control.say(&line, false) {
-                            Ok(_) | Err(Refusal::Empty | Refusal::Unavailable) => break,
+                            Ok(_) | Err(Refusal::Empty) => break,
+                            Err(Refusal::Unavailable) => break 'lines,
                             Err(Refusal::QueueFull) => {
                                 std::thread::sleep(Duration::from_millis(50))
                             }
                         }
                     }
                 }
-                // All read: stop once all is said.
-                loop {
-                    let (s, _) = control.status.snapshot();
-                    if s.speaking.is_none() && s.queued == 0 && control.idle() {
-                        break;
-                    }
+                // All read: stop once all is said (or failed: every request ends).
+                while !control.idle() {
                     std::thread::sleep(Duration::from_millis(50));
                 }
                 stop.store(true, Ordering::SeqCst);
@@ -148,15 +158,13 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     }
     while !stop.load(Ordering::Relaxed) && daemon.is_running() {
         if reload.swap(false, Ordering::SeqCst) {
-            reload_config(args.config.as_deref(), &token);
+            reload_token(args.config.as_deref(), args.token_from_command_line, &token);
         }
         std::thread::sleep(Duration::from_millis(50));
     }
     if args.on_stop == OnStop::Finish {
         // The control API has stopped taking requests; say what was already taken.
-        while daemon.is_running()
-            && !(daemon.control.idle() && daemon.control.status.snapshot().0.speaking.is_none())
-        {
+        while daemon.is_running() && !daemon.control.idle() {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -169,96 +177,159 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The keys a --config file may hold, each the long option of the same name.
-const CONFIG_KEYS: &[&str] = &[
-    "listen",
-    "pipeline",
-    "output",
-    "host",
-    "port",
-    "device",
-    "model",
-    "voice",
-    "fps",
-    "lead_ms",
-    "queue",
-    "token",
-    "sdp",
-    "rtsp_listen",
-    "on_stop",
-];
+/// A bearer token: printable ASCII without spaces, not empty. An empty or mistyped token
+/// would silently change who may enter, so it is refused instead.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Token(String);
 
-/// The command line with the options of a `serve --config FILE` inserted before the
-/// user's own (which, coming later, win). Other command lines come back as they are.
-pub fn expand_config(args: Vec<std::ffi::OsString>) -> Result<Vec<std::ffi::OsString>, Failure> {
-    if args.get(1).and_then(|a| a.to_str()) != Some("serve") {
-        return Ok(args);
+impl Token {
+    pub fn parse(text: &str) -> Result<Token, String> {
+        if text.is_empty() {
+            return Err("the token is empty: remove it to serve without one".into());
+        }
+        if !text.bytes().all(|b| b.is_ascii_graphic()) {
+            return Err("the token must be printable ASCII without spaces".into());
+        }
+        Ok(Token(text.to_owned()))
     }
-    let Some(at) = args.iter().position(|a| a == "--config") else {
-        return Ok(args);
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Token {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Token(…)")
+    }
+}
+
+impl<'de> Deserialize<'de> for Token {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Token, D::Error> {
+        Token::parse(&String::deserialize(d)?).map_err(serde::de::Error::custom)
+    }
+}
+
+/// A --config file: the long options of `serve`, typed, each optional.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    listen: Option<String>,
+    rtsp_listen: Option<String>,
+    pipeline: Option<String>,
+    output: Option<PathBuf>,
+    host: Option<String>,
+    port: Option<u16>,
+    device: Option<String>,
+    sdp: Option<PathBuf>,
+    model: Option<PathBuf>,
+    voice: Option<String>,
+    fps: Option<u32>,
+    lead_ms: Option<u64>,
+    queue: Option<u64>,
+    on_stop: Option<OnStop>,
+    token: Option<Token>,
+}
+
+impl ConfigFile {
+    pub fn load(path: &std::path::Path) -> Result<ConfigFile, String> {
+        let name = path.display();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("can't read {name}: {e}"))?;
+        toml::from_str(&text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+            match line {
+                Some(line) => format!("{name}, line {line}: {}", e.message().trim_end()),
+                None => format!("{name}: {}", e.message().trim_end()),
+            }
+        })
+    }
+}
+
+/// Sets each option the file gives and the command line does not (`matches` says where
+/// each value came from), then checks the ranges the command line checks.
+pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Failure> {
+    let Some(path) = args.config.clone() else {
+        args.token_from_command_line = args.token.is_some();
+        return Ok(());
     };
-    let path = args
-        .get(at + 1)
-        .ok_or_else(|| Failure::input("--config needs a file"))?;
-    let name = std::path::Path::new(path).display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Failure::input(format!("can't read {name}: {e}")))?;
-    let table: toml::Table = toml::from_str(&text)
-        .map_err(|e| Failure::input(format!("{name} is not valid TOML: {}", e.message())))?;
-    let mut extra = Vec::new();
-    for (key, value) in &table {
-        if !CONFIG_KEYS.contains(&key.as_str()) {
+    let file = ConfigFile::load(&path).map_err(Failure::input)?;
+    let given = |id: &str| matches.value_source(id) == Some(ValueSource::CommandLine);
+    macro_rules! fill {
+        ($($value:expr => $target:expr, $id:literal;)*) => {$(
+            if let Some(v) = $value
+                && !given($id)
+            {
+                $target = v.into();
+            }
+        )*};
+    }
+    fill!(
+        file.listen => args.listen, "listen";
+        file.rtsp_listen => args.rtsp_listen, "rtsp_listen";
+        file.pipeline => args.out.pipeline, "pipeline";
+        file.output => args.out.output, "output";
+        file.host => args.out.host, "host";
+        file.port => args.out.port, "port";
+        file.device => args.out.device, "device";
+        file.sdp => args.out.sdp, "sdp";
+        file.model => args.model, "model";
+        file.voice => args.voice.voice, "voice";
+        file.fps => args.fps, "fps";
+        file.lead_ms => args.lead_ms, "lead_ms";
+        file.queue => args.queue, "queue";
+        file.on_stop => args.on_stop, "on_stop";
+    );
+    args.token_from_command_line = given("token");
+    if !args.token_from_command_line {
+        args.token = file.token;
+    }
+    let name = path.display();
+    let fps = (*FPS.start() as u64)..=(*FPS.end() as u64);
+    for (key, value, range) in [
+        ("fps", u64::from(args.fps), fps),
+        ("lead_ms", args.lead_ms, LEAD_MS),
+        ("queue", args.queue, QUEUE),
+    ] {
+        if !range.contains(&value) {
             return Err(Failure::input(format!(
-                "{name}: unknown option {key:?} (known: {})",
-                CONFIG_KEYS.join(", ")
+                "{name}: {key} = {value} is outside {}..={}",
+                range.start(),
+                range.end()
             )));
         }
-        let value = match value {
-            toml::Value::String(s) => s.clone(),
-            toml::Value::Integer(i) => i.to_string(),
-            other => {
-                return Err(Failure::input(format!(
-                    "{name}: {key} must be a string or a number, not {other}"
-                )));
-            }
-        };
-        extra.push(std::ffi::OsString::from(format!(
-            "--{}",
-            key.replace('_', "-")
-        )));
-        extra.push(value.into());
     }
-    let mut out = args[..2].to_vec();
-    out.extend(extra);
-    out.extend(args[2..].iter().cloned());
-    Ok(out)
+    Ok(())
 }
 
 /// SIGHUP: reads the --config file again and applies what can change while the stream
-/// plays (the token); the rest takes a restart, which the log says.
-fn reload_config(config: Option<&std::path::Path>, token: &std::sync::RwLock<Option<String>>) {
+/// plays (the token); the rest takes a restart, which the log says. A file that does not
+/// parse, or whose token is not a valid one, changes nothing.
+fn reload_token(
+    config: Option<&std::path::Path>,
+    from_command_line: bool,
+    token: &std::sync::RwLock<Option<String>>,
+) {
     let Some(path) = config else {
         tracing::warn!("SIGHUP: no --config file to reload");
         return;
     };
-    let table = match std::fs::read_to_string(path)
-        .map_err(|e| e.to_string())
-        .and_then(|t| toml::from_str::<toml::Table>(&t).map_err(|e| e.message().to_owned()))
-    {
-        Ok(table) => table,
+    let file = match ConfigFile::load(path) {
+        Ok(file) => file,
         Err(e) => {
-            tracing::error!(
-                "SIGHUP: can't reload {}: {e}; keeping the running settings",
-                path.display()
-            );
+            tracing::error!("SIGHUP: {e}; keeping the running settings");
+            eprintln!("miketalk: SIGHUP: {e}; keeping the running settings");
             return;
         }
     };
-    let new = table
-        .get("token")
-        .and_then(|v| v.as_str())
-        .map(str::to_owned);
-    *token.write().unwrap_or_else(|e| e.into_inner()) = new;
+    if from_command_line {
+        eprintln!("miketalk: reloaded {}: the token given on the command line stays", path.display());
+        return;
+    }
+    *token.write().unwrap_or_else(|e| e.into_inner()) =
+        file.token.map(|t| t.as_str().to_owned());
     eprintln!(
         "miketalk: reloaded {} (the token; other options take a restart)",
         path.display()

@@ -49,7 +49,7 @@ pub fn serve(
             let header = Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
                 .expect("a valid header");
             let _ = request
-                .respond(Response::from_string(control.status.prometheus()).with_header(header));
+                .respond(Response::from_string(control.prometheus()).with_header(header));
             continue;
         }
         let (code, body) = if request.url() != "/healthz" && !authorized(&request, token) {
@@ -90,26 +90,7 @@ fn answer(
     let method = request.method().clone();
     match (path.as_str(), method) {
         ("/healthz", Method::Get) => (200, json!({ "ok": true })),
-        ("/v1/status", Method::Get) => {
-            let (s, frames) = control.status.snapshot();
-            let state = if s.speaking.is_some() {
-                "speaking"
-            } else {
-                "idle"
-            };
-            (
-                200,
-                json!({
-                    "state": state,
-                    "current": s.speaking,
-                    "queue": s.queued,
-                    "spoken": s.spoken,
-                    "failed": s.failed,
-                    "frames": frames,
-                    "latency_median_ms": control.status.median_latency().map(|l| (l * 1e3).round()),
-                }),
-            )
-        }
+        ("/v1/status", Method::Get) => (200, control.status()),
         ("/v1/interrupt", Method::Post) => {
             control.interrupt();
             (200, json!({ "interrupted": true }))

@@ -1,202 +1,225 @@
-//! The live stream: frames and audio produced continuously at the frame rate, paced by the
-//! clock a configured lead ahead of real time. Idle, the face rests on the silence viseme
-//! in silence; when a sentence is ready it is spoken from the next frame, morphing from
-//! the mouth shape shown; an interruption takes the mouth back to rest within 100 ms.
+//! The live stream: frames and audio produced continuously at the frame rate, paced on the
+//! pipeline's clock. Idle, the face rests on the silence viseme in silence; when a sentence
+//! is ready it is spoken from the next frame, morphing from the mouth shape shown; an
+//! interruption takes the mouth back to rest within 100 ms.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
 
-use super::{Spoken, Status};
+use super::state::{Event, Shared};
+use crate::festival::Utterance;
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
-use crate::pipeline::Media;
+use crate::pipeline::{Clock, Media};
 use crate::render::Renderer;
-
-/// One sentence being spoken.
-struct Playing {
-    id: u64,
-    /// When the request arrived, until its first frame is sent.
-    received: Option<Instant>,
-    sync: Lipsync,
-    samples: Vec<i16>,
-    first_frame: u64,
-    last: bool,
-}
 
 /// The live producer's knobs.
 #[derive(Debug, Clone, Copy)]
 pub struct Pace {
     pub fps: u32,
     pub sample_rate: u32,
-    /// How far ahead of real time media is produced: what hides synthesis and encoding.
+    /// The sources' latency: how long the pipeline has to encode and send a frame after
+    /// its time has come, which sinks and mixers downstream allow for.
     pub lead: Duration,
 }
 
-/// Produces the stream until `stop` is set or the pipeline stops taking media.
-#[allow(clippy::too_many_arguments)]
-pub fn produce(
-    model: &FaceModel,
+/// One sentence being spoken.
+struct Playing {
+    id: u64,
+    sync: Lipsync,
+    samples: Vec<i16>,
+    first_frame: u64,
+}
+
+/// What the stream shows when no sentence is: rest, or a fade to rest from a shape.
+enum Rest {
+    Still,
+    Fading { from: usize, step: u64 },
+}
+
+pub struct Live<'a> {
+    model: &'a FaceModel,
     pace: Pace,
-    spoken: Receiver<Spoken>,
-    generation: &AtomicU64,
-    status: &Status,
-    out: Sender<Media>,
-    stop: Arc<AtomicBool>,
-    pending: &AtomicU64,
-) {
-    let (fps, rate) = (u64::from(pace.fps), u64::from(pace.sample_rate));
-    let silence = model.silence();
-    let fade_frames = (pace.fps as u64).div_ceil(10).max(1); // 100 ms
-    let mut renderer = Renderer::new(model);
-    let mut playing: Option<Playing> = None;
-    let mut fading: Option<(usize, u64)> = None;
-    let mut shown = Frame {
-        index: 0,
-        from: silence,
-        to: silence,
-        alpha: 0.0,
-    };
-    let mut heard = generation.load(Ordering::SeqCst);
-    let started = Instant::now();
-    for k in 0u64.. {
-        if stop.load(Ordering::Relaxed) {
-            break;
+    shared: &'a Shared,
+    clock: Clock,
+    renderer: Renderer<'a>,
+    playing: Option<Playing>,
+    rest: Rest,
+    shown: Frame,
+    /// The interrupt generation last seen.
+    heard: u64,
+}
+
+impl<'a> Live<'a> {
+    pub fn new(model: &'a FaceModel, pace: Pace, shared: &'a Shared, clock: Clock) -> Live<'a> {
+        let silence = model.silence();
+        Live {
+            model,
+            pace,
+            shared,
+            clock,
+            renderer: Renderer::new(model),
+            playing: None,
+            rest: Rest::Still,
+            shown: Frame {
+                index: 0,
+                from: silence,
+                to: silence,
+                alpha: 0.0,
+            },
+            heard: shared.lock().generation(),
         }
-        // Barge-in: drop what is playing and go back to rest from the current shape.
-        let now = generation.load(Ordering::SeqCst);
-        if now != heard {
-            heard = now;
-            if let Some(p) = playing.take() {
-                let nearest = if shown.alpha >= 0.5 {
-                    shown.to
-                } else {
-                    shown.from
-                };
-                fading = Some((nearest, 0));
-                if p.last {
-                    pending.fetch_sub(1, Ordering::SeqCst);
+    }
+
+    /// Produces the stream until `stop` is set, the speaker is gone or the pipeline stops
+    /// taking media.
+    pub fn run(mut self, events: &Receiver<Event>, out: &Sender<Media>, stop: &AtomicBool) {
+        let (fps, rate) = (u64::from(self.pace.fps), u64::from(self.pace.sample_rate));
+        let frame_time = Duration::from_nanos(1_000_000_000 / fps);
+        for k in 0u64.. {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            self.barge_in();
+            if self.playing.is_none() && !self.next_sentence(events, k) {
+                return;
+            }
+            let (a0, a1) = (k * rate / fps, (k + 1) * rate / fps);
+            let mut samples = vec![0i16; (a1 - a0) as usize];
+            let frame = self.frame(k, a0, &mut samples);
+            self.shown = frame;
+            let rgb = self.renderer.draw(&frame).to_vec();
+            // The frame goes in when its time comes on the pipeline's clock.
+            let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
+            while !self.clock.wait_until(pts) {
+                if stop.load(Ordering::Relaxed) {
+                    return;
                 }
             }
-            status.set_speaking(None);
-            while let Ok(s) = spoken.try_recv() {
-                if s.last {
-                    pending.fetch_sub(1, Ordering::SeqCst);
-                }
+            let audio = Media::Audio {
+                offset: a0,
+                samples,
+            };
+            if out.send(audio).is_err() || out.send(Media::Video { index: k, rgb }).is_err() {
+                return;
             }
-        }
-        // A sentence may start during a fade to rest: it starts from the shape shown,
-        // and its leading pause takes the mouth to rest within its first quarter.
-        if playing.is_none() {
-            match spoken.try_recv() {
-                Ok(s) if s.generation != heard => {
-                    if s.last {
-                        pending.fetch_sub(1, Ordering::SeqCst);
-                    }
-                }
-                Ok(s) => {
-                    let nearest = if shown.alpha >= 0.5 {
-                        shown.to
-                    } else {
-                        shown.from
-                    };
-                    fading = None;
-                    let mut sync = Lipsync::new(pace.fps, nearest);
-                    sync.push(&s.utterance, &|p| model.visemes_for(p));
-                    sync.finish(s.utterance.duration());
-                    status.set_speaking(Some(s.id));
-                    playing = Some(Playing {
-                        id: s.id,
-                        received: s.received,
-                        sync,
-                        samples: s.utterance.samples,
-                        first_frame: k,
-                        last: s.last,
-                    });
-                }
-                Err(TryRecvError::Empty) => {}
-                Err(TryRecvError::Disconnected) => break,
+            if k % fps == 0 && super::notify::watchdog_enabled() {
+                super::notify::notify("WATCHDOG=1");
+            }
+            // Late: the frame entered the pipeline a frame or more after its time came.
+            let late = self
+                .clock
+                .running_time()
+                .is_some_and(|now| now > pts + frame_time);
+            let mut state = self.shared.lock();
+            state.frame(late);
+            if let Some(received) = self.playing.as_ref().and_then(|p| state.playing(p.id)) {
+                state.latency(received.elapsed().as_secs_f64());
             }
         }
-        let (a0, a1) = (k * rate / fps, (k + 1) * rate / fps);
-        let mut samples = vec![0i16; (a1 - a0) as usize];
-        let frame = if let Some(p) = playing.as_mut() {
-            match p.sync.next_frame() {
-                Some(f) => {
-                    let start = p.first_frame * rate / fps;
-                    for (i, s) in samples.iter_mut().enumerate() {
-                        if let Some(v) = p.samples.get((a0 - start) as usize + i) {
-                            *s = *v;
-                        }
-                    }
-                    Some(f)
-                }
-                None => {
-                    let done = playing.take().expect("playing");
-                    if done.last {
-                        status.finished(done.id);
-                        pending.fetch_sub(1, Ordering::SeqCst);
-                    }
-                    None
-                }
-            }
+    }
+
+    /// The viseme nearest the shape on screen, to start or rest from.
+    fn nearest(&self) -> usize {
+        if self.shown.alpha >= 0.5 {
+            self.shown.to
         } else {
-            None
-        };
-        let frame = match (frame, fading.as_mut()) {
-            (Some(f), _) => Frame { index: k, ..f },
-            (None, Some((from, step))) => {
+            self.shown.from
+        }
+    }
+
+    /// After an interrupt: drop what is playing and go back to rest from the current
+    /// shape. What was on its way is skipped as it arrives: its request is no longer
+    /// active, while a request taken since the interrupt is.
+    fn barge_in(&mut self) {
+        let now = self.shared.lock().generation();
+        if now == self.heard {
+            return;
+        }
+        self.heard = now;
+        if self.playing.take().is_some() {
+            self.rest = Rest::Fading {
+                from: self.nearest(),
+                step: 0,
+            };
+        }
+    }
+
+    /// Takes the next event: a sentence starts from the shape shown (its leading pause
+    /// takes the mouth to rest within its first quarter), an end closes its request.
+    /// False when the speaker is gone and nothing will come again.
+    fn next_sentence(&mut self, events: &Receiver<Event>, k: u64) -> bool {
+        loop {
+            let event = match events.try_recv() {
+                Ok(e) => e,
+                Err(TryRecvError::Empty) => return true,
+                Err(TryRecvError::Disconnected) => return false,
+            };
+            match event {
+                Event::End { id, outcome } => self.shared.lock().end(id, outcome),
+                Event::Sentence { id, utterance } if self.shared.lock().is_active(id) => {
+                    self.start(id, utterance, k);
+                    return true;
+                }
+                // Of a request already interrupted.
+                Event::Sentence { .. } => {}
+            }
+        }
+    }
+
+    fn start(&mut self, id: u64, utterance: Utterance, k: u64) {
+        let mut sync = Lipsync::new(self.pace.fps, self.nearest());
+        sync.push(&utterance, &|p| self.model.visemes_for(p));
+        sync.finish(utterance.duration());
+        self.rest = Rest::Still;
+        self.playing = Some(Playing {
+            id,
+            sync,
+            samples: utterance.samples,
+            first_frame: k,
+        });
+    }
+
+    /// Frame `k`: the sentence's, with its audio copied into `samples` (which start at
+    /// sample `a0`), or rest.
+    fn frame(&mut self, k: u64, a0: u64, samples: &mut [i16]) -> Frame {
+        let (fps, rate) = (u64::from(self.pace.fps), u64::from(self.pace.sample_rate));
+        if let Some(p) = self.playing.as_mut() {
+            if let Some(f) = p.sync.next_frame() {
+                let start = p.first_frame * rate / fps;
+                let from = (a0 - start) as usize;
+                for (s, v) in samples.iter_mut().zip(p.samples.iter().skip(from)) {
+                    *s = *v;
+                }
+                return Frame { index: k, ..f };
+            }
+            // The sentence is over; its request stays on screen until its end arrives.
+            self.playing = None;
+        }
+        let silence = self.model.silence();
+        match &mut self.rest {
+            Rest::Fading { from, step } => {
                 *step += 1;
-                let alpha = *step as f32 / fade_frames as f32;
+                let fade_frames = fps.div_ceil(10).max(1); // 100 ms
                 let f = Frame {
                     index: k,
                     from: *from,
                     to: silence,
-                    alpha: alpha.min(1.0),
+                    alpha: (*step as f32 / fade_frames as f32).min(1.0),
                 };
                 if *step >= fade_frames {
-                    fading = None;
+                    self.rest = Rest::Still;
                 }
                 f
             }
-            (None, None) => Frame {
+            Rest::Still => Frame {
                 index: k,
                 from: silence,
                 to: silence,
                 alpha: 0.0,
             },
-        };
-        shown = frame;
-        let rgb = renderer.draw(&frame).to_vec();
-        // Pace: media for time t is produced at t − lead.
-        let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
-        let due = pts.saturating_sub(pace.lead);
-        if let Some(wait) = due.checked_sub(started.elapsed()) {
-            std::thread::sleep(wait);
-        }
-        if out
-            .send(Media::Audio {
-                offset: a0,
-                samples,
-            })
-            .is_err()
-            || out.send(Media::Video { index: k, rgb }).is_err()
-        {
-            break;
-        }
-        if k == 0 {
-            // The pipeline has taken media: it plays.
-            super::notify::notify("READY=1");
-        }
-        if k % fps == 0 && super::notify::watchdog_enabled() {
-            super::notify::notify("WATCHDOG=1");
-        }
-        // Late: the frame entered the pipeline a frame or more after its time came.
-        status.frame(started.elapsed() > pts + Duration::from_nanos(1_000_000_000 / fps));
-        if let Some(received) = playing.as_mut().and_then(|p| p.received.take()) {
-            status.latency(received.elapsed().as_secs_f64());
         }
     }
 }

@@ -7,222 +7,107 @@ pub mod live;
 pub mod metrics;
 pub mod notify;
 pub mod rtsp;
+pub mod state;
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TrySendError};
+use crossbeam_channel::Sender;
 
-use crate::festival::{Festival, Utterance};
+use crate::festival::Festival;
 use crate::model::FaceModel;
-use crate::pipeline::{self, Media, Pipeline};
-
-/// A text to speak, as queued.
-pub struct Request {
-    pub id: u64,
-    pub text: String,
-    generation: u64,
-    received: std::time::Instant,
-}
-
-/// One synthesized sentence of a request, on its way to the stream.
-pub struct Spoken {
-    pub id: u64,
-    pub utterance: Utterance,
-    /// Whether it is the request's last sentence.
-    pub last: bool,
-    /// When the request arrived, on its first sentence only: for the latency metric.
-    received: Option<std::time::Instant>,
-    generation: u64,
-}
-
-/// What the daemon is doing, for `GET /v1/status` and `GET /metrics`.
-#[derive(Debug, Default)]
-pub struct Status {
-    inner: Mutex<StatusInner>,
-    frames: AtomicU64,
-    late_frames: AtomicU64,
-    requests: AtomicU64,
-    festival_restarts: AtomicU64,
-    latency: Mutex<metrics::Histogram>,
-}
-
-#[derive(Debug, Default, Clone, serde::Serialize)]
-pub struct StatusInner {
-    pub speaking: Option<u64>,
-    pub queued: usize,
-    pub spoken: u64,
-    pub failed: u64,
-}
-
-impl Status {
-    fn lock(&self) -> std::sync::MutexGuard<'_, StatusInner> {
-        self.inner.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    pub fn snapshot(&self) -> (StatusInner, u64) {
-        (self.lock().clone(), self.frames.load(Ordering::Relaxed))
-    }
-
-    fn set_speaking(&self, id: Option<u64>) {
-        self.lock().speaking = id;
-    }
-
-    fn finished(&self, id: u64) {
-        let mut s = self.lock();
-        s.spoken += 1;
-        if s.speaking == Some(id) {
-            s.speaking = None;
-        }
-    }
-
-    fn frame(&self, late: bool) {
-        self.frames.fetch_add(1, Ordering::Relaxed);
-        if late {
-            self.late_frames.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-
-    fn latency(&self, seconds: f64) {
-        self.latency
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .observe(seconds);
-    }
-
-    /// The median of the recent latencies from a request to its first frame, in seconds.
-    pub fn median_latency(&self) -> Option<f64> {
-        self.latency
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .median()
-    }
-
-    /// The metrics in Prometheus's text format.
-    pub fn prometheus(&self) -> String {
-        let (s, frames) = self.snapshot();
-        let mut out = String::new();
-        let counter = |out: &mut String, name: &str, help: &str, value: u64| {
-            out.push_str(&format!(
-                "# HELP {name} {help}\n# TYPE {name} counter\n{name} {value}\n"
-            ));
-        };
-        counter(
-            &mut out,
-            "miketalk_requests_total",
-            "Texts accepted for speaking.",
-            self.requests.load(Ordering::Relaxed),
-        );
-        counter(
-            &mut out,
-            "miketalk_utterances_spoken_total",
-            "Texts spoken to the end.",
-            s.spoken,
-        );
-        counter(
-            &mut out,
-            "miketalk_utterances_failed_total",
-            "Texts Festival failed to synthesize.",
-            s.failed,
-        );
-        counter(
-            &mut out,
-            "miketalk_frames_total",
-            "Video frames sent into the pipeline.",
-            frames,
-        );
-        counter(
-            &mut out,
-            "miketalk_late_frames_total",
-            "Frames produced after their due time.",
-            self.late_frames.load(Ordering::Relaxed),
-        );
-        counter(
-            &mut out,
-            "miketalk_dropped_frames_total",
-            "Frames dropped (none are: late frames are sent late).",
-            0,
-        );
-        counter(
-            &mut out,
-            "miketalk_festival_restarts_total",
-            "Times Festival was restarted.",
-            self.festival_restarts.load(Ordering::Relaxed),
-        );
-        out.push_str(&format!("# HELP miketalk_queue_depth Texts waiting.\n# TYPE miketalk_queue_depth gauge\nmiketalk_queue_depth {}\n", s.queued));
-        out.push_str(&format!(
-            "# HELP miketalk_speaking Whether a text is being spoken.\n# TYPE miketalk_speaking gauge\nmiketalk_speaking {}\n",
-            u8::from(s.speaking.is_some())
-        ));
-        self.latency
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .write(
-                &mut out,
-                "miketalk_latency_seconds",
-                "From a request to its first frame entering the pipeline.",
-            );
-        out
-    }
-}
-
-/// Why a request was refused.
-#[derive(Debug, PartialEq, Eq)]
-pub enum Refusal {
-    Empty,
-    QueueFull,
-    /// The speaker has stopped: nothing more can be said until the daemon restarts.
-    Unavailable,
-}
+use crate::pipeline::{self, Pipeline};
+pub use state::{Phase, Refusal, Snapshot};
+use state::{Event, Shared};
 
 /// The handle the control interfaces use.
 #[derive(Clone)]
 pub struct Control {
-    requests: Sender<Request>,
-    /// Requests taken but not yet wholly spoken.
-    pending: Arc<AtomicU64>,
-    generation: Arc<AtomicU64>,
-    next_id: Arc<AtomicU64>,
-    pub status: Arc<Status>,
+    shared: Arc<Shared>,
 }
 
 impl Control {
     /// Queues `text`; with `interrupt`, first cuts what is being said and clears the queue.
     pub fn say(&self, text: &str, interrupt: bool) -> Result<u64, Refusal> {
-        if !crate::festival::scheme::is_speakable(text) {
-            return Err(Refusal::Empty);
-        }
-        if interrupt {
-            self.interrupt();
-        }
-        let id = self.next_id.fetch_add(1, Ordering::SeqCst) + 1;
-        let request = Request {
-            id,
-            text: text.to_owned(),
-            generation: self.generation.load(Ordering::SeqCst),
-            received: std::time::Instant::now(),
-        };
-        match self.requests.try_send(request) {
-            Ok(()) => {
-                self.status.lock().queued = self.requests.len();
-                self.status.requests.fetch_add(1, Ordering::Relaxed);
-                Ok(id)
-            }
-            Err(TrySendError::Full(_)) => Err(Refusal::QueueFull),
-            Err(TrySendError::Disconnected(_)) => Err(Refusal::Unavailable),
-        }
+        self.shared.enqueue(text, interrupt)
     }
 
-    /// Whether nothing waits: no text queued, none being synthesized or handed over.
+    /// Whether nothing waits: no text queued, none being synthesized or spoken.
     pub fn idle(&self) -> bool {
-        self.requests.is_empty() && self.pending.load(Ordering::SeqCst) == 0
+        self.shared.idle()
     }
 
     /// Cuts the current utterance and drops the queue: the face is back at rest within
     /// 100 ms.
     pub fn interrupt(&self) {
-        self.generation.fetch_add(1, Ordering::SeqCst);
+        self.shared.interrupt();
+    }
+
+    pub fn snapshot(&self) -> Snapshot {
+        self.shared.lock().snapshot()
+    }
+
+    /// The median of the recent latencies from a request to its first frame, in seconds.
+    pub fn median_latency(&self) -> Option<f64> {
+        self.shared.lock().median_latency()
+    }
+
+    /// What `GET /v1/status` answers.
+    pub fn status(&self) -> serde_json::Value {
+        let (s, latency) = {
+            let state = self.shared.lock();
+            (state.snapshot(), state.median_latency())
+        };
+        serde_json::json!({
+            "state": if s.speaking.is_some() { "speaking" } else { "idle" },
+            "current": s.speaking,
+            "queue": s.queued,
+            "spoken": s.spoken,
+            "failed": s.failed,
+            "interrupted": s.interrupted,
+            "frames": s.frames,
+            "latency_median_ms": latency.map(|l| (l * 1e3).round()),
+        })
+    }
+
+    /// The metrics in Prometheus's text format.
+    pub fn prometheus(&self) -> String {
+        let state = self.shared.lock();
+        let s = state.snapshot();
+        let mut out = String::new();
+        let mut metric = |kind: &str, name: &str, help: &str, value: u64| {
+            out.push_str(&format!(
+                "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}\n"
+            ));
+        };
+        let counters = [
+            ("miketalk_requests_total", "Texts accepted for speaking.", s.requests),
+            ("miketalk_utterances_spoken_total", "Texts spoken to the end.", s.spoken),
+            ("miketalk_utterances_failed_total", "Texts Festival failed to synthesize.", s.failed),
+            ("miketalk_utterances_interrupted_total", "Texts cut or dropped by an interrupt.", s.interrupted),
+            ("miketalk_frames_total", "Video frames sent into the pipeline.", s.frames),
+            ("miketalk_late_frames_total", "Frames produced after their due time.", s.late_frames),
+            ("miketalk_dropped_frames_total", "Frames dropped (none are: late frames are sent late).", 0),
+            ("miketalk_festival_restarts_total", "Times Festival was restarted.", s.festival_restarts),
+        ];
+        for (name, help, value) in counters {
+            metric("counter", name, help, value);
+        }
+        metric("gauge", "miketalk_queue_depth", "Texts waiting.", s.queued as u64);
+        metric(
+            "gauge",
+            "miketalk_speaking",
+            "Whether a text is being spoken.",
+            u64::from(s.speaking.is_some()),
+        );
+        state.write_latency(
+            &mut out,
+            "miketalk_latency_seconds",
+            "From a request to its first frame entering the pipeline.",
+        );
+        out
     }
 }
 
@@ -246,7 +131,7 @@ impl Default for Settings {
     }
 }
 
-/// A running daemon: the pipeline playing, the worker and the producer threads.
+/// A running daemon: the pipeline playing, the speaker and the live producer.
 pub struct Daemon {
     pub control: Control,
     stop: Arc<AtomicBool>,
@@ -256,77 +141,48 @@ pub struct Daemon {
 
 impl Daemon {
     /// Starts the stream into `pipeline` (built for the model's size, `settings.fps` and
-    /// Festival's rate) and the Festival worker.
+    /// Festival's rate) and the Festival speaker.
     pub fn start(
         festival: Festival,
         model: Arc<FaceModel>,
         pipeline: Pipeline,
         settings: Settings,
     ) -> Daemon {
-        let (requests_tx, requests_rx) = crossbeam_channel::bounded::<Request>(settings.queue);
-        let (spoken_tx, spoken_rx) = crossbeam_channel::bounded::<Spoken>(4);
-        let (media_tx, media_rx) = crossbeam_channel::bounded::<Media>(8);
-        let generation = Arc::new(AtomicU64::new(0));
-        let status = Arc::new(Status::default());
+        let shared = Arc::new(Shared::new(settings.queue));
+        let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
+        let (media_tx, media_rx) = crossbeam_channel::bounded(8);
         let stop = Arc::new(AtomicBool::new(false));
-        let pending = Arc::new(AtomicU64::new(0));
         let format = pipeline.format();
         pipeline.set_live(settings.lead);
-        let mut threads = Vec::new();
-        {
-            let (generation, status, stop) = (
-                Arc::clone(&generation),
-                Arc::clone(&status),
-                Arc::clone(&stop),
-            );
-            let pending = Arc::clone(&pending);
-            threads.push(
-                std::thread::Builder::new()
-                    .name("speaker".into())
-                    .spawn(move || {
-                        speak(
-                            festival,
-                            requests_rx,
-                            spoken_tx,
-                            &generation,
-                            &status,
-                            &stop,
-                            &pending,
-                        )
-                    })
-                    .expect("a thread"),
-            );
-        }
-        {
-            let (generation, status, stop) = (
-                Arc::clone(&generation),
-                Arc::clone(&status),
-                Arc::clone(&stop),
-            );
+        let clock = pipeline.clock();
+        // The pipeline has taken media: it plays.
+        pipeline.on_first_frame(|| {
+            notify::notify("READY=1");
+        });
+        let speaker = {
+            let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("speaker".into())
+                .spawn(move || {
+                    let _gone = SpeakerGone(&shared);
+                    speak(festival, &shared, &events_tx, &stop);
+                })
+                .expect("a thread")
+        };
+        let live = {
+            let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
             let pace = live::Pace {
                 fps: format.fps,
                 sample_rate: format.sample_rate,
                 lead: settings.lead,
             };
-            let pending = Arc::clone(&pending);
-            threads.push(
-                std::thread::Builder::new()
-                    .name("live".into())
-                    .spawn(move || {
-                        live::produce(
-                            &model,
-                            pace,
-                            spoken_rx,
-                            &generation,
-                            &status,
-                            media_tx,
-                            stop,
-                            &pending,
-                        )
-                    })
-                    .expect("a thread"),
-            );
-        }
+            std::thread::Builder::new()
+                .name("live".into())
+                .spawn(move || {
+                    live::Live::new(&model, pace, &shared, clock).run(&events_rx, &media_tx, &stop)
+                })
+                .expect("a thread")
+        };
         let pipeline = {
             let stop = Arc::clone(&stop);
             std::thread::Builder::new()
@@ -334,18 +190,11 @@ impl Daemon {
                 .spawn(move || pipeline.run(media_rx, &stop))
                 .expect("a thread")
         };
-        let control = Control {
-            requests: requests_tx,
-            pending,
-            generation,
-            next_id: Arc::new(AtomicU64::new(0)),
-            status,
-        };
         Daemon {
-            control,
+            control: Control { shared },
             stop,
             pipeline: Some(pipeline),
-            threads,
+            threads: vec![speaker, live],
         }
     }
 
@@ -370,80 +219,58 @@ impl Daemon {
     }
 }
 
-/// The Festival worker: synthesizes queued texts sentence by sentence, ahead of the stream.
-fn speak(
-    mut festival: Festival,
-    requests: Receiver<Request>,
-    out: Sender<Spoken>,
-    generation: &AtomicU64,
-    status: &Status,
-    stop: &AtomicBool,
-    pending: &AtomicU64,
-) {
+/// Tells the state, however the speaker ends, that nothing more will be synthesized.
+struct SpeakerGone<'a>(&'a Shared);
+
+impl Drop for SpeakerGone<'_> {
+    fn drop(&mut self) {
+        self.0.speaker_stopped();
+    }
+}
+
+/// The Festival speaker: synthesizes queued texts sentence by sentence, ahead of the
+/// stream, and ends each request with an [`Event::End`] behind its sentences.
+fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
-        let Ok(request) = requests.recv_timeout(std::time::Duration::from_millis(50)) else {
+        let Some(taken) = shared.take(Duration::from_millis(50)) else {
             continue;
         };
-        status.lock().queued = requests.len();
-        if request.generation != generation.load(Ordering::SeqCst) {
-            continue;
-        }
-        pending.fetch_add(1, Ordering::SeqCst);
-        let sentences: Vec<&str> = crate::festival::Sentences::new(&request.text).collect();
-        let mut produced = Vec::new();
-        let mut received = Some(request.received);
-        for sentence in &sentences {
-            if request.generation != generation.load(Ordering::SeqCst)
-                || stop.load(Ordering::Relaxed)
-            {
+        let mut outcome = Phase::Done;
+        for sentence in crate::festival::Sentences::new(&taken.text) {
+            if shared.lock().generation() != taken.generation || stop.load(Ordering::Relaxed) {
+                outcome = Phase::Interrupted;
                 break;
             }
             let result = festival.synthesize(sentence);
-            status
-                .festival_restarts
-                .store(festival.restarts(), Ordering::Relaxed);
+            shared.lock().festival_restarts(festival.restarts());
             match result {
                 Ok(u) if u.is_empty() => {}
-                Ok(u) => produced.push(u),
+                Ok(utterance) => {
+                    let id = taken.id;
+                    if events.send(Event::Sentence { id, utterance }).is_err() {
+                        return;
+                    }
+                }
                 Err(e) => {
-                    tracing::warn!("utterance {} failed: {e}", request.id);
-                    status.lock().failed += 1;
-                    produced.clear();
+                    tracing::warn!("utterance {} failed: {e}", taken.id);
+                    outcome = Phase::Failed;
                     break;
                 }
             }
-            // Hand sentences over as they are ready, keeping the last to mark it.
-            while produced.len() > 1 {
-                let utterance = produced.remove(0);
-                let s = Spoken {
-                    id: request.id,
-                    utterance,
-                    last: false,
-                    received: received.take(),
-                    generation: request.generation,
-                };
-                if out.send(s).is_err() {
-                    return;
-                }
+            // Festival's heap grows with every utterance until it is collected; collect
+            // while the stream still has this sentence to show, unless a text waits.
+            if shared.lock().nothing_waits()
+                && let Err(e) = festival.collect_garbage()
+            {
+                tracing::warn!("Festival's garbage collection failed: {e}");
             }
         }
-        match produced.pop() {
-            Some(utterance) => {
-                let s = Spoken {
-                    id: request.id,
-                    utterance,
-                    last: true,
-                    received: received.take(),
-                    generation: request.generation,
-                };
-                if out.send(s).is_err() {
-                    return;
-                }
-            }
-            // Nothing to say after all, failed, or cut: no longer pending.
-            None => {
-                pending.fetch_sub(1, Ordering::SeqCst);
-            }
+        let end = Event::End {
+            id: taken.id,
+            outcome,
+        };
+        if events.send(end).is_err() {
+            return;
         }
     }
 }

@@ -323,6 +323,19 @@ impl Festival {
         Ok(utterance)
     }
 
+    /// Collects the garbage of Festival's Scheme heap, which otherwise grows with each
+    /// utterance to about twice its size at start before it levels off. Takes ~15 ms;
+    /// nothing to do when no Festival runs.
+    pub fn collect_garbage(&mut self) -> Result<(), Error> {
+        if self.process.is_none() {
+            return Ok(());
+        }
+        self.requests += 1;
+        let id = self.requests;
+        self.exchange(id, &format!("(gc)\n(mt.done {id})\n"), self.settings.timeout)?;
+        Ok(())
+    }
+
     /// Speaks a text of any length: a lazy iterator of utterances, one per sentence, each
     /// synthesized when asked for and placed after the previous one on a joined timeline.
     pub fn speak<'f, 't>(&'f mut self, text: &'t str) -> Speech<'f, 't> {

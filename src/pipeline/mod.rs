@@ -180,6 +180,27 @@ impl Pipeline {
         self.format
     }
 
+    /// The pipeline's clock, for a producer that paces itself on it.
+    pub fn clock(&self) -> Clock {
+        Clock {
+            pipeline: self.pipeline.clone(),
+        }
+    }
+
+    /// Calls `f` once, when the first video frame leaves its source into the pipeline.
+    pub fn on_first_frame(&self, f: impl FnOnce() + Send + 'static) {
+        let Some(pad) = self.video.static_pad("src") else {
+            return;
+        };
+        let f = std::sync::Mutex::new(Some(f));
+        pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
+            if let Some(f) = f.lock().ok().and_then(|mut f| f.take()) {
+                f();
+            }
+            gst::PadProbeReturn::Remove
+        });
+    }
+
     /// Plays the pipeline, pushing what arrives on `media` until the channel closes (or
     /// `stop` is set), then ends both streams and waits for the pipeline to finish.
     pub fn run(self, media: Receiver<Media>, stop: &AtomicBool) -> Result<Summary, Error> {
@@ -291,6 +312,35 @@ impl Pipeline {
             }
         }
         Ok(())
+    }
+}
+
+/// A pipeline's clock as a live producer sees it: the running time, which starts when
+/// the pipeline starts playing and is what buffer timestamps are compared with.
+#[derive(Clone)]
+pub struct Clock {
+    pipeline: gst::Pipeline,
+}
+
+impl Clock {
+    /// The running time, once the pipeline plays.
+    pub fn running_time(&self) -> Option<Duration> {
+        let clock = self.pipeline.clock()?;
+        let now = clock.time().checked_sub(self.pipeline.base_time()?)?;
+        Some(Duration::from_nanos(now.nseconds()))
+    }
+
+    /// Waits until the running time reaches `t`; returns at once if it has. Before the
+    /// pipeline plays there is no running time: it waits a little and returns false, for
+    /// the caller to check whether it should still wait.
+    pub fn wait_until(&self, t: Duration) -> bool {
+        let (Some(clock), Some(base)) = (self.pipeline.clock(), self.pipeline.base_time()) else {
+            std::thread::sleep(Duration::from_millis(5));
+            return false;
+        };
+        let at = base + gst::ClockTime::from_nseconds(t.as_nanos() as u64);
+        let _ = clock.new_single_shot_id(at).wait();
+        true
     }
 }
 

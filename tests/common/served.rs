@@ -5,6 +5,7 @@ use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// The path of the small placeholder model.
@@ -23,34 +24,121 @@ pub fn free_port() -> u16 {
 pub struct Served {
     pub child: Child,
     pub port: u16,
+    /// What the daemon has written on stderr so far, read as it comes.
+    log: Arc<Mutex<String>>,
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Served {
+    /// `miketalk serve` with `extra` options, on a free port, into fakesink.
     pub fn start(extra: &[&str]) -> Served {
+        Served::start_with(&[], extra)
+    }
+
+    /// The same with `global` options before `serve`.
+    pub fn start_with(global: &[&str], extra: &[&str]) -> Served {
         let port = free_port();
         let listen = format!("127.0.0.1:{port}");
-        let mut args = vec![
-            "serve",
-            "--listen",
-            &listen,
-            "--pipeline",
-            "fakesink",
-            "--model",
-            small_model().to_str().unwrap(),
-        ];
+        let model = small_model().to_str().unwrap();
+        let mut args = global.to_vec();
+        args.extend(["serve", "--listen", &listen, "--pipeline", "fakesink", "--model", model]);
         args.extend_from_slice(extra);
-        let child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
             .args(&args)
+            .stdin(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let served = Served { child, port };
+        let log = Arc::new(Mutex::new(String::new()));
+        let reader = {
+            let (log, mut stderr) = (Arc::clone(&log), child.stderr.take().unwrap());
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 4096];
+                while let Ok(n) = stderr.read(&mut buf) {
+                    if n == 0 {
+                        break;
+                    }
+                    log.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
+                }
+            })
+        };
+        let mut served = Served {
+            child,
+            port,
+            log,
+            reader: Some(reader),
+        };
         let deadline = Instant::now() + Duration::from_secs(30);
         while served.request("GET", "/healthz", b"").is_none() {
+            if let Ok(Some(status)) = served.child.try_wait() {
+                panic!("the daemon exited ({status}) before it came up: {}", served.log());
+            }
             assert!(Instant::now() < deadline, "the daemon did not come up");
             std::thread::sleep(Duration::from_millis(50));
         }
         served
+    }
+
+    /// The daemon's stderr so far.
+    pub fn log(&self) -> String {
+        self.log.lock().unwrap().clone()
+    }
+
+    /// Waits until the daemon's stderr holds `needle`, for up to `limit`.
+    pub fn wait_for_log(&self, needle: &str, limit: Duration) {
+        let deadline = Instant::now() + limit;
+        while !self.log().contains(needle) {
+            assert!(Instant::now() < deadline, "no {needle:?} in {:?}", self.log());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits until `GET /v1/status` satisfies `done`, for up to `limit`; the last status.
+    pub fn wait_for_status(
+        &self,
+        what: &str,
+        limit: Duration,
+        done: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        let deadline = Instant::now() + limit;
+        loop {
+            let status = self.json("GET", "/v1/status", "").1;
+            if done(&status) {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "{what}: the status stayed {status}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Sends `signal` (a name kill(1) takes) to the daemon.
+    pub fn signal(&self, signal: &str) {
+        let ok = Command::new("kill")
+            .args([&format!("-{signal}"), &self.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -{signal}");
+    }
+
+    /// Waits up to `limit` for the daemon to exit by itself; its status and stderr.
+    pub fn wait_exit(mut self, limit: Duration) -> (std::process::ExitStatus, String) {
+        let deadline = Instant::now() + limit;
+        let status = loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                break status;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                panic!("the daemon did not exit within {limit:?}: {}", self.log());
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        (status, self.log())
     }
 
     /// One HTTP/1.1 request; the status code and body, or None if nothing answers.
@@ -89,18 +177,20 @@ impl Served {
             .to_owned()
     }
 
+    /// SIGTERM, then waits (up to a minute) for the exit; its status and stderr.
     pub fn stop(self) -> (std::process::ExitStatus, String) {
-        let ok = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status()
-            .unwrap()
-            .success();
-        assert!(ok);
-        let out = self.child.wait_with_output().unwrap();
-        (
-            out.status,
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
+        self.signal("TERM");
+        self.wait_exit(Duration::from_secs(60))
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        // A failed test must not leave its daemon running.
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }
 
