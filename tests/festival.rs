@@ -339,3 +339,38 @@ fn proc_state(pid: u32) -> Option<char> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     stat.rsplit(')').next()?.trim().chars().next()
 }
+
+/// Resident memory of process `pid`, in KiB.
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn collecting_festivals_garbage_keeps_its_memory_at_its_baseline() {
+    // Each arm: a few sentences to warm up, then 60 more; the growth of Festival's RSS.
+    let growth = |collect: bool| {
+        let mut festival = Festival::start(Settings::default()).unwrap();
+        let sentence = |i: usize| format!("Sentence {i} says a few more words than the last one did.");
+        for i in 0..5 {
+            festival.synthesize(&sentence(i)).unwrap();
+            festival.collect_garbage().unwrap();
+        }
+        let pid = festival.pid().unwrap();
+        let start = rss_kib(pid);
+        for i in 0..60 {
+            festival.synthesize(&sentence(i)).unwrap();
+            if collect {
+                festival.collect_garbage().unwrap();
+            }
+        }
+        assert_eq!(festival.pid(), Some(pid), "Festival was restarted");
+        rss_kib(pid).saturating_sub(start)
+    };
+    let (without, with) = (growth(false), growth(true));
+    eprintln!("Festival's RSS grew {without} KiB without collection, {with} KiB with");
+    // The control: without collection the heap does grow, so the check below can fail.
+    assert!(without > 20_000, "grew only {without} KiB without collection");
+    assert!(with < without / 4, "grew {with} KiB with collection, {without} without");
+}
