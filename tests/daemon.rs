@@ -718,3 +718,68 @@ fn a_reload_with_a_bad_token_keeps_the_old_one() {
         assert_eq!(with("good-one"), "200", "after {bad:?}");
     }
 }
+
+/// An RTSP client in a process of its own: gst-launch-1.0 decoding the stream, killed
+/// (SIGKILL, no TEARDOWN) once it has received a buffer.
+fn rtsp_client_killed_after_a_buffer(url: &str) {
+    let mut client = Command::new("gst-launch-1.0")
+        .args(["-v", "rtspsrc", &format!("location={url}"), "latency=100", "!"])
+        .args(["fakesink", "silent=false"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = client.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut seen = String::new();
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = out.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+            if seen.contains("chain") {
+                let _ = tx.send(());
+                break;
+            }
+        }
+    });
+    let got = rx.recv_timeout(Duration::from_secs(20)).is_ok();
+    let _ = client.kill();
+    let _ = client.wait();
+    assert!(got, "the RTSP client received nothing");
+}
+
+#[test]
+fn rtsp_clients_that_come_and_go_leave_no_memory_behind() {
+    let rtsp_port = free_port();
+    let listen = format!("127.0.0.1:{rtsp_port}");
+    let served = Served::start(&["--pipeline", "rtsp", "--rtsp-listen", &listen]);
+    let url = format!("rtsp://{listen}/miketalk");
+    let round = || {
+        let clients: Vec<_> = (0..4)
+            .map(|_| {
+                let url = url.clone();
+                std::thread::spawn(move || rtsp_client_killed_after_a_buffer(&url))
+            })
+            .collect();
+        for c in clients {
+            c.join().unwrap();
+        }
+    };
+    // Two rounds to warm up (the media, the server's thread pool), then six more.
+    round();
+    round();
+    let warm = rss_kib(served.child.id());
+    for _ in 0..6 {
+        round();
+    }
+    let end = rss_kib(served.child.id());
+    assert!(
+        end < warm + 1536,
+        "resident memory grew from {warm} to {end} KiB over six rounds of four clients"
+    );
+    let (status, stderr) = served.stop();
+    assert!(status.success(), "{stderr}");
+}
