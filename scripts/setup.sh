@@ -18,6 +18,8 @@ PACKAGES=(
   gstreamer1.0-plugins-bad
   gstreamer1.0-plugins-ugly
   gstreamer1.0-libav
+  # gst-discoverer-1.0, with which the tests read back the MP4s miketalk writes.
+  gstreamer1.0-plugins-base-apps
   # Speech: Festival with its default US voice, and the HTS voice the tests also use.
   festival
   festvox-kallpc16k
