@@ -5,6 +5,7 @@ pub mod cli;
 pub mod daemon;
 pub mod festival;
 pub mod flow;
+pub mod leftovers;
 pub mod lipsync;
 pub mod model;
 pub mod morph;
