@@ -79,6 +79,15 @@ pub fn save(model: &FaceModel, path: &Path) -> Result<u64, Error> {
         .tempfile_in(dir)
         .map_err(write)?;
     std::io::Write::write_all(&mut tmp, &out).map_err(write)?;
+    // Checked again just before the rename: the target may have changed during the build.
+    if let Ok(meta) = std::fs::symlink_metadata(path)
+        && !meta.file_type().is_file()
+    {
+        return Err(Error::Write(
+            name,
+            "it is no longer a regular file, and miketalk replaces only regular files".into(),
+        ));
+    }
     tmp.persist(path).map_err(|e| write(e.error))?;
     Ok(out.len() as u64)
 }
@@ -112,37 +121,153 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// The bytes before the manifest: magic, version, width, height, manifest length.
+const HEADER_LEN: u64 = 24;
+
+/// Reads the model at `path`. Only a regular file is opened, and only once its header
+/// declares sizes its real length matches: a device, a FIFO or a lying header is refused
+/// before anything large is allocated or read.
 pub fn load(path: &Path) -> Result<FaceModel, Error> {
+    use std::io::{Read, Seek};
+    use std::os::unix::fs::OpenOptionsExt;
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::Read(name.clone(), e.to_string()))?;
-    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+    let read_error = |e: std::io::Error| Error::Read(name.clone(), e.to_string());
+    refuse_non_regular(&name, &std::fs::metadata(path).map_err(read_error)?)?;
+    // Without blocking, so that a FIFO swapped in since the check can't hang the open.
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(read_error)?;
+    let meta = file.metadata().map_err(read_error)?;
+    refuse_non_regular(&name, &meta)?;
+    let len = meta.len();
+    let corrupt = |why: String| Error::Corrupt(name.clone(), why);
+    let mut header = Vec::with_capacity(HEADER_LEN as usize);
+    (&mut file)
+        .take(HEADER_LEN)
+        .read_to_end(&mut header)
+        .map_err(read_error)?;
+    if header.len() < MAGIC.len() || &header[..MAGIC.len()] != MAGIC {
         return Err(Error::Foreign(name));
     }
-    let corrupt = |why: String| Error::Corrupt(name.clone(), why);
     let mut r = Reader {
-        bytes: &bytes,
+        bytes: &header,
         pos: MAGIC.len(),
     };
     let version = r.u32().map_err(corrupt)?;
-    if bytes.len() < 4 + r.pos {
-        return Err(corrupt("it ends early".into()));
+    if version != FORMAT_VERSION {
+        // Another format version may lay its checksum out differently, so a plausible
+        // other version is reported as such; an implausible one is just damage.
+        if (1..=255).contains(&version) || checksum_intact(&mut file, len).map_err(read_error)? {
+            return Err(Error::Version(name, version));
+        }
+        return Err(corrupt("checksum mismatch".into()));
+    }
+    let (w, h, manifest_len) = (
+        r.u32().map_err(corrupt)?,
+        r.u32().map_err(corrupt)?,
+        r.u32().map_err(corrupt)?,
+    );
+    if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+        return Err(corrupt(format!("implausible size {w}×{h}")));
+    }
+    let declares = |least: bool, bytes: u64| {
+        corrupt(format!(
+            "its header declares {} {bytes} bytes, but the file has {len}",
+            if least { "at least" } else { "at most" }
+        ))
+    };
+    let before_images = HEADER_LEN + u64::from(manifest_len);
+    if len < before_images + 4 {
+        return Err(declares(true, before_images + 4));
+    }
+    // The manifest says how many images and flows follow, so the file's whole length
+    // is known within the flows' bounding boxes before the rest is read.
+    let mut text = Vec::with_capacity(manifest_len as usize);
+    (&mut file)
+        .take(u64::from(manifest_len))
+        .read_to_end(&mut text)
+        .map_err(read_error)?;
+    let text = std::str::from_utf8(&text).map_err(|_| corrupt("manifest is not UTF-8".into()))?;
+    let visemes = toml::from_str::<Manifest>(text)
+        .map_err(|e| corrupt(format!("bad manifest: {}", e.message())))?
+        .visemes
+        .len() as u64;
+    let (image, pairs) = (
+        u64::from(w) * u64::from(h),
+        visemes * visemes.saturating_sub(1),
+    );
+    let least = before_images + visemes * image * 3 + pairs * 8 + 4;
+    let most = least + pairs * image * 4;
+    if len < least {
+        return Err(declares(true, least));
+    }
+    if len > most {
+        return Err(declares(false, most));
+    }
+    file.rewind().map_err(read_error)?;
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.take(len + 1)
+        .read_to_end(&mut bytes)
+        .map_err(read_error)?;
+    if bytes.len() as u64 != len {
+        return Err(corrupt("it changed while being read".into()));
     }
     let (body, tail) = bytes.split_at(bytes.len() - 4);
     let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
-    let intact = crc32fast::hash(body) == stored;
-    // Another format version may lay its checksum out differently, so a plausible other
-    // version is reported as such; an implausible one is just damage.
-    if version != FORMAT_VERSION && (intact || (1..=255).contains(&version)) {
-        return Err(Error::Version(name, version));
-    }
-    if !intact {
+    if crc32fast::hash(body) != stored {
         return Err(corrupt("checksum mismatch".into()));
     }
     parse(&mut Reader {
         bytes: body,
-        pos: r.pos,
+        pos: MAGIC.len() + 4,
     })
     .map_err(corrupt)
+}
+
+/// Refuses what is not a regular file: reading a device or a FIFO may never end.
+fn refuse_non_regular(name: &str, meta: &std::fs::Metadata) -> Result<(), Error> {
+    use std::os::unix::fs::FileTypeExt;
+    let kind = meta.file_type();
+    let what = if kind.is_file() {
+        return Ok(());
+    } else if kind.is_dir() {
+        "a folder"
+    } else if kind.is_fifo() {
+        "a FIFO"
+    } else if kind.is_char_device() || kind.is_block_device() {
+        "a device"
+    } else {
+        "a socket"
+    };
+    Err(Error::Read(
+        name.to_owned(),
+        format!("it is {what}, not a regular file"),
+    ))
+}
+
+/// Whether the last 4 bytes of `file` (of `len` bytes) are the CRC-32 of those before,
+/// computed as the file streams by rather than held whole.
+fn checksum_intact(file: &mut std::fs::File, len: u64) -> std::io::Result<bool> {
+    use std::io::{Read, Seek};
+    if len < 4 {
+        return Ok(false);
+    }
+    file.rewind()?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut body = (&mut *file).take(len - 4);
+    let mut buf = vec![0; 1 << 16];
+    loop {
+        let n = body.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    let mut tail = [0; 4];
+    file.read_exact(&mut tail)?;
+    Ok(hasher.finalize() == u32::from_le_bytes(tail))
 }
 
 fn parse(r: &mut Reader) -> Result<FaceModel, String> {
