@@ -51,6 +51,21 @@ pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
     Ok(text)
 }
 
+/// Why a text is refused when it holds nothing Festival can say: one sentence, used both
+/// before Festival (no letter or digit it could pronounce) and after (no phone came back).
+pub const UNSPEAKABLE: &str = "the text has nothing Festival's English voices can speak: \
+    it needs Latin letters or digits (English words, numbers)";
+
+/// Refuses a text of which Festival's English voices could say nothing (another script
+/// alone, emoji, punctuation): it would make a video of no frames.
+pub fn require_speakable(text: &str) -> Result<(), Failure> {
+    if crate::festival::scheme::is_speakable(text) {
+        Ok(())
+    } else {
+        Err(Failure::input(UNSPEAKABLE))
+    }
+}
+
 fn read_limited(reader: impl Read, name: &str) -> Result<Vec<u8>, Failure> {
     let mut bytes = Vec::new();
     reader

@@ -164,7 +164,18 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
 
 pub fn run(args: SayArgs) -> Result<(), Failure> {
     let text = input::read_text(&args.text)?;
+    input::require_speakable(&text)?;
     let (description, output) = describe(&args.out, false)?;
+    if let (None, Some(target)) = (&output, &args.out.output) {
+        let pipeline = match args.out.pipeline_string {
+            Some(_) => "the --pipeline-string".to_owned(),
+            None => format!("the {} pipeline", args.out.pipeline),
+        };
+        return Err(Failure::input(format!(
+            "-o {} would be ignored: {pipeline} writes no file there (a pipeline writes -o where it has {{output}}, as in filesink location={{output}})",
+            target.display()
+        )));
+    }
     let (model, mut festival, format) =
         face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
     let pipeline = build(&args.out, &description, format)?;
@@ -199,6 +210,11 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     bar.finish_and_clear();
     let summary = played.map_err(Failure::runtime)?;
     let rendered = rendered?;
+    // Festival may find no word in what looked speakable; no frames make no video, and
+    // the temporary file is dropped rather than committed.
+    if rendered.frames == 0 && !rendered.cut && !summary.stopped {
+        return Err(Failure::input(input::UNSPEAKABLE));
+    }
     let seconds = summary.frames as f64 / f64::from(format.fps);
     if let Some(out) = output {
         let name = args
