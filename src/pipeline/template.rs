@@ -2,7 +2,7 @@
 //! named placeholders (`{output}`, `{host}`, `{port}` …) filled in at run time.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use super::Error;
 
@@ -62,22 +62,81 @@ pub fn load(name: &str) -> Result<String, Error> {
     {
         return Err(Error::Template(format!("{name:?} is not a pipeline name")));
     }
-    let text = search_path()
-        .into_iter()
-        .find_map(|dir| std::fs::read_to_string(dir.join(format!("{name}.pipeline"))).ok())
-        .or_else(|| {
-            BUILT_IN
-                .iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, t)| (*t).to_owned())
-        })
+    for dir in search_path() {
+        if let Some(text) = read_template(&dir.join(format!("{name}.pipeline")))? {
+            return Ok(text);
+        }
+    }
+    BUILT_IN
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| strip_comments(t))
         .ok_or_else(|| {
             Error::Template(format!(
                 "no pipeline named {name:?}; there are {}",
                 names().join(", ")
             ))
-        })?;
-    Ok(strip_comments(&text))
+        })
+}
+
+/// The most a template file may hold; templates are a few lines.
+const MAX_TEMPLATE_BYTES: u64 = 64 << 10;
+
+/// The text of the template file at `path` without its comments, or `None` if there is
+/// none. A file that is not a template (a device, binary data, any other text) is refused
+/// by its name and why, never by quoting it: it may be a link to a secret.
+fn read_template(path: &Path) -> Result<Option<String>, Error> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let shown = path.display();
+    let refuse = |why: &str| Error::Template(format!("{shown} is not a pipeline template: {why}"));
+    let unreadable = |e: std::io::Error| {
+        let reason = e.to_string();
+        let reason = reason
+            .split(" (os error")
+            .next()
+            .unwrap_or(&reason)
+            .to_owned();
+        Error::Template(format!(
+            "can't read the pipeline template {shown}: {reason}"
+        ))
+    };
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(unreadable(e)),
+        Ok(meta) if !meta.is_file() => return Err(refuse("it is not a regular file")),
+        Ok(_) => {}
+    }
+    // Without blocking, so that a FIFO swapped in since the check can't hang the open.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(unreadable)?;
+    if !file.metadata().map_err(unreadable)?.is_file() {
+        return Err(refuse("it is not a regular file"));
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_TEMPLATE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(unreadable)?;
+    if bytes.len() as u64 > MAX_TEMPLATE_BYTES {
+        return Err(refuse(&format!(
+            "it is larger than {} KiB",
+            MAX_TEMPLATE_BYTES >> 10
+        )));
+    }
+    let text = String::from_utf8(bytes).map_err(|_| refuse("it is not UTF-8 text"))?;
+    let text = strip_comments(&text);
+    let has_source = |name: &str| {
+        text.contains(&format!("name={name}")) || text.contains(&format!("name=\"{name}\""))
+    };
+    if !text.contains("appsrc") || !has_source("video") || !has_source("audio") {
+        return Err(refuse(
+            "it has no `appsrc name=video` and `appsrc name=audio`",
+        ));
+    }
+    Ok(Some(text))
 }
 
 fn strip_comments(text: &str) -> String {
