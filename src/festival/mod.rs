@@ -210,19 +210,43 @@ struct Process {
 
 const STDERR_TAIL_LINES: usize = 8;
 
+/// The start of the name of Festival's working folder, before the owning process's id.
+const WORKDIR_PREFIX: &str = "miketalk-festival-";
+
 impl Festival {
     /// Starts Festival and loads the voice; fails if either is missing.
     pub fn start(settings: Settings) -> Result<Festival, Error> {
         // Festival must be able to write the path, and the path must survive quoting.
-        let workdir = tempfile::Builder::new()
-            .prefix("miketalk-festival-")
+        // The folder is private (it holds what was said), and named with this process's
+        // id so that a later run can remove it if this one is killed.
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        let prefix = format!("{WORKDIR_PREFIX}{}-", std::process::id());
+        let builder = || {
+            let mut b = tempfile::Builder::new();
+            b.prefix(&prefix)
+                .rand_bytes(crate::leftovers::RANDOM_LEN)
+                .permissions(std::fs::Permissions::from_mode(0o700));
+            b
+        };
+        let workdir = builder()
             .tempdir()
-            .or_else(|_| {
-                tempfile::Builder::new()
-                    .prefix("miketalk-festival-")
-                    .tempdir_in("/tmp")
-            })?;
+            .or_else(|_| builder().tempdir_in("/tmp"))?;
+        if let Some(parent) = workdir.path().parent() {
+            crate::leftovers::sweep(parent, crate::leftovers::Kind::Folder, |name| {
+                crate::leftovers::pid_in(
+                    std::os::unix::ffi::OsStrExt::as_bytes(name),
+                    WORKDIR_PREFIX.as_bytes(),
+                    b"",
+                )
+            });
+        }
         let wav = workdir.path().join("utterance.wav");
+        // Festival rewrites the file in place, keeping the mode it is created with here.
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&wav)?;
         let wav_literal = scheme::path_literal(&wav).ok_or_else(|| {
             Error::Protocol(format!(
                 "temporary path {} is not plain ASCII",
