@@ -53,8 +53,8 @@ pub struct ServeArgs {
     /// Frames per second.
     #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(FPS))]
     pub fps: u32,
-    /// How far ahead of real time the stream is produced, in milliseconds: what hides
-    /// synthesis and encoding (the sources' latency).
+    /// The latency the live sources report, in milliseconds: how long the pipeline has to
+    /// encode and send each frame after its time comes on the pipeline's clock.
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
     pub lead_ms: u64,
     /// On SIGTERM or Ctrl-C: cut what is being said, or finish saying it (and what is

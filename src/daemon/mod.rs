@@ -115,7 +115,7 @@ impl Control {
 #[derive(Debug, Clone, Copy)]
 pub struct Settings {
     pub fps: u32,
-    /// How far ahead of real time the stream is produced.
+    /// The sources' latency: how long the pipeline has to encode and send a frame.
     pub lead: std::time::Duration,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
     pub queue: usize,

@@ -1,0 +1,138 @@
+//! A soak of `miketalk serve --pipeline rtsp` with the default face: a request a second and
+//! ten RTSP clients joining and leaving every 30 s; the resident memory of the whole process
+//! tree (the daemon and its Festival) after the first minute and at the end.
+//!
+//! `cargo bench --bench soak` runs 10 minutes; `MIKETALK_SOAK_SECONDS` sets another length.
+//! Exits non-zero if the tree grew more than 5 % after its first minute.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The resident memory of `pid` and all its descendants, in KiB.
+fn tree_rss_kib(pid: u32) -> u64 {
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<u64>().ok())
+        })
+        .unwrap_or(0);
+    // Children are listed per thread: Festival is restarted from the speaker's.
+    let mut children = String::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
+        children += &std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
+        children.push(' ');
+    }
+    rss + children
+        .split_whitespace()
+        .filter_map(|c| c.parse().ok())
+        .map(tree_rss_kib)
+        .sum::<u64>()
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// POSTs a sentence; the status code, if anything answered.
+fn say(port: u16, text: &str) -> Option<u16> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    let body = format!(r#"{{"text": "{text}"}}"#);
+    write!(
+        stream,
+        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .ok()?;
+    let mut response = String::new();
+    stream.read_to_string(&mut response).ok()?;
+    response.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn rtsp_client(url: &str) -> Child {
+    Command::new("gst-launch-1.0")
+        .args(["-q", "rtspsrc", &format!("location={url}"), "latency=100"])
+        .args(["!", "fakesink"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("gst-launch-1.0 (the Debian package gstreamer1.0-tools)")
+}
+
+fn main() {
+    let seconds: u64 = std::env::var("MIKETALK_SOAK_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(600)
+        .max(90);
+    let (port, rtsp_port) = (free_port(), free_port());
+    let rtsp = format!("127.0.0.1:{rtsp_port}");
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        .args(["serve", "--pipeline", "rtsp", "--rtsp-listen", &rtsp])
+        .args(["--listen", &format!("127.0.0.1:{port}")])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("miketalk serve");
+    let pid = daemon.id();
+    let url = format!("rtsp://{rtsp}/miketalk");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while say(port, "Ready.").is_none() {
+        assert!(Instant::now() < deadline, "the daemon did not come up");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let started = Instant::now();
+    let mut clients: Vec<Child> = Vec::new();
+    let (mut accepted, mut refused, mut after_minute) = (0u64, 0u64, None);
+    for s in 0..seconds {
+        let at = started + Duration::from_secs(s);
+        if let Some(wait) = at.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        match say(port, &format!("Request {s}.")) {
+            Some(202) => accepted += 1,
+            _ => refused += 1,
+        }
+        // Every 30 s ten clients join; 15 s later they are killed (no TEARDOWN).
+        match s % 30 {
+            0 => clients.extend((0..10).map(|_| rtsp_client(&url))),
+            15 => {
+                for mut c in clients.drain(..) {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+            }
+            _ => {}
+        }
+        if s == 60 {
+            after_minute = Some(tree_rss_kib(pid));
+        }
+    }
+    for mut c in clients.drain(..) {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let end = tree_rss_kib(pid);
+    let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+    let _ = daemon.wait();
+    let minute = after_minute.unwrap_or(end);
+    let growth = (end as f64 / minute as f64 - 1.0) * 100.0;
+    println!("soak: {seconds} s, {accepted} requests accepted, {refused} refused");
+    println!(
+        "soak: process tree RSS {:.1} MB after the first minute, {:.1} MB at the end ({growth:+.2} %)",
+        minute as f64 / 1024.0,
+        end as f64 / 1024.0
+    );
+    if growth > 5.0 {
+        eprintln!("soak: the tree grew more than 5 %");
+        std::process::exit(1);
+    }
+}
