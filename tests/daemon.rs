@@ -783,3 +783,63 @@ fn rtsp_clients_that_come_and_go_leave_no_memory_behind() {
     let (status, stderr) = served.stop();
     assert!(status.success(), "{stderr}");
 }
+
+/// `miketalk serve` into `pipeline` with `$NOTIFY_SOCKET` bound here: its exit status and
+/// the notifications it sent (up to the exit, or `limit`).
+fn notifications(pipeline: &str, limit: Duration) -> (Option<std::process::ExitStatus>, Vec<String>) {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("notify");
+    let listener = std::os::unix::net::UnixDatagram::bind(&socket).unwrap();
+    listener
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        .args(["serve", "--listen", &format!("127.0.0.1:{}", free_port())])
+        .args(["--pipeline-string", pipeline, "--model"])
+        .arg(small_model())
+        .env("NOTIFY_SOCKET", &socket)
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + limit;
+    let mut states = Vec::new();
+    let mut buf = [0u8; 256];
+    let status = loop {
+        if let Ok(n) = listener.recv(&mut buf) {
+            let state = String::from_utf8_lossy(&buf[..n]).into_owned();
+            let ready = state == "READY=1";
+            states.push(state);
+            if ready {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+    };
+    (status, states)
+}
+
+#[test]
+fn ready_is_sent_once_the_pipeline_takes_media_and_never_if_it_fails() {
+    let (_, states) = notifications(
+        "appsrc name=video ! fakesink appsrc name=audio ! fakesink",
+        Duration::from_secs(30),
+    );
+    assert_eq!(states, ["READY=1"]);
+    // A sink that can't open its file: the pipeline never plays, so the daemon is not ready.
+    let (status, states) = notifications(
+        "appsrc name=video ! fakesink appsrc name=audio ! filesink location=/nonexistent/folder/a.raw",
+        Duration::from_secs(30),
+    );
+    assert!(states.is_empty(), "{states:?}");
+    assert!(status.is_some_and(|s| !s.success()), "{status:?}");
+}
