@@ -27,6 +27,12 @@ pub struct Served {
 
 impl Served {
     pub fn start(extra: &[&str]) -> Served {
+        Served::start_with_nofile(None, extra)
+    }
+
+    /// As `start`, with the daemon's open-file limit lowered to `nofile` (`ulimit -n`)
+    /// when given: for the tests of what the server does once descriptors run out.
+    pub fn start_with_nofile(nofile: Option<u32>, extra: &[&str]) -> Served {
         let port = free_port();
         let listen = format!("127.0.0.1:{port}");
         let mut args = vec![
@@ -39,11 +45,19 @@ impl Served {
             small_model().to_str().unwrap(),
         ];
         args.extend_from_slice(extra);
-        let child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
-            .args(&args)
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let binary = env!("CARGO_BIN_EXE_miketalk");
+        let mut command = match nofile {
+            None => Command::new(binary),
+            Some(n) => {
+                // exec keeps the pid, so stop()'s SIGTERM reaches the daemon itself.
+                let mut sh = Command::new("sh");
+                sh.arg("-c")
+                    .arg(format!("ulimit -n {n} && exec \"$0\" \"$@\""))
+                    .arg(binary);
+                sh
+            }
+        };
+        let child = command.args(&args).stderr(Stdio::piped()).spawn().unwrap();
         let served = Served { child, port };
         let deadline = Instant::now() + Duration::from_secs(30);
         while served.request("GET", "/healthz", b"").is_none() {
