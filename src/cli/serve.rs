@@ -116,7 +116,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         let (stop, control, token) = (Arc::clone(&stop), control.clone(), Arc::clone(&token));
         std::thread::Builder::new()
             .name("http".into())
-            .spawn(move || daemon::http::serve(&server, &control, &voice, &token, &stop))
+            .spawn(move || daemon::http::serve(server, control, voice, token, &stop))
             .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
     } else {
         let stop = Arc::clone(&stop);

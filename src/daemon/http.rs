@@ -1,23 +1,79 @@
-//! The control API: HTTP/1.1 with JSON, on loopback by default.
+//! The control API: HTTP/1.1 with JSON, on loopback by default, served by hyper on a small
+//! tokio runtime of its own so that no client (slow, stalled or one too many) holds up others.
 //!
-//! `POST /v1/say {"text", "interrupt"?}` → 202 `{"id"}`; `POST /v1/interrupt`;
-//! `GET /v1/status`; `GET /healthz`. Bad input gets a 4xx with a message and the stream
-//! plays on: a body over the limit 413, invalid JSON or UTF-8 400, empty text 400, a full
-//! queue 429, an unknown path 404, a wrong method 405.
+//! `POST /v1/say {"text", "interrupt"?, "voice"?}` → 202 `{"id"}`; `POST /v1/interrupt`;
+//! `GET /v1/status`; `GET /metrics` (Prometheus text); `GET /healthz` (never needs the
+//! token). The query string is ignored everywhere. Bad input gets a 4xx with a JSON
+//! `{"error"}` and the stream plays on: a body over the limit 413, a body not in within
+//! its time 408, invalid JSON or UTF-8 or a body not a JSON object 400, empty text 400, a
+//! missing or wrong token 401 (with `WWW-Authenticate: Bearer`), an unknown path 404, a
+//! wrong method 405 (with `Allow`), a full queue 429, a stopped speaker 503, and a
+//! connection beyond `LIMITS.connections` 503 at once, then closed.
 
-use std::io::Read;
-use std::sync::Arc;
+use std::convert::Infallible;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
+use http_body_util::{BodyExt, Full};
+use hyper::body::{Bytes, Incoming};
+use hyper::header::{self, HeaderMap, HeaderValue};
+use hyper::service::service_fn;
+use hyper::{Request, Response, StatusCode};
+use hyper_util::rt::{TokioIo, TokioTimer};
 use serde::Deserialize;
 use serde_json::json;
-use tiny_http::{Header, Method, Response, Server};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio::sync::Semaphore;
 
 use super::{Control, Refusal};
 
 /// The largest request body taken.
 pub const BODY_LIMIT: usize = 64 * 1024;
+
+/// What any one client may take of the server, so that none can starve the others.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Connections served at once; beyond, a new one gets 503 and is closed.
+    pub connections: usize,
+    /// From a connection's opening, or its last response, to a whole request head: also
+    /// how long an idle keep-alive connection is kept.
+    pub head: Duration,
+    /// For a whole request body, once its head is in.
+    pub body: Duration,
+    /// The longest a connection lives; then it is closed after its current exchange, so
+    /// that one which never reads its responses gives its slot back.
+    pub lifetime: Duration,
+    /// How long to wait after a failed accept (out of descriptors, say) before the next.
+    pub accept_backoff: Duration,
+}
+
+pub const LIMITS: Limits = Limits {
+    connections: 256,
+    head: Duration::from_secs(10),
+    body: Duration::from_secs(10),
+    lifetime: Duration::from_secs(300),
+    accept_backoff: Duration::from_millis(100),
+};
+
+/// A body over the limit is still read (and dropped) up to this much: closing with it
+/// unread would reset the connection, and the reset can destroy the 413 before the client
+/// reads it.
+const DRAIN_LIMIT: usize = 1024 * 1024;
+
+/// How often the accept loop looks at the stop flag.
+const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// Every path and each method it answers: what tells a 405 (with `Allow`) from a 404.
+/// A new endpoint is a line here and an arm in `route`.
+const ROUTES: &[(&str, &str)] = &[
+    ("/healthz", "GET"),
+    ("/metrics", "GET"),
+    ("/v1/status", "GET"),
+    ("/v1/interrupt", "POST"),
+    ("/v1/say", "POST"),
+];
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -29,76 +85,169 @@ struct SayBody {
     voice: Option<String>,
 }
 
-/// Serves `control` on `server` until `stop` is set. With a `token` (which a reload may
+/// The bound address and the runtime that will serve it, made before the daemon starts so
+/// that a taken address is an error at once.
+pub struct Listener {
+    runtime: tokio::runtime::Runtime,
+    listener: tokio::net::TcpListener,
+}
+
+/// Binds the control API; a clear error if the address is taken or not local.
+pub fn bind(addr: &str) -> Result<Listener, String> {
+    let fail = |e: std::io::Error| format!("can't listen on {addr}: {e}");
+    let listener = std::net::TcpListener::bind(addr).map_err(fail)?;
+    listener.set_nonblocking(true).map_err(fail)?;
+    // One thread: every handler only looks at the daemon's state or queues a text, never
+    // blocks, so one thread multiplexes every connection, and the daemon keeps its cores
+    // for the stream.
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .enable_time()
+        .build()
+        .map_err(|e| format!("can't start the control API: {e}"))?;
+    let listener = {
+        let _context = runtime.enter();
+        tokio::net::TcpListener::from_std(listener).map_err(fail)?
+    };
+    Ok(Listener { runtime, listener })
+}
+
+/// What every request handler needs.
+struct Api {
+    control: Control,
+    voice: String,
+    token: Arc<RwLock<Option<String>>>,
+}
+
+/// Serves `control` on `listener` until `stop` is set. With a token (which a reload may
 /// change), every request but `/healthz` must carry it as `Authorization: Bearer TOKEN`.
 pub fn serve(
-    server: &Server,
-    control: &Control,
-    voice: &str,
-    token: &std::sync::RwLock<Option<String>>,
+    listener: Listener,
+    control: Control,
+    voice: String,
+    token: Arc<RwLock<Option<String>>>,
     stop: &AtomicBool,
 ) {
+    let Listener { runtime, listener } = listener;
+    let api = Arc::new(Api {
+        control,
+        voice,
+        token,
+    });
+    runtime.block_on(accept(listener, api, stop));
+    // Dropping the runtime ends the connections still open: the daemon is stopping.
+}
+
+async fn accept(listener: tokio::net::TcpListener, api: Arc<Api>, stop: &AtomicBool) {
+    let slots = Arc::new(Semaphore::new(LIMITS.connections));
+    let mut failing = false;
     while !stop.load(Ordering::Relaxed) {
-        let Ok(Some(mut request)) = server.recv_timeout(Duration::from_millis(100)) else {
-            continue;
+        let stream = match tokio::time::timeout(STOP_POLL, listener.accept()).await {
+            Err(_) => continue,
+            Ok(Ok((stream, _))) => stream,
+            Ok(Err(e)) => {
+                // Out of descriptors (EMFILE, ENFILE), or a client gone before it was taken
+                // (ECONNABORTED): none is the listener's fault, so wait and take the next.
+                // Once per burst: a flood of connections must not become a flood of logs.
+                if !failing {
+                    tracing::warn!(
+                        "the control API can't accept a connection ({e}); retrying every {} ms",
+                        LIMITS.accept_backoff.as_millis()
+                    );
+                    failing = true;
+                }
+                tokio::time::sleep(LIMITS.accept_backoff).await;
+                continue;
+            }
         };
-        let is_metrics = request.url() == "/metrics" && request.method() == &Method::Get;
-        let token = token.read().unwrap_or_else(|e| e.into_inner()).clone();
-        let token = token.as_deref();
-        if is_metrics && authorized(&request, token) {
-            let header = Header::from_bytes("Content-Type", "text/plain; version=0.0.4")
-                .expect("a valid header");
-            let _ = request
-                .respond(Response::from_string(control.status.prometheus()).with_header(header));
-            continue;
+        if std::mem::take(&mut failing) {
+            tracing::info!("the control API accepts connections again");
         }
-        let (code, body) = if request.url() != "/healthz" && !authorized(&request, token) {
-            error(401, "a valid bearer token is required")
-        } else {
-            answer(&mut request, control, voice)
+        let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else {
+            tokio::spawn(refuse_busy(stream));
+            continue;
         };
-        let header =
-            Header::from_bytes("Content-Type", "application/json").expect("a valid header");
-        let response = Response::from_string(body.to_string())
-            .with_status_code(code)
-            .with_header(header);
-        let _ = request.respond(response);
+        let api = Arc::clone(&api);
+        tokio::spawn(async move {
+            connection(stream, api).await;
+            drop(slot);
+        });
     }
 }
 
-fn authorized(request: &tiny_http::Request, token: Option<&str>) -> bool {
-    let Some(token) = token else { return true };
-    request.headers().iter().any(|h| {
-        h.field.equiv("Authorization")
-            && h.value
-                .as_str()
-                .strip_prefix("Bearer ")
-                .is_some_and(|t| t.trim() == token)
+async fn connection(stream: TcpStream, api: Arc<Api>) {
+    let _ = stream.set_nodelay(true);
+    let service = service_fn(move |request| {
+        let api = Arc::clone(&api);
+        async move { Ok::<_, Infallible>(route(&api, request).await) }
+    });
+    let mut builder = hyper::server::conn::http1::Builder::new();
+    builder
+        .timer(TokioTimer::new())
+        .header_read_timeout(LIMITS.head);
+    let connection = builder.serve_connection(TokioIo::new(stream), service);
+    let mut connection = std::pin::pin!(connection);
+    if tokio::time::timeout(LIMITS.lifetime, connection.as_mut())
+        .await
+        .is_err()
+    {
+        connection.as_mut().graceful_shutdown();
+        let _ = tokio::time::timeout(LIMITS.head, connection).await;
+    }
+}
+
+/// A connection beyond the limit: a 503 at once, without waiting for its request.
+async fn refuse_busy(mut stream: TcpStream) {
+    let body = json!({ "error": "too many connections: try again later" }).to_string();
+    let response = format!(
+        "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\nRetry-After: 1\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        stream.write_all(response.as_bytes()).await?;
+        stream.shutdown().await?;
+        // Closing with the request unread would reset the connection, and the reset can
+        // destroy the answer before the client reads it.
+        let mut sink = [0u8; 4096];
+        while stream.read(&mut sink).await? > 0 {}
+        Ok::<_, std::io::Error>(())
     })
+    .await;
 }
 
-fn error(code: u16, message: impl Into<String>) -> (u16, serde_json::Value) {
-    (code, json!({ "error": message.into() }))
-}
+type Reply = Response<Full<Bytes>>;
 
-fn answer(
-    request: &mut tiny_http::Request,
-    control: &Control,
-    voice: &str,
-) -> (u16, serde_json::Value) {
-    let path = request.url().split('?').next().unwrap_or("").to_owned();
-    let method = request.method().clone();
-    match (path.as_str(), method) {
-        ("/healthz", Method::Get) => (200, json!({ "ok": true })),
-        ("/v1/status", Method::Get) => {
+async fn route(api: &Api, request: Request<Incoming>) -> Reply {
+    let path = request.uri().path().to_owned();
+    if path != "/healthz" && !authorized(request.headers(), &api.token) {
+        let mut reply = error(StatusCode::UNAUTHORIZED, "a valid bearer token is required");
+        reply.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            HeaderValue::from_static("Bearer realm=\"miketalk\""),
+        );
+        return reply;
+    }
+    let control = &api.control;
+    match (request.method().as_str(), path.as_str()) {
+        ("GET", "/healthz") => reply(StatusCode::OK, json!({ "ok": true })),
+        ("GET", "/metrics") => {
+            let mut reply = Response::new(Full::new(Bytes::from(control.status.prometheus())));
+            reply.headers_mut().insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/plain; version=0.0.4"),
+            );
+            reply
+        }
+        ("GET", "/v1/status") => {
             let (s, frames) = control.status.snapshot();
             let state = if s.speaking.is_some() {
                 "speaking"
             } else {
                 "idle"
             };
-            (
-                200,
+            reply(
+                StatusCode::OK,
                 json!({
                     "state": state,
                     "current": s.speaking,
@@ -110,51 +259,176 @@ fn answer(
                 }),
             )
         }
-        ("/v1/interrupt", Method::Post) => {
+        ("POST", "/v1/interrupt") => {
             control.interrupt();
-            (200, json!({ "interrupted": true }))
+            reply(StatusCode::OK, json!({ "interrupted": true }))
         }
-        ("/v1/say", Method::Post) => {
-            let mut bytes = Vec::new();
-            let limit = BODY_LIMIT as u64 + 1;
-            if request
-                .as_reader()
-                .take(limit)
-                .read_to_end(&mut bytes)
-                .is_err()
-            {
-                return error(400, "the request body could not be read");
+        ("POST", "/v1/say") => match read_body(request.into_body()).await {
+            Ok(bytes) => say(api, &bytes),
+            Err(reply) => reply,
+        },
+        (_, path) => {
+            let allow: Vec<&str> = ROUTES
+                .iter()
+                .filter(|(p, _)| *p == path)
+                .map(|(_, m)| *m)
+                .collect();
+            if allow.is_empty() {
+                return error(StatusCode::NOT_FOUND, format!("no such path {path}"));
             }
-            if bytes.len() > BODY_LIMIT {
-                return error(413, format!("the body is over {BODY_LIMIT} bytes"));
+            let mut reply = error(StatusCode::METHOD_NOT_ALLOWED, "method not allowed");
+            if let Ok(allow) = HeaderValue::from_str(&allow.join(", ")) {
+                reply.headers_mut().insert(header::ALLOW, allow);
             }
-            let Ok(text) = std::str::from_utf8(&bytes) else {
-                return error(400, "the body is not valid UTF-8");
-            };
-            let body: SayBody = match serde_json::from_str(text) {
-                Ok(b) => b,
-                Err(e) => return error(400, format!("the body is not the JSON expected ({e})")),
-            };
-            if let Some(v) = body.voice.as_deref().filter(|v| *v != voice) {
-                return error(400, format!("this daemon speaks with {voice}, not {v}"));
-            }
-            match control.say(&body.text, body.interrupt) {
-                Ok(id) => (202, json!({ "id": id })),
-                Err(Refusal::Empty) => error(400, "the text is empty: there is nothing to say"),
-                Err(Refusal::QueueFull) => error(429, "the queue is full: try again later"),
-                Err(Refusal::Unavailable) => error(503, "the speaker has stopped: restart the daemon"),
-            }
+            reply
         }
-        ("/healthz" | "/v1/status" | "/v1/interrupt" | "/v1/say", _) => {
-            error(405, "method not allowed")
-        }
-        _ => error(404, format!("no such path {path}")),
     }
 }
 
-/// Binds the control API; a clear error if the address is taken or not local.
-pub fn bind(addr: &str) -> Result<Arc<Server>, String> {
-    Server::http(addr)
-        .map(Arc::new)
-        .map_err(|e| format!("can't listen on {addr}: {e}"))
+fn say(api: &Api, bytes: &[u8]) -> Reply {
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return error(StatusCode::BAD_REQUEST, "the body is not valid UTF-8");
+    };
+    let value: serde_json::Value = match serde_json::from_str(text) {
+        Ok(v) => v,
+        Err(e) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                format!("the body is not JSON ({e})"),
+            );
+        }
+    };
+    // serde would take a struct from an array too (`["hi"]`): only an object is a say.
+    if !value.is_object() {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "the body must be a JSON object: {\"text\": \"...\"}",
+        );
+    }
+    let body = match SayBody::deserialize(value) {
+        Ok(b) => b,
+        Err(e) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                format!("the body is not the JSON expected ({e})"),
+            );
+        }
+    };
+    if let Some(v) = body.voice.as_deref().filter(|v| *v != api.voice) {
+        let voice = &api.voice;
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!("this daemon speaks with {voice}, not {v}"),
+        );
+    }
+    match api.control.say(&body.text, body.interrupt) {
+        Ok(id) => reply(StatusCode::ACCEPTED, json!({ "id": id })),
+        Err(refused) => {
+            let (code, message) = refusal(&refused);
+            error(code, message)
+        }
+    }
+}
+
+/// The status and message of a refused text.
+pub fn refusal(refused: &Refusal) -> (StatusCode, &'static str) {
+    match refused {
+        Refusal::Empty => (
+            StatusCode::BAD_REQUEST,
+            "the text is empty: there is nothing to say",
+        ),
+        Refusal::QueueFull => (
+            StatusCode::TOO_MANY_REQUESTS,
+            "the queue is full: try again later",
+        ),
+        Refusal::Unavailable => (
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the speaker has stopped: restart the daemon",
+        ),
+    }
+}
+
+/// The whole body, within `LIMITS.body` and `BODY_LIMIT`; or the reply that refuses it.
+async fn read_body(mut body: Incoming) -> Result<Vec<u8>, Reply> {
+    let deadline = tokio::time::Instant::now() + LIMITS.body;
+    let mut bytes = Vec::new();
+    let mut seen = 0;
+    loop {
+        let frame = match tokio::time::timeout_at(deadline, body.frame()).await {
+            Err(_) => {
+                let message = format!("the body did not come within {} s", LIMITS.body.as_secs());
+                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
+            }
+            Ok(None) => break,
+            Ok(Some(Err(_))) => {
+                return Err(closing(error(
+                    StatusCode::BAD_REQUEST,
+                    "the request body could not be read",
+                )));
+            }
+            Ok(Some(Ok(frame))) => frame,
+        };
+        let Ok(data) = frame.into_data() else {
+            continue;
+        };
+        seen += data.len();
+        if seen <= BODY_LIMIT {
+            bytes.extend_from_slice(&data);
+        } else if seen > DRAIN_LIMIT {
+            break;
+        }
+    }
+    if seen > BODY_LIMIT {
+        let message = format!("the body is over {BODY_LIMIT} bytes");
+        return Err(closing(error(StatusCode::PAYLOAD_TOO_LARGE, message)));
+    }
+    Ok(bytes)
+}
+
+fn authorized(headers: &HeaderMap, token: &RwLock<Option<String>>) -> bool {
+    let token = token.read().unwrap_or_else(|e| e.into_inner());
+    let Some(token) = token.as_deref() else {
+        return true;
+    };
+    headers.get_all(header::AUTHORIZATION).iter().any(|value| {
+        std::str::from_utf8(value.as_bytes())
+            .ok()
+            .and_then(|v| v.trim().split_once(' '))
+            // RFC 7235: the scheme is case-insensitive.
+            .is_some_and(|(scheme, given)| {
+                scheme.eq_ignore_ascii_case("bearer") && same(given.trim(), token)
+            })
+    })
+}
+
+/// Compares without stopping at the first difference, so that the time an answer takes
+/// does not tell how much of a guessed token was right.
+fn same(a: &str, b: &str) -> bool {
+    a.len() == b.len()
+        && a.bytes()
+            .zip(b.bytes())
+            .fold(0u8, |differ, (x, y)| differ | (x ^ y))
+            == 0
+}
+
+fn reply(code: StatusCode, body: serde_json::Value) -> Reply {
+    let mut reply = Response::new(Full::new(Bytes::from(body.to_string())));
+    *reply.status_mut() = code;
+    reply.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    reply
+}
+
+fn error(code: StatusCode, message: impl Into<String>) -> Reply {
+    reply(code, json!({ "error": message.into() }))
+}
+
+/// A reply after which the connection is closed: what is left of its request is unknown.
+fn closing(mut reply: Reply) -> Reply {
+    reply
+        .headers_mut()
+        .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    reply
 }
