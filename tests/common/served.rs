@@ -37,13 +37,35 @@ impl Served {
 
     /// The same with `global` options before `serve`.
     pub fn start_with(global: &[&str], extra: &[&str]) -> Served {
+        Served::spawn(None, global, extra)
+    }
+
+    /// As `start`, with the daemon's open-file limit lowered to `nofile` (`ulimit -n`)
+    /// when given: for the tests of what the server does once descriptors run out.
+    pub fn start_with_nofile(nofile: Option<u32>, extra: &[&str]) -> Served {
+        Served::spawn(nofile, &[], extra)
+    }
+
+    fn spawn(nofile: Option<u32>, global: &[&str], extra: &[&str]) -> Served {
         let port = free_port();
         let listen = format!("127.0.0.1:{port}");
         let model = small_model().to_str().unwrap();
         let mut args = global.to_vec();
         args.extend(["serve", "--listen", &listen, "--pipeline", "fakesink", "--model", model]);
         args.extend_from_slice(extra);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
+        let binary = env!("CARGO_BIN_EXE_miketalk");
+        let mut command = match nofile {
+            None => Command::new(binary),
+            Some(n) => {
+                // exec keeps the pid, so stop()'s SIGTERM reaches the daemon itself.
+                let mut sh = Command::new("sh");
+                sh.arg("-c")
+                    .arg(format!("ulimit -n {n} && exec \"$0\" \"$@\""))
+                    .arg(binary);
+                sh
+            }
+        };
+        let mut child = command
             .args(&args)
             .stdin(Stdio::null())
             .stderr(Stdio::piped())
