@@ -354,7 +354,7 @@ fn metrics_ignore_the_query_and_other_methods_get_405_with_allow() {
 fn with_token() -> (Daemon, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("miketalk.toml");
-    std::fs::write(&config, "token = \"open sesame\"\n").unwrap();
+    std::fs::write(&config, "token = \"open-sesame\"\n").unwrap();
     (Daemon::start(&["--config", config.to_str().unwrap()]), dir)
 }
 
@@ -374,7 +374,7 @@ fn the_bearer_scheme_is_case_insensitive() {
     for scheme in ["Bearer", "bearer", "BEARER"] {
         let response = status_with(
             served.port,
-            &format!("Authorization: {scheme} open sesame\r\n"),
+            &format!("Authorization: {scheme} open-sesame\r\n"),
         );
         assert_eq!(code(&response), 200, "{scheme}: {response}");
     }
