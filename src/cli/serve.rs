@@ -168,12 +168,18 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
+    // Not asked to stop (no signal, input not all said): the stream ended by itself.
+    let unasked = !stop.load(Ordering::Relaxed);
     let summary = daemon.stop().map_err(Failure::runtime)?;
     eprintln!(
         "miketalk: stopped after {} frames ({:.1} s)",
         summary.frames,
         summary.frames as f64 / f64::from(args.fps)
     );
+    if unasked {
+        // A non-zero exit, so that systemd restarts it.
+        return Err(Failure::runtime("the live stream ended by itself"));
+    }
     Ok(())
 }
 
