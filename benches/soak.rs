@@ -10,9 +10,9 @@ use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The resident memory of `pid` and all its descendants, in KiB.
-fn tree_rss_kib(pid: u32) -> u64 {
-    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+/// The resident memory of `pid` alone, in KiB.
+fn rss_kib(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
         .and_then(|s| {
             s.lines()
@@ -20,7 +20,12 @@ fn tree_rss_kib(pid: u32) -> u64 {
                 .and_then(|l| l.split_whitespace().nth(1))
                 .and_then(|v| v.parse::<u64>().ok())
         })
-        .unwrap_or(0);
+        .unwrap_or(0)
+}
+
+/// The resident memory of `pid` and all its descendants, in KiB.
+fn tree_rss_kib(pid: u32) -> u64 {
+    let rss = rss_kib(pid);
     // Children are listed per thread: Festival is restarted from the speaker's.
     let mut children = String::new();
     for task in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
@@ -42,10 +47,10 @@ fn free_port() -> u16 {
 }
 
 /// POSTs a sentence; the status code, if anything answered.
-fn say(port: u16, text: &str) -> Option<u16> {
+fn say(port: u16, text: &str, interrupt: bool) -> Option<u16> {
     let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
     stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
-    let body = format!(r#"{{"text": "{text}"}}"#);
+    let body = format!(r#"{{"text": "{text}", "interrupt": {interrupt}}}"#);
     write!(
         stream,
         "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Length: {}\r\n\r\n{body}",
@@ -85,7 +90,7 @@ fn main() {
     let pid = daemon.id();
     let url = format!("rtsp://{rtsp}/miketalk");
     let deadline = Instant::now() + Duration::from_secs(60);
-    while say(port, "Ready.").is_none() {
+    while say(port, "Ready.", false).is_none() {
         assert!(Instant::now() < deadline, "the daemon did not come up");
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -97,7 +102,8 @@ fn main() {
         if let Some(wait) = at.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
-        match say(port, &format!("Request {s}.")) {
+        // Every other request cuts what is being said, so that the queue stays short.
+        match say(port, &format!("This is request {s}."), s % 2 == 1) {
             Some(202) => accepted += 1,
             _ => refused += 1,
         }
@@ -113,23 +119,31 @@ fn main() {
             _ => {}
         }
         if s == 60 {
-            after_minute = Some(tree_rss_kib(pid));
+            after_minute = Some((tree_rss_kib(pid), rss_kib(pid)));
         }
     }
     for mut c in clients.drain(..) {
         let _ = c.kill();
         let _ = c.wait();
     }
-    let end = tree_rss_kib(pid);
+    let end = (tree_rss_kib(pid), rss_kib(pid));
     let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
     let _ = daemon.wait();
     let minute = after_minute.unwrap_or(end);
-    let growth = (end as f64 / minute as f64 - 1.0) * 100.0;
+    let growth = (end.0 as f64 / minute.0 as f64 - 1.0) * 100.0;
+    let mb = |kib: u64| kib as f64 / 1024.0;
     println!("soak: {seconds} s, {accepted} requests accepted, {refused} refused");
     println!(
         "soak: process tree RSS {:.1} MB after the first minute, {:.1} MB at the end ({growth:+.2} %)",
-        minute as f64 / 1024.0,
-        end as f64 / 1024.0
+        mb(minute.0),
+        mb(end.0)
+    );
+    println!(
+        "soak: of which miketalk {:.1} → {:.1} MB, Festival {:.1} → {:.1} MB",
+        mb(minute.1),
+        mb(end.1),
+        mb(minute.0 - minute.1),
+        mb(end.0 - end.1)
     );
     if growth > 5.0 {
         eprintln!("soak: the tree grew more than 5 %");

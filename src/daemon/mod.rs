@@ -257,9 +257,10 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
                     break;
                 }
             }
-            // Festival's heap grows with every utterance until it is collected; collect
-            // while the stream still has this sentence to show, unless a text waits.
-            if shared.lock().nothing_waits()
+            // Festival's heap grows with every utterance until it is collected. Collect
+            // (~15 ms) unless it would delay what the stream waits for: a queued text
+            // with no sentence already on its way.
+            if (shared.lock().nothing_waits() || !events.is_empty())
                 && let Err(e) = festival.collect_garbage()
             {
                 tracing::warn!("Festival's garbage collection failed: {e}");
