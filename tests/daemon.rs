@@ -607,7 +607,7 @@ fn festival_frozen_partway_through_a_text_fails_it_and_the_face_rests() {
 }
 
 #[test]
-fn filter_mode_exits_when_festival_dies_partway_through_a_line() {
+fn filter_mode_exits_when_festival_hangs_partway_through_a_line() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_miketalk"))
         .args(["serve", "--stdin", "--pipeline", "fakesink", "--model"])
         .arg(small_model())
@@ -618,7 +618,8 @@ fn filter_mode_exits_when_festival_dies_partway_through_a_line() {
     let mut stdin = child.stdin.take().unwrap();
     writeln!(stdin, "{}", many_sentences()).unwrap();
     drop(stdin);
-    // Once Festival has written its first sentence's audio, kill it.
+    // Once Festival has written its first sentence's audio (~40 KB), freeze it: whatever
+    // it is asked next hangs, a sentence or more into the text.
     let deadline = Instant::now() + Duration::from_secs(20);
     let festival = loop {
         let pid = Command::new("pgrep")
@@ -633,7 +634,7 @@ fn filter_mode_exits_when_festival_dies_partway_through_a_line() {
                 .and_then(|v| v.trim().parse::<u64>().ok())
         });
         if let (Some(pid), Some(w)) = (pid, wchar)
-            && w > 16_000
+            && w > 48_000
         {
             break pid;
         }
@@ -642,19 +643,20 @@ fn filter_mode_exits_when_festival_dies_partway_through_a_line() {
     };
     assert!(
         Command::new("kill")
-            .args(["-KILL", &festival.to_string()])
+            .args(["-STOP", &festival.to_string()])
             .status()
             .unwrap()
             .success()
     );
-    let deadline = Instant::now() + Duration::from_secs(60);
+    // Festival's timeout (15 s), then what was synthesized plays out.
+    let deadline = Instant::now() + Duration::from_secs(90);
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
             break status;
         }
         if Instant::now() > deadline {
             let _ = child.kill();
-            panic!("serve --stdin did not exit after Festival died partway");
+            panic!("serve --stdin did not exit after Festival hung partway");
         }
         std::thread::sleep(Duration::from_millis(50));
     };
