@@ -65,7 +65,7 @@ impl Server {
         let factory = rtsp::RTSPMediaFactory::new();
         factory.set_launch(&format!(
             "( intervideosrc channel=miketalk ! video/x-raw,format=I420,width={width},height={height},framerate={fps}/1 \
-             ! videoconvert ! x264enc speed-preset=ultrafast tune=zerolatency key-int-max={fps} ! rtph264pay name=pay0 pt=96 config-interval=1 \
+             ! videoconvert ! x264enc speed-preset=ultrafast tune=zerolatency key-int-max={fps} ! video/x-h264,profile=constrained-baseline ! rtph264pay name=pay0 pt=96 config-interval=1 \
              interaudiosrc channel=miketalk ! audio/x-raw,format=S16LE,rate=48000,channels=1 ! audioconvert ! opusenc ! rtpopuspay name=pay1 pt=97 )"
         ));
         factory.set_shared(true);
