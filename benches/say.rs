@@ -1,7 +1,8 @@
 //! The real-time factor of `say` to MP4: seconds of talking face written per wall-clock
 //! second, Festival, morphing and encoding included, for a text of about a minute at the
 //! default model's size (the placeholder at 360×288), and the time from the start to the
-//! first frame reaching the file sink. A bench binary: one run of each, timed once.
+//! first frame reaching the file sink. A bench binary: one run of each, timed once, with
+//! the mp4 template and, for the ratio, the earlier one that let x264 encode RGB as 4:4:4.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
@@ -26,12 +27,28 @@ const TEXT: &str = "The quick brown fox jumps over the lazy dog near the bank of
     She sells sea shells by the sea shore, and the shells she sells are surely sea shells. \
     How much wood would a woodchuck chuck if a woodchuck could chuck wood all day long?";
 
+/// The mp4 template before it asked for 4:2:0 High and faststart.
+const RGB_444: &str = "appsrc name=video ! queue ! videoconvert ! x264enc speed-preset=ultrafast bframes=0 pass=qual quantizer=21 ! h264parse ! queue ! mp4mux name=mux ! filesink location={output}
+appsrc name=audio ! queue ! audioconvert ! audioresample ! avenc_aac ! aacparse ! queue ! mux.";
+
 fn main() {
     let dir = tempfile::tempdir().expect("a temporary folder");
     let recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").expect("the recipe");
     let manifest = recipe.draw_into(dir.path()).expect("drawing");
-    let model = model::build(&manifest, &|_, _| {}).expect("building the model");
-    let out = dir.path().join("talk.mp4");
+    let model = Arc::new(model::build(&manifest, &|_, _| {}).expect("building the model"));
+    // Interleaved, the best of two each: the first run also pays GStreamer's start-up.
+    let mp4 = template::load("mp4").expect("mp4");
+    let (mut now, mut before) = (0f64, 0f64);
+    for _ in 0..2 {
+        now = now.max(say(&model, &mp4, dir.path(), "mp4"));
+        before = before.max(say(&model, RGB_444, dir.path(), "mp4, RGB as 4:4:4"));
+    }
+    println!("say/mp4: {:.2}x the speed of the 4:4:4 template", now / before);
+}
+
+/// Writes the text through `template`; the real-time factor.
+fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, label: &str) -> f64 {
+    let out = dir.join("talk.mp4");
     let fps = 25;
 
     let started = Instant::now();
@@ -45,9 +62,7 @@ fn main() {
     let mut values = BTreeMap::new();
     values.insert("output", out.display().to_string());
     let description = template::render(
-        &template::load("mp4")
-            .expect("mp4")
-            .replace("filesink", "filesink name=sink"),
+        &template.replace("filesink", "filesink name=sink"),
         &values,
     )
     .expect("rendering the template");
@@ -66,9 +81,8 @@ fn main() {
         });
     }
     let (tx, rx) = crossbeam_channel::bounded(8);
-    let model = Arc::new(model);
     let producer = {
-        let model = Arc::clone(&model);
+        let model = Arc::clone(model);
         std::thread::spawn(move || {
             let stop = AtomicBool::new(false);
             miketalk::render::render(&mut festival, TEXT, &model, fps, &tx, &stop, &|_| {})
@@ -87,9 +101,10 @@ fn main() {
         .map(|t| (t - started).as_secs_f64() * 1e3)
         .unwrap_or(f64::NAN);
     println!(
-        "say/mp4/360x288: {seconds:.1} s of video in {wall:.2} s: {:.1}x real time; first frame written after {first:.0} ms ({} frames, {} bytes)",
+        "say/{label}/360x288: {seconds:.1} s of video in {wall:.2} s: {:.1}x real time; first frame written after {first:.0} ms ({} frames, {} bytes)",
         seconds / wall,
         summary.frames,
         std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0)
     );
+    seconds / wall
 }
