@@ -163,6 +163,9 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
 }
 
 pub fn run(args: SayArgs) -> Result<(), Failure> {
+    // First of all, so that a signal at any point ends the run the same way: nothing
+    // left half-written.
+    let stop = stop_on_signals()?;
     let text = input::read_text(&args.text)?;
     input::require_speakable(&text)?;
     let (description, output) = describe(&args.out, false)?;
@@ -179,7 +182,6 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     let (model, mut festival, format) =
         face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
     let pipeline = build(&args.out, &description, format)?;
-    let stop = stop_on_signals()?;
     let bar = text_progress("rendering", text.len() as u64, output.is_some());
     let (tx, rx) = crossbeam_channel::bounded(8);
     let started = Instant::now();
@@ -214,6 +216,9 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     // the temporary file is dropped rather than committed.
     if rendered.frames == 0 && !rendered.cut && !summary.stopped {
         return Err(Failure::input(input::UNSPEAKABLE));
+    }
+    if summary.frames == 0 {
+        return Err(Failure::runtime("stopped before the first frame: nothing written"));
     }
     let seconds = summary.frames as f64 / f64::from(format.fps);
     if let Some(out) = output {

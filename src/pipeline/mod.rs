@@ -33,7 +33,7 @@ pub enum Error {
     NoSource(&'static str),
     #[error("{element}: {message}")]
     Element { element: String, message: String },
-    #[error("the pipeline did not finish within {0:?} of its end")]
+    #[error("the pipeline did not drain within {} s of the end of its stream, so it was stopped", .0.as_secs())]
     Stalled(Duration),
 }
 
@@ -93,15 +93,65 @@ pub struct Summary {
 
 pub struct Pipeline {
     pipeline: gst::Pipeline,
-    video: gst_app::AppSrc,
-    audio: gst_app::AppSrc,
+    video: Source,
+    audio: Source,
     info: gst_video::VideoInfo,
     format: Format,
 }
 
-/// How much each source may hold before a push waits: enough to absorb the skew between
-/// the streams, little enough to keep memory flat.
-const SOURCE_QUEUE: gst::ClockTime = gst::ClockTime::from_mseconds(500);
+/// How much the video source may hold before a push waits: enough to absorb the skew
+/// between the streams, little enough to keep memory flat.
+const VIDEO_QUEUE: gst::ClockTime = gst::ClockTime::from_mseconds(500);
+/// How much the audio source may hold. Both sources are fed from one thread, so a full
+/// audio source would starve the video: an encoder that holds seconds of frames before it
+/// outputs one (x264's defaults: lookahead, B-frames) keeps a muxer waiting for video,
+/// the audio backs up, and nothing moves again. Audio is small (30 s of 16 kHz mono is
+/// under 1 MB), so it may run far ahead.
+const AUDIO_QUEUE: gst::ClockTime = gst::ClockTime::from_seconds(30);
+/// After the end of the stream (or a stop), how long the pipeline has to drain before it
+/// is stopped and the run reported stalled.
+const DRAIN_LIMIT: Duration = Duration::from_secs(5);
+
+/// One appsrc, and a wake-up for the thread waiting for room in it.
+struct Source {
+    src: gst_app::AppSrc,
+    max: gst::ClockTime,
+    room: std::sync::Arc<(std::sync::Mutex<()>, std::sync::Condvar)>,
+}
+
+impl Source {
+    fn new(src: gst_app::AppSrc, max: gst::ClockTime) -> Source {
+        let room = std::sync::Arc::new((std::sync::Mutex::new(()), std::sync::Condvar::new()));
+        let wake = std::sync::Arc::clone(&room);
+        // A push never blocks inside GStreamer, where a stop could not reach it: it waits
+        // here, for room or for the stop, and appsrc says when it wants more.
+        src.set_block(false);
+        src.set_max_time(max);
+        src.set_property("min-percent", 50u32);
+        src.set_callbacks(
+            gst_app::AppSrcCallbacks::builder()
+                .need_data(move |_, _| wake.1.notify_all())
+                .build(),
+        );
+        Source { src, max, room }
+    }
+
+    /// Waits until the source has room, or `stop` is set (false).
+    fn wait_for_room(&self, stop: &AtomicBool) -> bool {
+        let (lock, cvar) = &*self.room;
+        let mut guard = lock.lock().unwrap_or_else(|e| e.into_inner());
+        while self.src.current_level_time() >= self.max {
+            if stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            guard = cvar
+                .wait_timeout(guard, Duration::from_millis(20))
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+        true
+    }
+}
 
 impl Pipeline {
     /// Builds the pipeline of `description` and sets up its two sources for `format`.
@@ -147,11 +197,10 @@ impl Pipeline {
             src.set_caps(Some(&caps));
             src.set_format(gst::Format::Time);
             src.set_stream_type(gst_app::AppStreamType::Stream);
-            src.set_block(true);
             src.set_max_bytes(0);
             src.set_max_buffers(0);
-            src.set_max_time(SOURCE_QUEUE);
         }
+        let (video, audio) = (Source::new(video, VIDEO_QUEUE), Source::new(audio, AUDIO_QUEUE));
         Ok(Pipeline {
             pipeline,
             video,
@@ -165,7 +214,7 @@ impl Pipeline {
     /// latency they report, which sinks and mixers downstream allow for.
     pub fn set_live(&self, lead: std::time::Duration) {
         let lead = gst::ClockTime::from_nseconds(lead.as_nanos() as u64);
-        for src in [&self.video, &self.audio] {
+        for src in [&self.video.src, &self.audio.src] {
             src.set_is_live(true);
             src.set_latency(Some(lead), Some(lead));
         }
@@ -189,7 +238,7 @@ impl Pipeline {
 
     /// Calls `f` once, when the first video frame leaves its source into the pipeline.
     pub fn on_first_frame(&self, f: impl FnOnce() + Send + 'static) {
-        let Some(pad) = self.video.static_pad("src") else {
+        let Some(pad) = self.video.src.static_pad("src") else {
             return;
         };
         let f = std::sync::Mutex::new(Some(f));
@@ -236,6 +285,14 @@ impl Pipeline {
             }
             match media.recv_timeout(Duration::from_millis(50)) {
                 Ok(item) => {
+                    let source = match item {
+                        Media::Video { .. } => &self.video,
+                        Media::Audio { .. } => &self.audio,
+                    };
+                    if !source.wait_for_room(stop) {
+                        summary.stopped = true;
+                        break;
+                    }
                     if self.push(item, &mut summary).is_err() {
                         // A refused push means the pipeline failed: the bus says why.
                         return Err(wait_error(bus));
@@ -245,10 +302,15 @@ impl Pipeline {
                 Err(RecvTimeoutError::Disconnected) => break,
             }
         }
-        let _ = self.video.end_of_stream();
-        let _ = self.audio.end_of_stream();
-        // Encoders and muxers finish what they hold; a file is complete at EOS.
-        let limit = Duration::from_secs(30);
+        let _ = self.video.src.end_of_stream();
+        let _ = self.audio.src.end_of_stream();
+        // Encoders and muxers finish what they hold; a file is complete at EOS. Asked to
+        // stop, the run ends within a few seconds whatever the pipeline does.
+        let limit = if summary.stopped {
+            DRAIN_LIMIT
+        } else {
+            Duration::from_secs(30)
+        };
         let started = Instant::now();
         while started.elapsed() < limit {
             let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(100)) else {
@@ -286,7 +348,7 @@ impl Pipeline {
                         dst[..row].copy_from_slice(src);
                     }
                 }
-                self.video.push_buffer(buffer)?;
+                self.video.src.push_buffer(buffer)?;
                 summary.frames += 1;
             }
             Media::Audio { offset, samples } => {
@@ -307,7 +369,7 @@ impl Pipeline {
                     buffer.set_offset(offset);
                     buffer.set_offset_end(offset + n);
                 }
-                self.audio.push_buffer(buffer)?;
+                self.audio.src.push_buffer(buffer)?;
                 summary.samples += n;
             }
         }
