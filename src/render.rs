@@ -14,7 +14,7 @@ use crate::morph::Morpher;
 use crate::pipeline::Media;
 
 /// Audio goes to the pipeline in chunks of this many samples.
-const AUDIO_CHUNK: usize = 1024;
+pub const AUDIO_CHUNK: usize = 1024;
 
 /// What was rendered.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -70,6 +70,28 @@ pub fn render(
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, festival::Error> {
+    render_to(
+        festival,
+        text,
+        model,
+        fps,
+        &|item| out.send(item).is_ok(),
+        stop,
+        progress,
+    )
+}
+
+/// [`render`], handing each item to `deliver`, which says whether it was taken: for a
+/// consumer that routes video and audio apart (the GStreamer element's two pads).
+pub fn render_to(
+    festival: &mut Festival,
+    text: &str,
+    model: &FaceModel,
+    fps: u32,
+    deliver: &dyn Fn(Media) -> bool,
+    stop: &AtomicBool,
+    progress: &dyn Fn(usize),
+) -> Result<Rendered, festival::Error> {
     let mut renderer = Renderer::new(model);
     let mut sync = Lipsync::new(fps, model.silence());
     let map = |p| model.visemes_for(p);
@@ -78,7 +100,7 @@ pub fn render(
     let mut rate = 0u32;
     let mut speech = festival.speak(text);
     let send = |item: Media, done: &mut Rendered| {
-        let ok = out.send(item).is_ok();
+        let ok = deliver(item);
         done.cut |= !ok;
         ok
     };
