@@ -12,6 +12,7 @@ pub mod morph;
 pub mod paths;
 pub mod phoneme;
 pub mod pipeline;
+pub mod plugin;
 pub mod register;
 pub mod render;
 pub mod video;
