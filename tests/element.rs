@@ -82,6 +82,12 @@ fn registers_with_two_always_src_pads_and_their_caps() {
         miketalk::festival::DEFAULT_VOICE
     );
     assert_eq!(element.property::<u32>("fps"), 25);
+    // Not live: each pad answers a latency query (GStreamer's default) with none.
+    for name in ["video", "audio"] {
+        let mut q = gst::query::Latency::new();
+        assert!(element.static_pad(name).unwrap().query(&mut q), "{name}");
+        assert_eq!(q.result(), (false, gst::ClockTime::ZERO, None));
+    }
 
     // Played, each pad sends stream-start, caps for the model and voice, a TIME segment.
     let mut video = gst_check::Harness::with_element(&element, None, Some("video"));

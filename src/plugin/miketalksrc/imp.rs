@@ -301,6 +301,10 @@ impl ElementImpl for MiketalkSrc {
                 {
                     self.post_error_message(e);
                     self.stop();
+                    // Back to READY as if the change had not begun: inactive pads.
+                    for pad in [&self.video, &self.audio] {
+                        let _ = pad.set_active(false);
+                    }
                     return Err(gst::StateChangeError);
                 }
             }
