@@ -20,6 +20,8 @@ PACKAGES=(
   gstreamer1.0-libav
   # gst-discoverer-1.0, with which the tests read back the MP4s miketalk writes.
   gstreamer1.0-plugins-base-apps
+  # ffmpeg, the decoder nobody here wrote, with which tests/av_sync.rs checks the voice's timing.
+  ffmpeg
   # Speech: Festival with its default US voice, and the HTS voice the tests also use.
   festival
   festvox-kallpc16k
