@@ -86,11 +86,22 @@ fn ffmpeg_audio(path: &Path, rate: u32) -> Vec<i16> {
     let out = Command::new("ffmpeg")
         .args(["-v", "error", "-nostdin", "-copyts", "-i"])
         .arg(path)
-        .args(["-af", "aresample=async=1:first_pts=0", "-f", "s16le", "-ac", "1"])
+        .args([
+            "-af",
+            "aresample=async=1:first_pts=0",
+            "-f",
+            "s16le",
+            "-ac",
+            "1",
+        ])
         .args(["-ar", &rate.to_string(), "-"])
         .output()
         .expect("ffmpeg (scripts/setup.sh installs it)");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out.stdout
         .chunks_exact(2)
         .map(|b| i16::from_le_bytes([b[0], b[1]]))
@@ -102,17 +113,18 @@ type Timed = Arc<Mutex<Vec<(gst::ClockTime, Vec<i16>)>>>;
 
 /// An appsink collecting S16LE samples with their running times.
 fn collecting_sink(name: &str, collected: &Timed) -> gst::Element {
-    let sink = gst_app::AppSink::builder()
-        .name(name)
-        .sync(false)
-        .build();
+    let sink = gst_app::AppSink::builder().name(name).sync(false).build();
     let c = Arc::clone(collected);
     sink.set_callbacks(
         gst_app::AppSinkCallbacks::builder()
             .new_sample(move |s| {
                 let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
                 let buffer = sample.buffer().ok_or(gst::FlowError::Error)?;
-                let segment = sample.segment().unwrap().downcast_ref::<gst::ClockTime>().unwrap();
+                let segment = sample
+                    .segment()
+                    .unwrap()
+                    .downcast_ref::<gst::ClockTime>()
+                    .unwrap();
                 let rt = segment.to_running_time(buffer.pts().unwrap()).unwrap();
                 let map = buffer.map_readable().map_err(|_| gst::FlowError::Error)?;
                 let samples = map
@@ -132,8 +144,8 @@ fn collecting_sink(name: &str, collected: &Timed) -> gst::Element {
 fn lay_out(buffers: &[(gst::ClockTime, Vec<i16>)], origin: gst::ClockTime, rate: u32) -> Vec<i16> {
     let mut track = Vec::new();
     for (rt, samples) in buffers {
-        let at = (rt.nseconds() as i128 - origin.nseconds() as i128) * i128::from(rate)
-            / 1_000_000_000;
+        let at =
+            (rt.nseconds() as i128 - origin.nseconds() as i128) * i128::from(rate) / 1_000_000_000;
         for (k, &s) in samples.iter().enumerate() {
             let i = at + k as i128;
             if i < 0 {
@@ -178,11 +190,19 @@ fn decodebin_audio(path: &Path, rate: u32) -> Vec<i16> {
             vec![
                 gst::ElementFactory::make("audioconvert").build().unwrap(),
                 gst::ElementFactory::make("audioresample").build().unwrap(),
-                gst::ElementFactory::make("capsfilter").property("caps", caps).build().unwrap(),
+                gst::ElementFactory::make("capsfilter")
+                    .property("caps", caps)
+                    .build()
+                    .unwrap(),
                 collecting_sink("a", &c),
             ]
         } else {
-            vec![gst::ElementFactory::make("fakesink").property("sync", false).build().unwrap()]
+            vec![
+                gst::ElementFactory::make("fakesink")
+                    .property("sync", false)
+                    .build()
+                    .unwrap(),
+            ]
         };
         pipeline.add_many(&chain).unwrap();
         gst::Element::link_many(&chain).unwrap();
@@ -217,7 +237,14 @@ fn mp4_is_aligned(template: &str) {
     // The face's first frame at 0 for ffmpeg: the audio is measured against that origin,
     // so a fix that moved the picture instead of the voice fails here.
     let probe = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v", "-show_entries", "packet=pts_time"])
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v",
+            "-show_entries",
+            "packet=pts_time",
+        ])
         .args(["-of", "csv=p=0"])
         .arg(&out)
         .output()
@@ -226,7 +253,10 @@ fn mp4_is_aligned(template: &str) {
         .lines()
         .filter_map(|l| l.trim().trim_end_matches(',').parse().ok())
         .fold(f64::INFINITY, f64::min);
-    assert!(first_frame.abs() < 1e-3, "{template}: the first frame is at {first_frame} s");
+    assert!(
+        first_frame.abs() < 1e-3,
+        "{template}: the first frame is at {first_frame} s"
+    );
     let max_lag = i64::from(rate) / 5; // ±200 ms
     let mut report = Vec::new();
     for (decoder, decoded) in [
@@ -241,7 +271,10 @@ fn mp4_is_aligned(template: &str) {
         report.push((decoder, ms(lag, rate), corr));
     }
     for (decoder, offset, corr) in report {
-        assert!(corr > 0.8, "{template} via {decoder}: no clear voice (correlation {corr:.3})");
+        assert!(
+            corr > 0.8,
+            "{template} via {decoder}: no clear voice (correlation {corr:.3})"
+        );
         assert!(
             offset.abs() <= MP4_TOLERANCE_MS,
             "{template} via {decoder}: the voice is {offset:+.2} ms off the face"
@@ -305,8 +338,11 @@ fn rtp_audio_and_video_are_aligned_at_a_receiver() {
                 .new_sample(move |s| {
                     let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
                     let buffer = sample.buffer().ok_or(gst::FlowError::Error)?;
-                    let segment =
-                        sample.segment().unwrap().downcast_ref::<gst::ClockTime>().unwrap();
+                    let segment = sample
+                        .segment()
+                        .unwrap()
+                        .downcast_ref::<gst::ClockTime>()
+                        .unwrap();
                     let rt = segment.to_running_time(buffer.pts().unwrap()).unwrap();
                     let map = buffer.map_readable().map_err(|_| gst::FlowError::Error)?;
                     // Video frames are kept only by time: their pixels aren't needed.
@@ -370,9 +406,7 @@ fn rtp_audio_and_video_are_aligned_at_a_receiver() {
     let mut origins: Vec<i128> = frames
         .iter()
         .enumerate()
-        .map(|(n, (rt, _))| {
-            rt.nseconds() as i128 - (n as i128 * 1_000_000_000 / i128::from(fps))
-        })
+        .map(|(n, (rt, _))| rt.nseconds() as i128 - (n as i128 * 1_000_000_000 / i128::from(fps)))
         .collect();
     origins.sort_unstable();
     let video_origin = origins[origins.len() / 2];
@@ -382,13 +416,17 @@ fn rtp_audio_and_video_are_aligned_at_a_receiver() {
     let first = audio[0].0;
     let track = lay_out(&audio, first, rate);
     let (lag, corr) = align(&reference, &track, i64::from(rate) / 5);
-    let audio_origin = first.nseconds() as i128 + i128::from(lag) * 1_000_000_000 / i128::from(rate);
+    let audio_origin =
+        first.nseconds() as i128 + i128::from(lag) * 1_000_000_000 / i128::from(rate);
     let offset = (audio_origin - video_origin) as f64 / 1e6;
     eprintln!(
         "rtp: audio {offset:+.2} ms against video (correlation {corr:.3}, video timing spread {spread:.2} ms over {} frames)",
         frames.len()
     );
-    assert!(corr > 0.8, "no clear voice received (correlation {corr:.3})");
+    assert!(
+        corr > 0.8,
+        "no clear voice received (correlation {corr:.3})"
+    );
     assert!(
         offset.abs() <= RTP_TOLERANCE_MS,
         "over RTP the voice is {offset:+.2} ms off the face"
