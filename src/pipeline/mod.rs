@@ -3,6 +3,7 @@
 //! explicit timestamps from frame indices and sample counts, and the bus watched for
 //! errors, which come back naming the element.
 
+mod priming;
 pub mod template;
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -126,6 +127,7 @@ impl Pipeline {
                 .ok_or(Error::NoSource(name))
         };
         let (video, audio) = (source("video")?, source("audio")?);
+        priming::compensate(&pipeline);
         let info =
             gst_video::VideoInfo::builder(gst_video::VideoFormat::Rgb, format.width, format.height)
                 .fps(gst::Fraction::new(format.fps as i32, 1))
