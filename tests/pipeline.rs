@@ -145,11 +145,18 @@ fn probe(path: &Path) -> (Stream, Stream) {
             .unwrap()
             .connect("handoff", false, move |args| {
                 let b = args[1].get::<gst::Buffer>().unwrap();
+                // On the timeline (running time), not in media time: the file's edit list
+                // starts the audio 1024 samples into its media, past the AAC priming.
+                let pad = args[2].get::<gst::Pad>().unwrap();
+                let segment = pad.sticky_event::<gst::event::Segment>(0).unwrap();
+                let segment = segment.segment().downcast_ref::<gst::ClockTime>().unwrap();
+                let pts = segment
+                    .to_running_time(b.pts().unwrap_or_default())
+                    .unwrap_or_default();
                 let mut s = s.lock().unwrap();
                 s.0 += 1;
-                s.1 =
-                    s.1.max(b.pts().unwrap_or_default() + b.duration().unwrap_or_default());
-                s.2 = s.2.min(b.pts().unwrap_or_default());
+                s.1 = s.1.max(pts + b.duration().unwrap_or_default());
+                s.2 = s.2.min(pts);
                 None
             });
         stats
