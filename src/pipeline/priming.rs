@@ -306,3 +306,56 @@ fn shift_edit(elst: &mut [u8], delay: u64, delay_movie: u64) -> Option<bool> {
     }
     Some(false)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn elst(entries: &[(u32, i32)]) -> Vec<u8> {
+        let mut b = vec![0, 0, 0, 0];
+        b.extend_from_slice(&(entries.len() as u32).to_be_bytes());
+        for &(duration, time) in entries {
+            b.extend_from_slice(&duration.to_be_bytes());
+            b.extend_from_slice(&time.to_be_bytes());
+            b.extend_from_slice(&0x0001_0000u32.to_be_bytes());
+        }
+        b
+    }
+
+    #[test]
+    fn the_media_edit_moves_past_the_priming_and_an_empty_edit_stays() {
+        // A late track: an empty edit (media time -1), then the media from 0.
+        let mut body = elst(&[(500, -1), (4885, 0)]);
+        assert_eq!(shift_edit(&mut body, 1024, 160), Some(true));
+        assert_eq!(body, elst(&[(500, -1), (4725, 1024)]));
+        // Already past the priming: left alone.
+        assert_eq!(shift_edit(&mut body, 1024, 160), Some(false));
+    }
+
+    #[test]
+    fn fragment_offsets_move_with_the_moov() {
+        // mfra holding one version-0 tfra with two entries (1-byte numbers) and an mfro.
+        let mut tfra = vec![0, 0, 0, 0, 0, 0, 0, 2, 0, 0, 0, 0, 0, 0, 0, 2];
+        for (time, offset) in [(0u32, 1400u32), (25_000, 9822)] {
+            tfra.extend_from_slice(&time.to_be_bytes());
+            tfra.extend_from_slice(&offset.to_be_bytes());
+            tfra.extend_from_slice(&[1, 1, 1]);
+        }
+        let mut mfra = Vec::new();
+        let size = 8 + 8 + tfra.len() + 16;
+        mfra.extend_from_slice(&(size as u32).to_be_bytes());
+        mfra.extend_from_slice(b"mfra");
+        mfra.extend_from_slice(&((8 + tfra.len()) as u32).to_be_bytes());
+        mfra.extend_from_slice(b"tfra");
+        mfra.extend_from_slice(&tfra);
+        mfra.extend_from_slice(&16u32.to_be_bytes());
+        mfra.extend_from_slice(b"mfro");
+        mfra.extend_from_slice(&[0, 0, 0, 0]);
+        mfra.extend_from_slice(&(size as u32).to_be_bytes());
+        let moved = shift_fragment_index(&mfra, 36).unwrap();
+        let offset = |d: &[u8], i: usize| u32_at(d, 16 + 16 + i * 11 + 4).unwrap();
+        assert_eq!((offset(&moved, 0), offset(&moved, 1)), (1436, 9858));
+        assert_eq!(moved.len(), mfra.len());
+        assert!(shift_fragment_index(&mfra, 0).is_none());
+    }
+}
