@@ -43,7 +43,10 @@ fn main() {
         now = now.max(say(&model, &mp4, dir.path(), "mp4"));
         before = before.max(say(&model, RGB_444, dir.path(), "mp4, RGB as 4:4:4"));
     }
-    println!("say/mp4: {:.2}x the speed of the 4:4:4 template", now / before);
+    println!(
+        "say/mp4: {:.2}x the speed of the 4:4:4 template",
+        now / before
+    );
 }
 
 /// Writes the text through `template`; the real-time factor.
@@ -61,11 +64,9 @@ fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, lab
     };
     let mut values = BTreeMap::new();
     values.insert("output", out.display().to_string());
-    let description = template::render(
-        &template.replace("filesink", "filesink name=sink"),
-        &values,
-    )
-    .expect("rendering the template");
+    let description =
+        template::render(&template.replace("filesink", "filesink name=sink"), &values)
+            .expect("rendering the template");
     let pipeline = Pipeline::new(&description, format).expect("the pipeline");
     let first = Arc::new(Mutex::new(None));
     {

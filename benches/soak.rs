@@ -28,7 +28,11 @@ fn tree_rss_kib(pid: u32) -> u64 {
     let rss = rss_kib(pid);
     // Children are listed per thread: Festival is restarted from the speaker's.
     let mut children = String::new();
-    for task in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
+    for task in std::fs::read_dir(format!("/proc/{pid}/task"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
         children += &std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
         children.push(' ');
     }
@@ -49,7 +53,9 @@ fn free_port() -> u16 {
 /// POSTs a sentence; the status code, if anything answered.
 fn say(port: u16, text: &str, interrupt: bool) -> Option<u16> {
     let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .ok()?;
     let body = format!(r#"{{"text": "{text}", "interrupt": {interrupt}}}"#);
     write!(
         stream,
@@ -127,7 +133,9 @@ fn main() {
         let _ = c.wait();
     }
     let end = (tree_rss_kib(pid), rss_kib(pid));
-    let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
     let _ = daemon.wait();
     let minute = after_minute.unwrap_or(end);
     let growth = (end.0 as f64 / minute.0 as f64 - 1.0) * 100.0;

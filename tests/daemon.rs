@@ -725,7 +725,13 @@ fn a_reload_with_a_bad_token_keeps_the_old_one() {
 /// (SIGKILL, no TEARDOWN) once it has received a buffer.
 fn rtsp_client_killed_after_a_buffer(url: &str) {
     let mut client = Command::new("gst-launch-1.0")
-        .args(["-v", "rtspsrc", &format!("location={url}"), "latency=100", "!"])
+        .args([
+            "-v",
+            "rtspsrc",
+            &format!("location={url}"),
+            "latency=100",
+            "!",
+        ])
         .args(["fakesink", "silent=false"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -788,7 +794,10 @@ fn rtsp_clients_that_come_and_go_leave_no_memory_behind() {
 
 /// `miketalk serve` into `pipeline` with `$NOTIFY_SOCKET` bound here: its exit status and
 /// the notifications it sent (up to the exit, or `limit`).
-fn notifications(pipeline: &str, limit: Duration) -> (Option<std::process::ExitStatus>, Vec<String>) {
+fn notifications(
+    pipeline: &str,
+    limit: Duration,
+) -> (Option<std::process::ExitStatus>, Vec<String>) {
     let dir = tempfile::tempdir().unwrap();
     let socket = dir.path().join("notify");
     let listener = std::os::unix::net::UnixDatagram::bind(&socket).unwrap();

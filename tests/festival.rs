@@ -352,7 +352,8 @@ fn collecting_festivals_garbage_keeps_its_memory_at_its_baseline() {
     // Each arm: a few sentences to warm up, then 60 more; the growth of Festival's RSS.
     let growth = |collect: bool| {
         let mut festival = Festival::start(Settings::default()).unwrap();
-        let sentence = |i: usize| format!("Sentence {i} says a few more words than the last one did.");
+        let sentence =
+            |i: usize| format!("Sentence {i} says a few more words than the last one did.");
         for i in 0..5 {
             festival.synthesize(&sentence(i)).unwrap();
             festival.collect_garbage().unwrap();
@@ -371,6 +372,12 @@ fn collecting_festivals_garbage_keeps_its_memory_at_its_baseline() {
     let (without, with) = (growth(false), growth(true));
     eprintln!("Festival's RSS grew {without} KiB without collection, {with} KiB with");
     // The control: without collection the heap does grow, so the check below can fail.
-    assert!(without > 20_000, "grew only {without} KiB without collection");
-    assert!(with < without / 4, "grew {with} KiB with collection, {without} without");
+    assert!(
+        without > 20_000,
+        "grew only {without} KiB without collection"
+    );
+    assert!(
+        with < without / 4,
+        "grew {with} KiB with collection, {without} without"
+    );
 }

@@ -24,7 +24,12 @@ fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
 
 fn say(text: &str, out: &Path, pipeline: &str) -> Child {
     Command::new(env!("CARGO_BIN_EXE_miketalk"))
-        .args(["say", text, "--model", common::small_model().1.to_str().unwrap()])
+        .args([
+            "say",
+            text,
+            "--model",
+            common::small_model().1.to_str().unwrap(),
+        ])
         .arg("-o")
         .arg(out)
         .args(["--pipeline-string", pipeline])
@@ -37,7 +42,10 @@ fn say(text: &str, out: &Path, pipeline: &str) -> Child {
 
 /// The duration gst-discoverer-1.0 reads of `file`, which must have video and audio.
 fn duration_s(file: &Path) -> f64 {
-    let o = Command::new("gst-discoverer-1.0").arg(file).output().unwrap();
+    let o = Command::new("gst-discoverer-1.0")
+        .arg(file)
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("video") && text.contains("audio"), "{text}");
     let d = text
@@ -96,12 +104,20 @@ fn sigterm_ends_a_run_whose_sink_never_drains_and_leaves_no_file() {
         .unwrap();
     assert!(ok.success());
     let started = Instant::now();
-    let o = finish_within(child, Duration::from_secs(30), "the stalled run after SIGTERM");
+    let o = finish_within(
+        child,
+        Duration::from_secs(30),
+        "the stalled run after SIGTERM",
+    );
     let took = started.elapsed();
     assert!(took < Duration::from_secs(10), "SIGTERM took {took:?}");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("did not drain within 5 s"), "{err}");
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
     assert!(left.is_empty(), "left behind: {left:?}");
 }

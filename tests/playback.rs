@@ -77,7 +77,10 @@ fn mp4_files_and_recordings_are_8_bit_4_2_0_high_with_the_index_first() {
         let position = |kind: &str| boxes.iter().position(|b| b == kind);
         let moov = position("moov").unwrap_or_else(|| panic!("{template}: {boxes:?}"));
         let media = position("mdat").or(position("moof")).unwrap();
-        assert!(moov < media, "{template}: the index comes after the media: {boxes:?}");
+        assert!(
+            moov < media,
+            "{template}: the index comes after the media: {boxes:?}"
+        );
     }
 }
 
@@ -128,16 +131,26 @@ fn answer(mut stream: TcpStream, video: &[u8], results: &mpsc::Sender<serde_json
         if let Some(v) = lower.strip_prefix("range: bytes=") {
             let (a, b) = v.trim().split_once('-').unwrap_or(("0", ""));
             let start: usize = a.parse().unwrap_or(0).min(video.len());
-            let end: usize = b.parse().map_or(video.len() - 1, |e: usize| e.min(video.len() - 1));
+            let end: usize = b
+                .parse()
+                .map_or(video.len() - 1, |e: usize| e.min(video.len() - 1));
             range = Some((start, end.max(start)));
         }
     }
     let respond = |stream: &mut TcpStream, head: &str, body: &[u8]| {
-        let _ = write!(stream, "{head}Content-Length: {}\r\nConnection: close\r\n\r\n", body.len());
+        let _ = write!(
+            stream,
+            "{head}Content-Length: {}\r\nConnection: close\r\n\r\n",
+            body.len()
+        );
         let _ = stream.write_all(body);
     };
     match path.as_str() {
-        "/" => respond(&mut stream, "HTTP/1.1 200 OK\r\nContent-Type: text/html\r\n", PAGE.as_bytes()),
+        "/" => respond(
+            &mut stream,
+            "HTTP/1.1 200 OK\r\nContent-Type: text/html\r\n",
+            PAGE.as_bytes(),
+        ),
         "/face.mp4" => match range {
             Some((start, end)) => {
                 let head = format!(
@@ -200,5 +213,8 @@ fn an_mp4_plays_in_headless_chromium() {
     assert_eq!(report["error"], serde_json::Value::Null, "{report}");
     assert_eq!(report["readyState4"], true, "{report}");
     assert_eq!(report["videoWidth"], width, "{report}");
-    assert!(report["advanced"].as_f64().unwrap_or(0.0) > 0.2, "playback did not advance: {report}");
+    assert!(
+        report["advanced"].as_f64().unwrap_or(0.0) > 0.2,
+        "playback did not advance: {report}"
+    );
 }

@@ -47,8 +47,13 @@ fn systemd_analyze_accepts_the_unit() {
 #[test]
 fn the_example_config_is_accepted() {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/systemd/miketalk.toml");
-    let cli = miketalk::cli::parse(vec!["miketalk".into(), "serve".into(), "--config".into(), config.into()])
-        .unwrap();
+    let cli = miketalk::cli::parse(vec![
+        "miketalk".into(),
+        "serve".into(),
+        "--config".into(),
+        config.into(),
+    ])
+    .unwrap();
     let miketalk::cli::Command::Serve(args) = cli.command else {
         panic!("not serve");
     };
@@ -57,8 +62,17 @@ fn the_example_config_is_accepted() {
     assert_eq!(args.out.port, 5004);
     let bad = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(bad.path(), "colour = \"blue\"\n").unwrap();
-    let err = miketalk::cli::parse(vec!["miketalk".into(), "serve".into(), "--config".into(), bad.path().into()])
-        .unwrap_err();
+    let err = miketalk::cli::parse(vec![
+        "miketalk".into(),
+        "serve".into(),
+        "--config".into(),
+        bad.path().into(),
+    ])
+    .unwrap_err();
     assert_eq!(err.code, 2);
-    assert!(err.message.contains("unknown field `colour`"), "{}", err.message);
+    assert!(
+        err.message.contains("unknown field `colour`"),
+        "{}",
+        err.message
+    );
 }

@@ -218,7 +218,9 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
         return Err(Failure::input(input::UNSPEAKABLE));
     }
     if summary.frames == 0 {
-        return Err(Failure::runtime("stopped before the first frame: nothing written"));
+        return Err(Failure::runtime(
+            "stopped before the first frame: nothing written",
+        ));
     }
     let seconds = summary.frames as f64 / f64::from(format.fps);
     if let Some(out) = output {

@@ -240,8 +240,7 @@ pub struct ConfigFile {
 impl ConfigFile {
     pub fn load(path: &std::path::Path) -> Result<ConfigFile, String> {
         let name = path.display();
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("can't read {name}: {e}"))?;
+        let text = std::fs::read_to_string(path).map_err(|e| format!("can't read {name}: {e}"))?;
         toml::from_str(&text).map_err(|e| {
             let line = e
                 .span()
@@ -331,11 +330,13 @@ fn reload_token(
         }
     };
     if from_command_line {
-        eprintln!("miketalk: reloaded {}: the token given on the command line stays", path.display());
+        eprintln!(
+            "miketalk: reloaded {}: the token given on the command line stays",
+            path.display()
+        );
         return;
     }
-    *token.write().unwrap_or_else(|e| e.into_inner()) =
-        file.token.map(|t| t.as_str().to_owned());
+    *token.write().unwrap_or_else(|e| e.into_inner()) = file.token.map(|t| t.as_str().to_owned());
     eprintln!(
         "miketalk: reloaded {} (the token; other options take a restart)",
         path.display()

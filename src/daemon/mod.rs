@@ -19,8 +19,8 @@ use crossbeam_channel::Sender;
 use crate::festival::Festival;
 use crate::model::FaceModel;
 use crate::pipeline::{self, Pipeline};
-pub use state::{Phase, Refusal, Snapshot};
 use state::{Event, Shared};
+pub use state::{Phase, Refusal, Snapshot};
 
 /// The handle the control interfaces use.
 #[derive(Clone)]
@@ -83,19 +83,56 @@ impl Control {
             ));
         };
         let counters = [
-            ("miketalk_requests_total", "Texts accepted for speaking.", s.requests),
-            ("miketalk_utterances_spoken_total", "Texts spoken to the end.", s.spoken),
-            ("miketalk_utterances_failed_total", "Texts Festival failed to synthesize.", s.failed),
-            ("miketalk_utterances_interrupted_total", "Texts cut or dropped by an interrupt.", s.interrupted),
-            ("miketalk_frames_total", "Video frames sent into the pipeline.", s.frames),
-            ("miketalk_late_frames_total", "Frames produced after their due time.", s.late_frames),
-            ("miketalk_dropped_frames_total", "Frames dropped (none are: late frames are sent late).", 0),
-            ("miketalk_festival_restarts_total", "Times Festival was restarted.", s.festival_restarts),
+            (
+                "miketalk_requests_total",
+                "Texts accepted for speaking.",
+                s.requests,
+            ),
+            (
+                "miketalk_utterances_spoken_total",
+                "Texts spoken to the end.",
+                s.spoken,
+            ),
+            (
+                "miketalk_utterances_failed_total",
+                "Texts Festival failed to synthesize.",
+                s.failed,
+            ),
+            (
+                "miketalk_utterances_interrupted_total",
+                "Texts cut or dropped by an interrupt.",
+                s.interrupted,
+            ),
+            (
+                "miketalk_frames_total",
+                "Video frames sent into the pipeline.",
+                s.frames,
+            ),
+            (
+                "miketalk_late_frames_total",
+                "Frames produced after their due time.",
+                s.late_frames,
+            ),
+            (
+                "miketalk_dropped_frames_total",
+                "Frames dropped (none are: late frames are sent late).",
+                0,
+            ),
+            (
+                "miketalk_festival_restarts_total",
+                "Times Festival was restarted.",
+                s.festival_restarts,
+            ),
         ];
         for (name, help, value) in counters {
             metric("counter", name, help, value);
         }
-        metric("gauge", "miketalk_queue_depth", "Texts waiting.", s.queued as u64);
+        metric(
+            "gauge",
+            "miketalk_queue_depth",
+            "Texts waiting.",
+            s.queued as u64,
+        );
         metric(
             "gauge",
             "miketalk_speaking",

@@ -85,7 +85,9 @@ impl Server {
             .ok_or("the RTSP server has no mount points")?
             .add_factory(PATH, factory);
         release_sessions_of_closed_clients(&server);
-        let pool = server.session_pool().ok_or("the RTSP server has no session pool")?;
+        let pool = server
+            .session_pool()
+            .ok_or("the RTSP server has no session pool")?;
         let sweep = glib::timeout_source_new(
             std::time::Duration::from_secs(SWEEP_SECONDS),
             None,

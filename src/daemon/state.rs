@@ -43,10 +43,16 @@ pub struct Taken {
 
 /// What the speaker sends the stream, in the order it is to be shown.
 pub enum Event {
-    Sentence { id: u64, utterance: Utterance },
+    Sentence {
+        id: u64,
+        utterance: Utterance,
+    },
     /// The request has nothing more to say: `Done`, or `Failed` if Festival could not
     /// say all of it (what was already said stays said).
-    End { id: u64, outcome: Phase },
+    End {
+        id: u64,
+        outcome: Phase,
+    },
 }
 
 struct Waiting {
@@ -312,7 +318,10 @@ mod tests {
         let t = sh.take(Duration::ZERO).unwrap();
         assert_eq!(t.id, id);
         assert!(!sh.idle());
-        assert!(sh.lock().playing(id).is_some(), "latency on the first frame");
+        assert!(
+            sh.lock().playing(id).is_some(),
+            "latency on the first frame"
+        );
         assert!(sh.lock().playing(id).is_none(), "and only then");
         assert_eq!(sh.lock().snapshot().speaking, Some(id));
         sh.lock().end(id, Phase::Done);

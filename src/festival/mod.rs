@@ -356,7 +356,11 @@ impl Festival {
         }
         self.requests += 1;
         let id = self.requests;
-        self.exchange(id, &format!("(gc)\n(mt.done {id})\n"), self.settings.timeout)?;
+        self.exchange(
+            id,
+            &format!("(gc)\n(mt.done {id})\n"),
+            self.settings.timeout,
+        )?;
         Ok(())
     }
 

@@ -202,7 +202,10 @@ impl Pipeline {
             src.set_max_bytes(0);
             src.set_max_buffers(0);
         }
-        let (video, audio) = (Source::new(video, VIDEO_QUEUE), Source::new(audio, AUDIO_QUEUE));
+        let (video, audio) = (
+            Source::new(video, VIDEO_QUEUE),
+            Source::new(audio, AUDIO_QUEUE),
+        );
         Ok(Pipeline {
             pipeline,
             video,

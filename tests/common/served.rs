@@ -51,7 +51,15 @@ impl Served {
         let listen = format!("127.0.0.1:{port}");
         let model = small_model().to_str().unwrap();
         let mut args = global.to_vec();
-        args.extend(["serve", "--listen", &listen, "--pipeline", "fakesink", "--model", model]);
+        args.extend([
+            "serve",
+            "--listen",
+            &listen,
+            "--pipeline",
+            "fakesink",
+            "--model",
+            model,
+        ]);
         args.extend_from_slice(extra);
         let binary = env!("CARGO_BIN_EXE_miketalk");
         let mut command = match nofile {
@@ -80,7 +88,9 @@ impl Served {
                     if n == 0 {
                         break;
                     }
-                    log.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
+                    log.lock()
+                        .unwrap()
+                        .push_str(&String::from_utf8_lossy(&buf[..n]));
                 }
             })
         };
@@ -93,7 +103,10 @@ impl Served {
         let deadline = Instant::now() + Duration::from_secs(30);
         while served.request("GET", "/healthz", b"").is_none() {
             if let Ok(Some(status)) = served.child.try_wait() {
-                panic!("the daemon exited ({status}) before it came up: {}", served.log());
+                panic!(
+                    "the daemon exited ({status}) before it came up: {}",
+                    served.log()
+                );
             }
             assert!(Instant::now() < deadline, "the daemon did not come up");
             std::thread::sleep(Duration::from_millis(50));
@@ -110,7 +123,11 @@ impl Served {
     pub fn wait_for_log(&self, needle: &str, limit: Duration) {
         let deadline = Instant::now() + limit;
         while !self.log().contains(needle) {
-            assert!(Instant::now() < deadline, "no {needle:?} in {:?}", self.log());
+            assert!(
+                Instant::now() < deadline,
+                "no {needle:?} in {:?}",
+                self.log()
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -128,7 +145,10 @@ impl Served {
             if done(&status) {
                 return status;
             }
-            assert!(Instant::now() < deadline, "{what}: the status stayed {status}");
+            assert!(
+                Instant::now() < deadline,
+                "{what}: the status stayed {status}"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
