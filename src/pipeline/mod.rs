@@ -331,40 +331,64 @@ impl Pipeline {
     }
 
     fn push(&self, item: Media, summary: &mut Summary) -> Result<(), gst::FlowError> {
+        let (fps, rate) = (self.format.fps, self.format.sample_rate);
         match item {
+            Media::Video { .. } => {
+                self.video
+                    .src
+                    .push_buffer(item.into_buffer(Some(&self.info), fps, rate)?)?;
+                summary.frames += 1;
+            }
+            Media::Audio { ref samples, .. } => {
+                let n = samples.len() as u64;
+                self.audio
+                    .src
+                    .push_buffer(item.into_buffer(Some(&self.info), fps, rate)?)?;
+                summary.samples += n;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Media {
+    /// The buffer of this frame (RGB laid out as `video` says, at `fps`) or these samples
+    /// (S16LE mono at `rate`), timestamped from its frame index or sample offset: the one
+    /// frame-time rule of the appsrc path and the elements alike.
+    pub fn into_buffer(
+        self,
+        video: Option<&gst_video::VideoInfo>,
+        fps: u32,
+        rate: u32,
+    ) -> Result<gst::Buffer, gst::FlowError> {
+        let at = |n: u64, per_second: u32| {
+            gst::ClockTime::SECOND
+                .mul_div_floor(n, u64::from(per_second))
+                .ok_or(gst::FlowError::Error)
+        };
+        match self {
             Media::Video { index, rgb } => {
-                let fps = u64::from(self.format.fps);
-                let pts = gst::ClockTime::SECOND
-                    .mul_div_floor(index, fps)
-                    .unwrap_or_default();
-                let next = gst::ClockTime::SECOND
-                    .mul_div_floor(index + 1, fps)
-                    .unwrap_or_default();
+                let info = video.ok_or(gst::FlowError::NotNegotiated)?;
+                let (pts, next) = (at(index, fps)?, at(index + 1, fps)?);
                 let mut buffer =
-                    gst::Buffer::with_size(self.info.size()).map_err(|_| gst::FlowError::Error)?;
+                    gst::Buffer::with_size(info.size()).map_err(|_| gst::FlowError::Error)?;
                 {
                     let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
                     buffer.set_pts(pts);
                     buffer.set_duration(next - pts);
                     let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
-                    let stride = self.info.stride()[0] as usize;
-                    let row = self.format.width as usize * 3;
+                    // GStreamer's RGB rows are padded to 4 bytes; the renderer's are not.
+                    let stride = info.stride()[0] as usize;
+                    let row = info.width() as usize * 3;
                     for (dst, src) in map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row)) {
                         dst[..row].copy_from_slice(src);
                     }
                 }
-                self.video.src.push_buffer(buffer)?;
-                summary.frames += 1;
+                Ok(buffer)
             }
             Media::Audio { offset, samples } => {
-                let rate = u64::from(self.format.sample_rate);
                 let n = samples.len() as u64;
-                let pts = gst::ClockTime::SECOND
-                    .mul_div_floor(offset, rate)
-                    .unwrap_or_default();
-                let end = gst::ClockTime::SECOND
-                    .mul_div_floor(offset + n, rate)
-                    .unwrap_or_default();
+                let (pts, end) = (at(offset, rate)?, at(offset + n, rate)?);
                 let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
                 let mut buffer = gst::Buffer::from_mut_slice(bytes);
                 {
@@ -374,11 +398,9 @@ impl Pipeline {
                     buffer.set_offset(offset);
                     buffer.set_offset_end(offset + n);
                 }
-                self.audio.src.push_buffer(buffer)?;
-                summary.samples += n;
+                Ok(buffer)
             }
         }
-        Ok(())
     }
 }
 

@@ -515,47 +515,9 @@ impl MiketalkSrc {
 impl Stream {
     /// The buffer of `item`, timestamped from its frame index or sample offset.
     fn buffer(&self, item: Media) -> Result<gst::Buffer, gst::FlowError> {
-        let at = |n: u64, per_second: u64| {
-            gst::ClockTime::SECOND
-                .mul_div_floor(n, per_second)
-                .ok_or(gst::FlowError::Error)
-        };
-        match (item, &self.video) {
-            (Media::Video { index, rgb }, Some(info)) => {
-                let (pts, next) = (at(index, self.fps)?, at(index + 1, self.fps)?);
-                let mut buffer =
-                    gst::Buffer::with_size(info.size()).map_err(|_| gst::FlowError::Error)?;
-                {
-                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
-                    buffer.set_pts(pts);
-                    buffer.set_duration(next - pts);
-                    let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
-                    // GStreamer's RGB rows are padded to 4 bytes; the renderer's are not.
-                    let stride = info.stride()[0] as usize;
-                    let row = info.width() as usize * 3;
-                    for (dst, src) in map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row)) {
-                        dst[..row].copy_from_slice(src);
-                    }
-                }
-                Ok(buffer)
-            }
-            (Media::Audio { offset, samples }, None) => {
-                let n = samples.len() as u64;
-                let (pts, end) = (at(offset, self.rate)?, at(offset + n, self.rate)?);
-                let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
-                let mut buffer = gst::Buffer::from_mut_slice(bytes);
-                {
-                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
-                    buffer.set_pts(pts);
-                    buffer.set_duration(end - pts);
-                    buffer.set_offset(offset);
-                    buffer.set_offset_end(offset + n);
-                }
-                Ok(buffer)
-            }
-            // The render thread routes by kind; a mismatch is a bug, not data.
-            _ => Err(gst::FlowError::Error),
-        }
+        let fps = u32::try_from(self.fps).map_err(|_| gst::FlowError::Error)?;
+        let rate = u32::try_from(self.rate).map_err(|_| gst::FlowError::Error)?;
+        item.into_buffer(self.video.as_ref(), fps, rate)
     }
 }
 
