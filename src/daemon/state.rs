@@ -74,8 +74,6 @@ pub struct Snapshot {
     /// The request on screen.
     pub speaking: Option<u64>,
     pub queued: usize,
-    /// Taken and not yet ended.
-    pub active: usize,
     pub requests: u64,
     pub spoken: u64,
     pub failed: u64,
@@ -83,7 +81,6 @@ pub struct Snapshot {
     pub frames: u64,
     pub late_frames: u64,
     pub festival_restarts: u64,
-    pub speaker_alive: bool,
 }
 
 pub struct State {
@@ -184,7 +181,6 @@ impl State {
                 .find(|a| a.phase == Phase::Playing)
                 .map(|a| a.id),
             queued: self.queue.len(),
-            active: self.active.len(),
             requests: self.requests,
             spoken: self.spoken,
             failed: self.failed,
@@ -192,7 +188,6 @@ impl State {
             frames: self.frames,
             late_frames: self.late_frames,
             festival_restarts: self.festival_restarts,
-            speaker_alive: self.speaker_alive,
         }
     }
 
