@@ -228,19 +228,32 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
     }
 }
 
-/// The Festival process the daemon `parent` started.
-fn festival_of(parent: u32) -> u32 {
+/// Sends `signal` (a name kill(1) takes) to process `pid`.
+fn kill(pid: u32, signal: &str) {
+    let ok = Command::new("kill")
+        .args([&format!("-{signal}"), &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success(), "kill -{signal} {pid}");
+}
+
+/// The Festival process the daemon `parent` started, if one runs.
+fn festival_child(parent: u32) -> Option<u32> {
     let out = Command::new("pgrep")
         .args(["-P", &parent.to_string(), "festival"])
         .output()
         .unwrap();
     String::from_utf8_lossy(&out.stdout)
         .lines()
-        .next()
-        .expect("a festival child")
+        .next()?
         .trim()
         .parse()
-        .unwrap()
+        .ok()
+}
+
+/// The Festival process the daemon `parent` started.
+fn festival_of(parent: u32) -> u32 {
+    festival_child(parent).expect("a festival child")
 }
 
 #[test]
@@ -248,13 +261,7 @@ fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
     let served = Served::start(&[]);
     let festival = festival_of(served.child.id());
     // Stopped, Festival takes the request and never answers; killed, it never will.
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &festival.to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
+    kill(festival, "STOP");
     assert_eq!(
         served
             .json("POST", "/v1/say", r#"{"text": "This one is lost."}"#)
@@ -262,13 +269,7 @@ fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
         202
     );
     std::thread::sleep(Duration::from_millis(300));
-    assert!(
-        Command::new("kill")
-            .args(["-KILL", &festival.to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
+    kill(festival, "KILL");
     let deadline = Instant::now() + Duration::from_secs(10);
     while served.json("GET", "/v1/status", "").1["failed"].as_u64() != Some(1) {
         assert!(
@@ -325,13 +326,7 @@ fn a_token_guards_everything_but_healthz() {
     assert!(response.starts_with("HTTP/1.1 202"), "{response}");
     // SIGHUP reloads the config: the old token stops working, the new one works.
     std::fs::write(&config, "token = \"new-one\"\n").unwrap();
-    assert!(
-        Command::new("kill")
-            .args(["-HUP", &served.child.id().to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
+    served.signal("HUP");
     let with = |token: &str| {
         let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
         write!(stream, "GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
@@ -586,11 +581,7 @@ fn festival_frozen_partway_through_a_text_fails_it_and_the_face_rests() {
     });
     // Some sentences are on their way to the stream, the rest are still to synthesize.
     let festival = festival_of(served.child.id());
-    let ok = Command::new("kill")
-        .args(["-STOP", &festival.to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
+    kill(festival, "STOP");
     // After Festival's timeout (15 s) the text fails, or, if the hang met the garbage
     // collection between two sentences, Festival is restarted and the rest is said.
     // Either way it ends, and the face rests.
@@ -622,11 +613,7 @@ fn filter_mode_exits_when_festival_hangs_partway_through_a_line() {
     // it is asked next hangs, a sentence or more into the text.
     let deadline = Instant::now() + Duration::from_secs(20);
     let festival = loop {
-        let pid = Command::new("pgrep")
-            .args(["-P", &child.id().to_string(), "festival"])
-            .output()
-            .unwrap();
-        let pid: Option<u32> = String::from_utf8_lossy(&pid.stdout).trim().parse().ok();
+        let pid = festival_child(child.id());
         let wrote = pid.and_then(|p| std::fs::read_to_string(format!("/proc/{p}/io")).ok());
         let wchar = wrote.as_deref().and_then(|io| {
             io.lines()
@@ -641,13 +628,7 @@ fn filter_mode_exits_when_festival_hangs_partway_through_a_line() {
         assert!(Instant::now() < deadline, "Festival never wrote audio");
         std::thread::sleep(Duration::from_millis(10));
     };
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &festival.to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
+    kill(festival, "STOP");
     // Festival's timeout (15 s), then what was synthesized plays out.
     let deadline = Instant::now() + Duration::from_secs(90);
     let status = loop {
