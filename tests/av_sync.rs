@@ -111,6 +111,16 @@ fn ffmpeg_audio(path: &Path, rate: u32) -> Vec<i16> {
 /// Decoded buffers, each at its running time: where a GStreamer player plays it.
 type Timed = Arc<Mutex<Vec<(gst::ClockTime, Vec<i16>)>>>;
 
+/// When `buffer` of `sample` plays: its running time in the sample's segment.
+fn running_time(sample: &gst::Sample, buffer: &gst::BufferRef) -> gst::ClockTime {
+    let segment = sample
+        .segment()
+        .unwrap()
+        .downcast_ref::<gst::ClockTime>()
+        .unwrap();
+    segment.to_running_time(buffer.pts().unwrap()).unwrap()
+}
+
 /// An appsink collecting S16LE samples with their running times.
 fn collecting_sink(name: &str, collected: &Timed) -> gst::Element {
     let sink = gst_app::AppSink::builder().name(name).sync(false).build();
@@ -120,12 +130,7 @@ fn collecting_sink(name: &str, collected: &Timed) -> gst::Element {
             .new_sample(move |s| {
                 let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
                 let buffer = sample.buffer().ok_or(gst::FlowError::Error)?;
-                let segment = sample
-                    .segment()
-                    .unwrap()
-                    .downcast_ref::<gst::ClockTime>()
-                    .unwrap();
-                let rt = segment.to_running_time(buffer.pts().unwrap()).unwrap();
+                let rt = running_time(&sample, buffer);
                 let map = buffer.map_readable().map_err(|_| gst::FlowError::Error)?;
                 let samples = map
                     .chunks_exact(2)
@@ -338,12 +343,7 @@ fn rtp_audio_and_video_are_aligned_at_a_receiver() {
                 .new_sample(move |s| {
                     let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
                     let buffer = sample.buffer().ok_or(gst::FlowError::Error)?;
-                    let segment = sample
-                        .segment()
-                        .unwrap()
-                        .downcast_ref::<gst::ClockTime>()
-                        .unwrap();
-                    let rt = segment.to_running_time(buffer.pts().unwrap()).unwrap();
+                    let rt = running_time(&sample, buffer);
                     let map = buffer.map_readable().map_err(|_| gst::FlowError::Error)?;
                     // Video frames are kept only by time: their pixels aren't needed.
                     let samples = if name == "a" {
