@@ -9,7 +9,7 @@ mod common;
 
 use std::time::Instant;
 
-use miketalk::flow::{self, Plane};
+use gstmiketalk::flow::{self, Plane};
 
 fn main() {
     let dir = std::env::args()

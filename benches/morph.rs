@@ -5,10 +5,10 @@
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use miketalk::flow::{self, Plane};
-use miketalk::model;
-use miketalk::model::placeholder::{self, Recipe};
-use miketalk::morph::Morpher;
+use gstmiketalk::flow::{self, Plane};
+use gstmiketalk::model;
+use gstmiketalk::model::placeholder::{self, Recipe};
+use gstmiketalk::morph::Morpher;
 
 fn pair(width: u32, height: u32) -> (image::RgbImage, image::RgbImage) {
     let recipe = Recipe::parse(placeholder::RECIPE, "recipe").unwrap();
@@ -38,7 +38,7 @@ fn morph(c: &mut Criterion) {
         let active = model::active_region(&[la.clone(), lb.clone()]);
         let mut c0 = model::viseme_flow(&la, &lb, active, &settings);
         let mut c1 = model::viseme_flow(&lb, &la, active, &settings);
-        miketalk::morph::prepare(&mut c0, &mut c1, &Default::default());
+        gstmiketalk::morph::prepare(&mut c0, &mut c1, &Default::default());
         let mut morpher = Morpher::new(w as usize, h as usize);
         let mut out = vec![0u8; (w * h * 3) as usize];
         let mut alpha = 0.0f32;

@@ -9,10 +9,10 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+use gstmiketalk::festival::{Festival, Settings};
+use gstmiketalk::model::{self, placeholder::Recipe};
+use gstmiketalk::pipeline::{Format, Pipeline, template};
 use gstreamer::prelude::*;
-use miketalk::festival::{Festival, Settings};
-use miketalk::model::{self, placeholder::Recipe};
-use miketalk::pipeline::{Format, Pipeline, template};
 
 const TEXT: &str = "The quick brown fox jumps over the lazy dog near the bank of the river. \
     A talking face is a collection of viseme images and the flows between them. \
@@ -86,7 +86,7 @@ fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, lab
         let model = Arc::clone(model);
         std::thread::spawn(move || {
             let stop = AtomicBool::new(false);
-            miketalk::render::render(&mut festival, TEXT, &model, fps, &tx, &stop, &|_| {})
+            gstmiketalk::render::render(&mut festival, TEXT, &model, fps, &tx, &stop, &|_| {})
                 .expect("rendering")
         })
     };

@@ -5,9 +5,9 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use miketalk::festival::{Festival, Settings};
-use miketalk::model::{self, placeholder::Recipe};
-use miketalk::pipeline::{Format, Pipeline, template};
+use gstmiketalk::festival::{Festival, Settings};
+use gstmiketalk::model::{self, placeholder::Recipe};
+use gstmiketalk::pipeline::{Format, Pipeline, template};
 
 fn main() {
     let dir = tempfile::tempdir().expect("a temporary folder");
@@ -23,7 +23,7 @@ fn main() {
     };
     let pipeline = Pipeline::new(&template::load("fakesink").expect("fakesink"), format)
         .expect("the pipeline");
-    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
     std::thread::sleep(Duration::from_millis(500));
     for _ in 0..15 {
         daemon

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
-    let cli = match miketalk::cli::parse(std::env::args_os().collect()) {
+    let cli = match gstmiketalk::cli::parse(std::env::args_os().collect()) {
         Ok(cli) => cli,
         Err(f) => {
             eprintln!("miketalk: {}", f.message);
@@ -24,7 +24,7 @@ fn main() -> ExitCode {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    match miketalk::cli::run(cli) {
+    match gstmiketalk::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) if f.is_broken_pipe() => ExitCode::SUCCESS,
         Err(f) => {

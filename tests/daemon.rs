@@ -149,9 +149,9 @@ fn filter_mode_speaks_each_line_then_exits() {
 
 #[test]
 fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
-    use miketalk::festival::{Festival, Settings};
-    use miketalk::pipeline::{Format, Pipeline, template};
-    let model = Arc::new(miketalk::model::FaceModel::load(small_model()).unwrap());
+    use gstmiketalk::festival::{Festival, Settings};
+    use gstmiketalk::pipeline::{Format, Pipeline, template};
+    let model = Arc::new(gstmiketalk::model::FaceModel::load(small_model()).unwrap());
     let mut festival = Festival::start(Settings::default()).unwrap();
     let fps = 25;
     let format = Format {
@@ -185,7 +185,7 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
                 None
             });
     }
-    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
     std::thread::sleep(Duration::from_millis(300));
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));
@@ -366,7 +366,7 @@ fn a_recording_survives_sigkill_and_sigterm_finalizes_it() {
         let (status, _) = served.wait_exit(Duration::from_secs(30));
         assert_eq!(status.success(), signal == "-TERM", "{signal}: {status:?}");
         // Either way the file plays: at least the fragments written before the end.
-        let frames = miketalk::video::Frames::open(&out).unwrap().count();
+        let frames = gstmiketalk::video::Frames::open(&out).unwrap().count();
         assert!(frames >= 25, "{signal}: {frames} frames playable");
     }
 }

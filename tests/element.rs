@@ -23,7 +23,7 @@ fn init() {
     static INIT: Once = Once::new();
     INIT.call_once(|| {
         gst::init().unwrap();
-        miketalk::plugin::register_static().unwrap();
+        gstmiketalk::plugin::register_static().unwrap();
     });
 }
 
@@ -79,7 +79,7 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     }
     assert_eq!(
         element.property::<String>("voice"),
-        miketalk::festival::DEFAULT_VOICE
+        gstmiketalk::festival::DEFAULT_VOICE
     );
     assert_eq!(element.property::<u32>("fps"), 25);
     // Not live: each pad answers a latency query (GStreamer's default) with none.
@@ -272,12 +272,12 @@ fn a_pipeline_gets_every_frame_at_k_over_fps_and_contiguous_audio_then_eos() {
     );
 }
 
-/// This build's folder, where libmiketalk.so is, for GStreamer's plugin path.
+/// This build's folder, where libgstmiketalk.so is, for GStreamer's plugin path.
 fn plugin_dir() -> PathBuf {
     let dir = Path::new(env!("CARGO_BIN_EXE_miketalk")).parent().unwrap();
     assert!(
-        dir.join("libmiketalk.so").is_file(),
-        "no libmiketalk.so in {}",
+        dir.join("libgstmiketalk.so").is_file(),
+        "no libgstmiketalk.so in {}",
         dir.display()
     );
     dir.to_owned()
@@ -367,7 +367,7 @@ fn gst_inspect_lists_the_element_honestly() {
         "format: RGB",
         "format: S16LE",
         "Filename",
-        "libmiketalk.so",
+        "libgstmiketalk.so",
         "at most 1 MiB",
         "Range: 1 - 120 Default: 25",
         "Default: \"kal_diphone\"",

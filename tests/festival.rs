@@ -5,8 +5,8 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use miketalk::festival::{Error, Festival, Settings};
-use miketalk::phoneme::{PhoneSet, Phoneme};
+use gstmiketalk::festival::{Error, Festival, Settings};
+use gstmiketalk::phoneme::{PhoneSet, Phoneme};
 
 fn festival() -> Festival {
     Festival::start(Settings::default()).expect("Festival starts with its default voice")

@@ -9,11 +9,11 @@ use std::process::Command;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
+use gstmiketalk::festival::{Festival, Settings};
+use gstmiketalk::phoneme::Phoneme;
+use gstmiketalk::pipeline::{Format, Pipeline, template};
 use gstreamer as gst;
 use gstreamer::prelude::*;
-use miketalk::festival::{Festival, Settings};
-use miketalk::phoneme::Phoneme;
-use miketalk::pipeline::{Format, Pipeline, template};
 
 use common::small_model;
 
@@ -75,7 +75,7 @@ fn fakesink_gets_every_frame_and_sample_with_exact_timestamps() {
     let (tx, rx) = crossbeam_channel::bounded(8);
     let stop = AtomicBool::new(false);
     let producer = std::thread::spawn(move || {
-        let r = miketalk::render::render(
+        let r = gstmiketalk::render::render(
             &mut festival,
             TEXT,
             model,
@@ -315,7 +315,7 @@ fn lips_close_on_every_bilabial() {
         .iter()
         .map(|t| (t * 25.0).round() as usize)
         .collect();
-    let frames = miketalk::video::read_frames(&out, &indices).unwrap();
+    let frames = gstmiketalk::video::read_frames(&out, &indices).unwrap();
     let closed = model.viseme_index("p").unwrap();
     for (t, frame) in bilabials.iter().zip(&frames) {
         let distance = |v: &image::RgbImage| -> u64 {

@@ -1,4 +1,4 @@
-//! The GStreamer plugin `miketalk` (libmiketalk.so): its elements, registered when
+//! The GStreamer plugin `miketalk` (libgstmiketalk.so): its elements, registered when
 //! GStreamer loads the library from its plugin path, or statically by the binary.
 
 pub mod miketalksrc;

@@ -12,7 +12,7 @@ use image::RgbImage;
 /// The FG-NET talking-face clip, which `scripts/setup.sh` fetches. A test that needs it
 /// fails, loudly, when it is missing: it is part of the set-up, not optional.
 pub fn franck_clip() -> PathBuf {
-    let path = miketalk::paths::franck_clip();
+    let path = gstmiketalk::paths::franck_clip();
     assert!(
         path.is_file(),
         "{} is missing: run scripts/setup.sh (it fetches the FG-NET clip)",
@@ -33,7 +33,7 @@ pub fn franck_frames(indices: &[usize]) -> Vec<RgbImage> {
         .collect();
     if !missing.is_empty() {
         let frames =
-            miketalk::video::read_frames(&franck_clip(), &missing).expect("the clip decodes");
+            gstmiketalk::video::read_frames(&franck_clip(), &missing).expect("the clip decodes");
         cache.extend(missing.into_iter().zip(frames));
     }
     indices
@@ -66,7 +66,7 @@ impl Rng {
 /// The pixels that change between two frames: luma differs by more than 4 % after a
 /// light blur. Quality is measured there, where a morph can be told from a dissolve.
 pub fn moving_mask(a: &RgbImage, b: &RgbImage) -> Vec<bool> {
-    use miketalk::flow::Plane;
+    use gstmiketalk::flow::Plane;
     let (la, lb) = (Plane::luma(a).blur(1.0), Plane::luma(b).blur(1.0));
     la.data
         .iter()
@@ -91,7 +91,7 @@ pub fn psnr_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
 
 /// Mean SSIM (Wang et al., Gaussian window σ = 1.5, on luma) over the masked pixels.
 pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
-    use miketalk::flow::Plane;
+    use gstmiketalk::flow::Plane;
     let (x, y) = (Plane::luma(a), Plane::luma(b));
     let product = |p: &Plane, q: &Plane| Plane {
         width: p.width,
@@ -120,8 +120,8 @@ pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
 
 /// A smooth field: a sum of Gaussian bumps plus a gentle zoom about a random centre,
 /// scaled so that its largest displacement is `max` pixels.
-pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> miketalk::flow::Flow {
-    let mut field = miketalk::flow::Flow::zero(w, h);
+pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> gstmiketalk::flow::Flow {
+    let mut field = gstmiketalk::flow::Flow::zero(w, h);
     let bumps: Vec<[f32; 5]> = (0..4)
         .map(|_| {
             let angle = rng.range(0.0, std::f32::consts::TAU);
@@ -162,8 +162,11 @@ pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> miketalk::fl
 }
 
 /// B(x) = A(x + G(x)): the flow from B to A is then G itself.
-pub fn warp_back(a: &miketalk::flow::Plane, g: &miketalk::flow::Flow) -> miketalk::flow::Plane {
-    let mut b = miketalk::flow::Plane::new(a.width, a.height);
+pub fn warp_back(
+    a: &gstmiketalk::flow::Plane,
+    g: &gstmiketalk::flow::Flow,
+) -> gstmiketalk::flow::Plane {
+    let mut b = gstmiketalk::flow::Plane::new(a.width, a.height);
     for y in 0..a.height {
         for x in 0..a.width {
             let i = y * a.width + x;
@@ -176,8 +179,8 @@ pub fn warp_back(a: &miketalk::flow::Plane, g: &miketalk::flow::Flow) -> miketal
 /// Mean end-point error and the share of pixels over 1 px, away from the borders (and
 /// from pixels whose match lies outside the image).
 pub fn endpoint_error(
-    estimate: &miketalk::flow::Flow,
-    truth: &miketalk::flow::Flow,
+    estimate: &gstmiketalk::flow::Flow,
+    truth: &gstmiketalk::flow::Flow,
     margin: usize,
 ) -> (f64, f64) {
     let (w, h) = (truth.width, truth.height);
@@ -240,10 +243,10 @@ pub fn free_udp_port() -> u16 {
 /// The placeholder face at 120×96, drawn, built and saved once per test binary: a real
 /// model, small enough to build in seconds.
 pub fn small_model() -> (
-    &'static miketalk::model::FaceModel,
+    &'static gstmiketalk::model::FaceModel,
     &'static std::path::Path,
 ) {
-    use miketalk::model::{self, FaceModel, placeholder::Recipe};
+    use gstmiketalk::model::{self, FaceModel, placeholder::Recipe};
     static MODEL: OnceLock<(FaceModel, PathBuf, tempfile::TempDir)> = OnceLock::new();
     let (m, p, _) = MODEL.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
