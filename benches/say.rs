@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use gstmiketalk::festival::{Festival, Settings};
 use gstmiketalk::model::{self, placeholder::Recipe};
-use gstmiketalk::pipeline::{Format, Pipeline, template};
+use gstmiketalk::pipeline::{Pipeline, template};
 use gstreamer::prelude::*;
 
 const TEXT: &str = "The quick brown fox jumps over the lazy dog near the bank of the river. \
@@ -55,19 +55,13 @@ fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, lab
     let fps = 25;
 
     let started = Instant::now();
-    let mut festival = Festival::start(Settings::default()).expect("Festival");
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps,
-        sample_rate: festival.sample_rate().expect("rate"),
-    };
+    let festival = Festival::start(Settings::default()).expect("Festival");
     let mut values = BTreeMap::new();
     values.insert("output", out.display().to_string());
     let description =
         template::render(&template.replace("filesink", "filesink name=sink"), &values)
             .expect("rendering the template");
-    let pipeline = Pipeline::new(&description, format).expect("the pipeline");
+    let pipeline = Pipeline::new(&description).expect("the pipeline");
     let first = Arc::new(Mutex::new(None));
     {
         let first = Arc::clone(&first);
@@ -81,19 +75,13 @@ fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, lab
             gstreamer::PadProbeReturn::Ok
         });
     }
-    let (tx, rx) = crossbeam_channel::bounded(8);
-    let producer = {
-        let model = Arc::clone(model);
-        std::thread::spawn(move || {
-            let stop = AtomicBool::new(false);
-            gstmiketalk::render::render(&mut festival, TEXT, &model, fps, &tx, &stop, &|_| {})
-                .expect("rendering")
-        })
-    };
+    let source = pipeline.source();
+    source.set_property("text", TEXT);
+    source.set_property("fps", fps);
+    source.provide(Arc::clone(model), festival);
     let summary = pipeline
-        .run(rx, &AtomicBool::new(false))
+        .run(&AtomicBool::new(false), &|_, _| {})
         .expect("the pipeline runs");
-    producer.join().expect("the renderer");
     let wall = started.elapsed().as_secs_f64();
     let seconds = summary.frames as f64 / f64::from(fps);
     let first = first

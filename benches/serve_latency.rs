@@ -7,22 +7,16 @@ use std::time::Duration;
 
 use gstmiketalk::festival::{Festival, Settings};
 use gstmiketalk::model::{self, placeholder::Recipe};
-use gstmiketalk::pipeline::{Format, Pipeline, template};
+use gstmiketalk::pipeline::{Pipeline, template};
 
 fn main() {
     let dir = tempfile::tempdir().expect("a temporary folder");
     let recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").expect("the recipe");
     let manifest = recipe.draw_into(dir.path()).expect("drawing");
     let model = Arc::new(model::build(&manifest, &|_, _| {}).expect("building the model"));
-    let mut festival = Festival::start(Settings::default()).expect("Festival");
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps: 25,
-        sample_rate: festival.sample_rate().expect("rate"),
-    };
-    let pipeline = Pipeline::new(&template::load("fakesink").expect("fakesink"), format)
-        .expect("the pipeline");
+    let festival = Festival::start(Settings::default()).expect("Festival");
+    let pipeline =
+        Pipeline::new(&template::load("fakesink").expect("fakesink")).expect("the pipeline");
     let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
     std::thread::sleep(Duration::from_millis(500));
     for _ in 0..15 {

@@ -59,3 +59,12 @@ fi
 
 "$(dirname "$0")/fetch-franck.sh"
 "$(dirname "$0")/build-franck.sh"
+
+# The GStreamer plugin, for the user who runs this: gst-launch-1.0 and every other
+# GStreamer program then find miketalksrc and miketalk. (GST_PLUGIN_PATH, searched first,
+# still wins: a build of your own runs with GST_PLUGIN_PATH=target/release.)
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+PLUGINS="${XDG_DATA_HOME:-$HOME/.local/share}/gstreamer-1.0/plugins"
+install -D -m 0644 "${CARGO_TARGET_DIR:-$ROOT/target}/release/libgstmiketalk.so" \
+  "$PLUGINS/libgstmiketalk.so"
+echo "setup: installed the GStreamer plugin miketalk into $PLUGINS"

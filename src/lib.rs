@@ -2,11 +2,13 @@
 //! "Visual Speech Synthesis by Morphing Visemes"): text in, a talking face reading it out.
 
 pub mod cli;
+pub mod color;
 pub mod daemon;
 pub mod festival;
 pub mod flow;
 pub mod leftovers;
 pub mod lipsync;
+pub mod live;
 pub mod model;
 pub mod morph;
 pub mod paths;

@@ -5,8 +5,6 @@
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crossbeam_channel::Sender;
-
 use crate::festival::{self, Festival};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
@@ -58,32 +56,10 @@ impl<'m> Renderer<'m> {
     }
 }
 
-/// Speaks `text` with `model` at `fps`, sending media to `out` in presentation order:
-/// audio in chunks, each frame once the audio before it is sent. `progress` is told the
-/// bytes of text done after each sentence.
+/// Speaks `text` with `model` at `fps`, handing media to `deliver` (which says whether
+/// it was taken) in presentation order: audio in chunks, each frame once the audio before
+/// it is handed over. `progress` is told the bytes of text done after each sentence.
 pub fn render(
-    festival: &mut Festival,
-    text: &str,
-    model: &FaceModel,
-    fps: u32,
-    out: &Sender<Media>,
-    stop: &AtomicBool,
-    progress: &dyn Fn(usize),
-) -> Result<Rendered, festival::Error> {
-    render_to(
-        festival,
-        text,
-        model,
-        fps,
-        &|item| out.send(item).is_ok(),
-        stop,
-        progress,
-    )
-}
-
-/// [`render`], handing each item to `deliver`, which says whether it was taken: for a
-/// consumer that routes video and audio apart (the GStreamer element's two pads).
-pub fn render_to(
     festival: &mut Festival,
     text: &str,
     model: &FaceModel,

@@ -150,17 +150,16 @@ fn filter_mode_speaks_each_line_then_exits() {
 #[test]
 fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
     use gstmiketalk::festival::{Festival, Settings};
-    use gstmiketalk::pipeline::{Format, Pipeline, template};
+    use gstmiketalk::pipeline::Pipeline;
     let model = Arc::new(gstmiketalk::model::FaceModel::load(small_model()).unwrap());
-    let mut festival = Festival::start(Settings::default()).unwrap();
-    let fps = 25;
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps,
-        sample_rate: festival.sample_rate().unwrap(),
-    };
-    let pipeline = Pipeline::new(&template::load("fakesink").unwrap(), format).unwrap();
+    let festival = Festival::start(Settings::default()).unwrap();
+    let fps: u32 = 25;
+    // RGB, to compare with the model's rest image.
+    let pipeline = Pipeline::new(
+        "miketalksrc name=miketalk miketalk.video ! video/x-raw,format=RGB ! fakesink name=videosink sync=false signal-handoffs=true \
+         miketalk.audio ! fakesink name=audiosink sync=false signal-handoffs=true",
+    )
+    .unwrap();
     let video = Arc::new(Mutex::new(Vec::new()));
     let audio = Arc::new(Mutex::new(Vec::new()));
     {

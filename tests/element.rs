@@ -65,8 +65,8 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     let factory = element.factory().unwrap();
     assert_eq!(factory.name(), "miketalksrc");
     assert_eq!(factory.metadata("klass"), Some("Source/Audio/Video"));
-    for (name, media, format) in [
-        ("video", "video/x-raw", "RGB"),
+    for (name, media, formats) in [
+        ("video", "video/x-raw", "{ (string)I420, (string)RGB }"),
         ("audio", "audio/x-raw", "S16LE"),
     ] {
         let pad = element.static_pad(name).unwrap();
@@ -75,7 +75,12 @@ fn registers_with_two_always_src_pads_and_their_caps() {
         assert_eq!(templ.presence(), gst::PadPresence::Always);
         let s = templ.caps().structure(0).unwrap().to_owned();
         assert_eq!(s.name(), media);
-        assert_eq!(s.get::<&str>("format").unwrap(), format);
+        let format = s.value("format").unwrap();
+        let shown = format
+            .get::<gst::List>()
+            .map(|_| format.serialize().unwrap().to_string())
+            .unwrap_or_else(|_| format.get::<String>().unwrap());
+        assert_eq!(shown, formats);
     }
     assert_eq!(
         element.property::<String>("voice"),
@@ -90,6 +95,7 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     }
 
     // Played, each pad sends stream-start, caps for the model and voice, a TIME segment.
+    // Downstream taking anything gets I420 (BT.601); asking for RGB gets RGB.
     let mut video = gst_check::Harness::with_element(&element, None, Some("video"));
     video.play();
     let first = within("the first frame", {
@@ -112,7 +118,9 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     let (pts, duration, size, caps) = first;
     let s = caps.structure(0).unwrap();
     assert_eq!(s.name(), "video/x-raw");
-    assert_eq!(s.get::<&str>("format").unwrap(), "RGB");
+    assert_eq!(s.get::<&str>("format").unwrap(), "I420");
+    assert_eq!(s.get::<&str>("colorimetry").unwrap(), "bt601");
+    assert_eq!(s.get::<&str>("chroma-site").unwrap(), "mpeg2");
     assert_eq!(s.get::<i32>("width").unwrap(), 120);
     assert_eq!(s.get::<i32>("height").unwrap(), 96);
     assert_eq!(
@@ -124,7 +132,23 @@ fn registers_with_two_always_src_pads_and_their_caps() {
         duration,
         Some(gst::ClockTime::SECOND.mul_div_floor(1, 30).unwrap())
     );
-    assert_eq!(size, 120 * 96 * 3);
+    assert_eq!(size, 120 * 96 * 3 / 2);
+    let rgb = within("an RGB frame", || {
+        let mut h = gst_check::Harness::with_element(
+            &source(&[("text", &TEXT), ("model", &small_model_path())]),
+            None,
+            Some("video"),
+        );
+        h.set_sink_caps_str("video/x-raw,format=RGB");
+        h.play();
+        let buffer = h.pull().unwrap();
+        let caps = h.sinkpad().unwrap().current_caps().unwrap();
+        (buffer.size(), caps)
+    });
+    let s = rgb.1.structure(0).unwrap();
+    assert_eq!(s.get::<&str>("format").unwrap(), "RGB");
+    // RGB rows are padded to 4 bytes: 120 × 3 = 360 is a multiple of 4.
+    assert_eq!(rgb.0, 120 * 96 * 3);
 
     let mut events = Vec::new();
     within("the video pad's first events", move || {
@@ -294,51 +318,19 @@ fn gst_tool(registry: &Path, program: &str, args: &[&str]) -> Output {
         .unwrap()
 }
 
-#[test]
-fn gst_launch_writes_an_mp4_with_x264_defaults() {
-    let dir = tempfile::tempdir().unwrap();
-    let mp4 = dir.path().join("out.mp4");
-    // One argument per word, as a shell passes them; gst-launch quotes each.
-    let (text, model, location) = (
-        format!("text={TEXT}"),
-        format!("model={}", small_model_path()),
-        format!("location={}", mp4.display()),
-    );
-    let description = [
-        "miketalksrc",
-        &text,
-        &model,
-        "name=s",
-        "s.video",
-        "!",
-        "videoconvert",
-        "!",
-        "x264enc",
-        "!",
-        "h264parse",
-        "!",
-        "mp4mux",
-        "name=m",
-        "!",
-        "filesink",
-        &location,
-        "s.audio",
-        "!",
-        "audioconvert",
-        "!",
-        "avenc_aac",
-        "!",
-        "m.",
-    ];
-    let launched = gst_tool(dir.path(), "gst-launch-1.0", &description);
+/// Runs gst-launch-1.0 on `description` (one argument per word, as a shell passes them)
+/// and reads the MP4 it wrote at `mp4` back with gst-discoverer-1.0: its report, and
+/// its duration in seconds.
+fn launch_mp4(dir: &Path, description: &[&str], mp4: &Path) -> (String, f64) {
+    let launched = gst_tool(dir, "gst-launch-1.0", description);
     let log = String::from_utf8_lossy(&launched.stdout).into_owned()
         + &String::from_utf8_lossy(&launched.stderr);
     assert!(launched.status.success(), "{log}");
     assert!(log.contains("Got EOS"), "{log}");
 
     let uri = format!("file://{}", mp4.display());
-    let found = gst_tool(dir.path(), "gst-discoverer-1.0", &[&uri]);
-    let info = String::from_utf8_lossy(&found.stdout);
+    let found = gst_tool(dir, "gst-discoverer-1.0", &["-v", &uri]);
+    let info = String::from_utf8_lossy(&found.stdout).into_owned();
     assert!(found.status.success(), "{info}");
     assert!(info.contains("video #") && info.contains("H.264"), "{info}");
     assert!(info.contains("audio #") && info.contains("AAC"), "{info}");
@@ -349,7 +341,46 @@ fn gst_launch_writes_an_mp4_with_x264_defaults() {
     let seconds: f64 = duration
         .split(':')
         .fold(0.0, |acc, part| acc * 60.0 + part.parse::<f64>().unwrap());
-    assert!(seconds > 1.0, "{duration}");
+    (info, seconds)
+}
+
+/// `miketalksrc` into x264enc with `x264` settings (none: its defaults, seconds of
+/// lookahead), a muxer and default queues: the pipeline runs to the end.
+fn gst_launch_source_to_mp4(x264: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let mp4 = dir.path().join("out.mp4");
+    let (text, model, location) = (
+        format!("text={TEXT}"),
+        format!("model={}", small_model_path()),
+        format!("location={}", mp4.display()),
+    );
+    let mut description = vec!["miketalksrc", &text, &model, "name=s", "s.video", "!"];
+    description.extend(["queue", "!", "videoconvert", "!", "x264enc"]);
+    description.extend(x264);
+    description.extend(["!", "h264parse", "!", "mp4mux", "name=m", "!", "filesink"]);
+    description.extend([
+        location.as_str(),
+        "s.audio",
+        "!",
+        "queue",
+        "!",
+        "audioconvert",
+    ]);
+    description.extend(["!", "avenc_aac", "!", "m."]);
+    let (info, seconds) = launch_mp4(dir.path(), &description, &mp4);
+    assert!(seconds > 1.0, "{seconds} s");
+    // Negotiated I420 from the element: x264 writes 4:2:0, not 4:4:4.
+    assert!(!info.contains("4:4:4"), "{info}");
+}
+
+#[test]
+fn gst_launch_writes_an_mp4_with_x264_defaults() {
+    gst_launch_source_to_mp4(&[]);
+}
+
+#[test]
+fn gst_launch_writes_an_mp4_with_b_frames_and_a_long_lookahead() {
+    gst_launch_source_to_mp4(&["bframes=3", "rc-lookahead=60"]);
 }
 
 #[test]
@@ -364,8 +395,12 @@ fn gst_inspect_lists_the_element_honestly() {
         "Speaks a text with Festival",
         "SRC template: 'video'",
         "SRC template: 'audio'",
-        "format: RGB",
+        "I420",
+        "RGB",
         "format: S16LE",
+        "Element Actions",
+        "\"say\"",
+        "\"interrupt\"",
         "Filename",
         "libgstmiketalk.so",
         "at most 1 MiB",
@@ -374,7 +409,16 @@ fn gst_inspect_lists_the_element_honestly() {
     ] {
         assert!(out.contains(expected), "no {expected:?} in:\n{out}");
     }
-    for property in ["text", "location", "voice", "model", "fps"] {
+    for property in [
+        "text",
+        "location",
+        "voice",
+        "model",
+        "fps",
+        "is-live",
+        "latency",
+        "queue-size",
+    ] {
         assert!(
             out.lines()
                 .any(|l| l.trim_start().starts_with(&format!("{property} "))),
@@ -483,4 +527,299 @@ fn stopping_while_prerolled_or_playing_returns_promptly() {
             started.elapsed()
         );
     }
+}
+
+/// The element messages of `bus` named `name`, each as its structure, until `until`
+/// says the one it got is the last wanted; within [`DEADLINE`].
+fn next_message(bus: &gst::Bus, name: &str) -> gst::Structure {
+    let started = Instant::now();
+    while started.elapsed() < DEADLINE {
+        let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(100)) else {
+            continue;
+        };
+        match msg.view() {
+            gst::MessageView::Element(m) => {
+                if let Some(s) = m.structure().filter(|s| s.name() == name) {
+                    return s.to_owned();
+                }
+            }
+            gst::MessageView::Error(e) => panic!("an error while waiting for {name}: {e:?}"),
+            _ => {}
+        }
+    }
+    panic!("no {name} within {DEADLINE:?}");
+}
+
+#[test]
+fn live_it_rests_then_speaks_each_text_it_is_given_paced_on_the_clock() {
+    init();
+    let path = small_model_path();
+    let pipeline = gst::parse::launch(&format!(
+        "miketalksrc is-live=true latency=200 model=\"{path}\" name=s \
+         s.video ! fakesink name=v signal-handoffs=true sync=true \
+         s.audio ! fakesink name=a signal-handoffs=true sync=true"
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    let video = watch(&pipeline.by_name("v").unwrap());
+    let element = pipeline.by_name("s").unwrap();
+    let bus = pipeline.bus().unwrap();
+    // A live source: nothing to preroll.
+    assert_eq!(
+        pipeline.set_state(gst::State::Paused).unwrap(),
+        gst::StateChangeSuccess::NoPreroll
+    );
+    pipeline.set_state(gst::State::Playing).unwrap();
+
+    // The face rests before anything is said: frames flow with no text at all.
+    within("idle frames", {
+        let video = Arc::clone(&video);
+        move || {
+            while video.buffers.lock().unwrap().len() < 10 {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    });
+    // The latency query: live, with the element's latency.
+    let mut q = gst::query::Latency::new();
+    assert!(element.static_pad("video").unwrap().query(&mut q));
+    assert_eq!(
+        q.result(),
+        (
+            true,
+            gst::ClockTime::from_mseconds(200),
+            Some(gst::ClockTime::from_mseconds(200))
+        )
+    );
+    let mut q = gst::query::Latency::new();
+    assert!(pipeline.query(&mut q));
+    let (live, min, _) = q.result();
+    assert!(live && min >= gst::ClockTime::from_mseconds(200), "{q:?}");
+
+    // The say signal: an id, then the utterance's start and end on the bus.
+    let id = element.emit_by_name::<u64>("say", &[&TEXT]);
+    assert_eq!(id, 1);
+    let start = next_message(&bus, "miketalk-utterance-start");
+    assert_eq!(start.get::<u64>("id").unwrap(), 1);
+    assert_eq!(start.get::<&str>("text").unwrap(), TEXT);
+    let end = next_message(&bus, "miketalk-utterance-end");
+    assert_eq!(end.get::<u64>("id").unwrap(), 1);
+    assert_eq!(end.get::<&str>("outcome").unwrap(), "done");
+    let (t0, t1) = (
+        start.get::<gst::ClockTime>("stream-time").unwrap(),
+        end.get::<gst::ClockTime>("stream-time").unwrap(),
+    );
+    assert!(t1 > t0 + gst::ClockTime::from_mseconds(1000), "{t0} → {t1}");
+
+    // A text set while playing is spoken too; an interrupt cuts it.
+    element.set_property("text", "Bob ate a pie. Then Mama made another pie for Bob.");
+    let start = next_message(&bus, "miketalk-utterance-start");
+    assert_eq!(start.get::<u64>("id").unwrap(), 2);
+    element.emit_by_name::<()>("interrupt", &[]);
+    let end = next_message(&bus, "miketalk-utterance-end");
+    assert_eq!(
+        (
+            end.get::<u64>("id").unwrap(),
+            end.get::<&str>("outcome").unwrap()
+        ),
+        (2, "interrupted")
+    );
+
+    // Paced on the pipeline clock: never ahead of the running time by more than the
+    // latency and the frames in the pads' queues.
+    let running = pipeline.current_running_time().unwrap();
+    let frames = video.buffers.lock().unwrap();
+    let ahead_limit = (running + gst::ClockTime::from_mseconds(200)).mseconds() * 25 / 1000 + 10;
+    assert!(
+        (frames.len() as u64) <= ahead_limit,
+        "{} frames at {running}",
+        frames.len()
+    );
+    // Contiguous: frame k at k/25 s, whatever was said.
+    for (k, (pts, _, _, _)) in frames.iter().enumerate() {
+        let at = gst::ClockTime::SECOND.mul_div_floor(k as u64, 25).unwrap();
+        assert_eq!(*pts, Some(at), "frame {k}");
+    }
+    drop(frames);
+    within("stopping a live pipeline", move || {
+        pipeline.set_state(gst::State::Null)
+    })
+    .unwrap();
+}
+
+#[test]
+fn not_live_the_say_signal_warns_and_refuses() {
+    init();
+    let path = small_model_path();
+    let pipeline = gst::parse::launch(&format!(
+        "miketalksrc text=\"{TEXT}\" model=\"{path}\" name=s \
+         s.video ! fakesink sync=false s.audio ! fakesink sync=false"
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    let bus = pipeline.bus().unwrap();
+    pipeline.set_state(gst::State::Paused).unwrap();
+    let element = pipeline.by_name("s").unwrap();
+    assert_eq!(element.emit_by_name::<u64>("say", &[&"Hello."]), 0);
+    let warning = bus
+        .timed_pop_filtered(
+            gst::ClockTime::from_nseconds(DEADLINE.as_nanos() as u64),
+            &[gst::MessageType::Warning],
+        )
+        .expect("a warning");
+    let gst::MessageView::Warning(w) = warning.view() else {
+        unreachable!()
+    };
+    assert!(w.error().to_string().contains("is-live=true"), "{w:?}");
+    pipeline.set_state(gst::State::Null).unwrap();
+}
+
+fn filter(props: &[(&str, &dyn ToValue)]) -> gst::Element {
+    init();
+    let mut builder = gst::ElementFactory::make("miketalk").name("m");
+    for (name, value) in props {
+        builder = builder.property(name, value.to_value());
+    }
+    builder.build().unwrap()
+}
+
+fn text_buffer(text: &str, pts: Option<gst::ClockTime>) -> gst::Buffer {
+    let mut buffer = gst::Buffer::from_slice(text.as_bytes().to_vec());
+    buffer.get_mut().unwrap().set_pts(pts);
+    buffer
+}
+
+#[test]
+fn the_filter_speaks_each_text_buffer_from_its_pts_resting_in_between() {
+    let element = filter(&[("model", &small_model_path())]);
+    let bus = gst::Bus::new();
+    element.set_bus(Some(&bus));
+    let mut h = gst_check::Harness::with_element(&element, Some("sink"), Some("video"));
+    h.set_src_caps_str("text/x-raw,format=utf8");
+    h.play();
+    let second = gst::ClockTime::from_seconds(4);
+    assert_eq!(
+        h.push(text_buffer(TEXT, Some(gst::ClockTime::ZERO))),
+        Ok(gst::FlowSuccess::Ok)
+    );
+    assert_eq!(
+        h.push(text_buffer("Bob ate it.", Some(second))),
+        Ok(gst::FlowSuccess::Ok)
+    );
+    assert!(h.push_event(gst::event::Eos::new()));
+    let frames = within("the filter's frames", move || {
+        // Every frame, up to the EOS that ends the stream.
+        let mut frames = Vec::new();
+        while let Some(b) = h.pull_until_eos().expect("frames, then EOS") {
+            frames.push(b.pts().unwrap());
+        }
+        frames
+    });
+    for (k, pts) in frames.iter().enumerate() {
+        let at = gst::ClockTime::SECOND.mul_div_floor(k as u64, 25).unwrap();
+        assert_eq!(*pts, at, "frame {k}: contiguous, the gap filled at rest");
+    }
+    assert!(frames.len() > 100 + 10, "{} frames", frames.len());
+    // The utterances start at their PTS.
+    let starts: Vec<gst::ClockTime> = std::iter::from_fn(|| bus.pop())
+        .filter_map(|m| match m.view() {
+            gst::MessageView::Element(e) => e
+                .structure()
+                .filter(|s| s.name() == "miketalk-utterance-start")
+                .map(|s| s.get::<gst::ClockTime>("stream-time").unwrap()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(starts, [gst::ClockTime::ZERO, second]);
+}
+
+#[test]
+fn the_filter_refuses_text_that_is_not_utf8_or_has_nothing_to_say() {
+    for (bytes, expected) in [
+        (&b"Bob \xff\xfe ate."[..], "not UTF-8"),
+        (&b"   \n"[..], "without anything to speak"),
+    ] {
+        let element = filter(&[("model", &small_model_path())]);
+        let bus = gst::Bus::new();
+        element.set_bus(Some(&bus));
+        let mut h = gst_check::Harness::with_element(&element, Some("sink"), Some("video"));
+        h.set_src_caps_str("text/x-raw,format=utf8");
+        h.play();
+        let mut buffer = gst::Buffer::from_slice(bytes.to_vec());
+        buffer.get_mut().unwrap().set_pts(gst::ClockTime::ZERO);
+        let _ = h.push(buffer);
+        h.push_event(gst::event::Eos::new());
+        let msg = bus
+            .timed_pop_filtered(
+                gst::ClockTime::from_nseconds(DEADLINE.as_nanos() as u64),
+                &[gst::MessageType::Error],
+            )
+            .unwrap_or_else(|| panic!("no error for {bytes:?}"));
+        let gst::MessageView::Error(err) = msg.view() else {
+            unreachable!()
+        };
+        assert_eq!(err.src().unwrap().name(), "m");
+        assert!(
+            err.error().to_string().contains(expected),
+            "{:?} does not say {expected:?}",
+            err.error()
+        );
+    }
+}
+
+#[test]
+fn gst_launch_speaks_a_script_file_through_the_filter_into_an_mp4() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("script.txt");
+    std::fs::write(
+        &script,
+        "Mama made a pie for Bob.\nBob ate the pie. Then he slept.\n",
+    )
+    .unwrap();
+    let mp4 = dir.path().join("out.mp4");
+    let (input, model, location) = (
+        format!("location={}", script.display()),
+        format!("model={}", small_model_path()),
+        format!("location={}", mp4.display()),
+    );
+    let description = [
+        "filesrc",
+        &input,
+        "!",
+        "text/x-raw,format=utf8",
+        "!",
+        "miketalk",
+        &model,
+        "name=m",
+        "m.video",
+        "!",
+        "queue",
+        "!",
+        "videoconvert",
+        "!",
+        "x264enc",
+        "!",
+        "h264parse",
+        "!",
+        "mp4mux",
+        "name=mux",
+        "!",
+        "filesink",
+        &location,
+        "m.audio",
+        "!",
+        "queue",
+        "!",
+        "audioconvert",
+        "!",
+        "avenc_aac",
+        "!",
+        "mux.",
+    ];
+    let (info, seconds) = launch_mp4(dir.path(), &description, &mp4);
+    // Three sentences of Festival speech.
+    assert!(seconds > 3.0, "{seconds} s in {info}");
+    assert!(!info.contains("4:4:4"), "{info}");
 }

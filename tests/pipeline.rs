@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 
 use gstmiketalk::festival::{Festival, Settings};
 use gstmiketalk::phoneme::Phoneme;
-use gstmiketalk::pipeline::{Format, Pipeline, template};
+use gstmiketalk::pipeline::{Pipeline, template};
 use gstreamer as gst;
 use gstreamer::prelude::*;
 
@@ -36,16 +36,10 @@ fn fakesink_gets_every_frame_and_sample_with_exact_timestamps() {
     let utterances: Vec<_> = festival.speak(TEXT).collect::<Result<_, _>>().unwrap();
     let rate = utterances[0].sample_rate;
     let samples: u64 = utterances.iter().map(|u| u.samples.len() as u64).sum();
-    let fps = 25;
+    let fps: u32 = 25;
     let expected_frames = (samples * fps as u64).div_ceil(u64::from(rate));
 
-    let format = Format {
-        width: model.width,
-        height: model.height,
-        fps,
-        sample_rate: rate,
-    };
-    let pipeline = Pipeline::new(&template::load("fakesink").unwrap(), format).unwrap();
+    let pipeline = Pipeline::new(&template::load("fakesink").unwrap()).unwrap();
     let video_pts = Arc::new(Mutex::new(Vec::new()));
     let audio_samples = Arc::new(Mutex::new(0u64));
     {
@@ -72,24 +66,12 @@ fn fakesink_gets_every_frame_and_sample_with_exact_timestamps() {
                 None
             });
     }
-    let (tx, rx) = crossbeam_channel::bounded(8);
-    let stop = AtomicBool::new(false);
-    let producer = std::thread::spawn(move || {
-        let r = gstmiketalk::render::render(
-            &mut festival,
-            TEXT,
-            model,
-            fps,
-            &tx,
-            &AtomicBool::new(false),
-            &|_| {},
-        );
-        drop(tx);
-        r
-    });
-    let summary = pipeline.run(rx, &stop).unwrap();
-    let rendered = producer.join().unwrap().unwrap();
-    assert!(!rendered.cut);
+    let source = pipeline.source();
+    source.set_property("text", TEXT);
+    source.set_property("fps", fps);
+    source.provide(Arc::new(model.clone()), festival);
+    let summary = pipeline.run(&AtomicBool::new(false), &|_, _| {}).unwrap();
+    assert!(!summary.stopped);
     let pts = video_pts.lock().unwrap();
     assert_eq!(pts.len() as u64, expected_frames, "frames at the sink");
     assert_eq!(summary.frames, expected_frames);
@@ -103,7 +85,9 @@ fn fakesink_gets_every_frame_and_sample_with_exact_timestamps() {
             .unwrap();
         assert_eq!(*t, exact, "frame {k}'s PTS");
         assert_eq!(*d, next - exact, "frame {k}'s duration");
-        assert_eq!(*size, (model.width * model.height * 3) as usize);
+        // I420, which the element offers first: a luma byte a pixel, a quarter each for
+        // the two chroma planes.
+        assert_eq!(*size, (model.width * model.height * 3 / 2) as usize);
     }
     assert_eq!(
         *audio_samples.lock().unwrap(),

@@ -1,11 +1,13 @@
 //! `miketalk say`: a text spoken by the talking face, through a pipeline template (an MP4
-//! file by default) or any gst-launch description with `appsrc name=video` and
-//! `appsrc name=audio`.
+//! file by default) or any gst-launch description with a `miketalksrc` (or with
+//! `appsrc name=video` and `appsrc name=audio`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
+
+use gstreamer::prelude::*;
 use std::time::Instant;
 
 use clap::Args;
@@ -14,7 +16,6 @@ use super::model::{load_model, progress_bar as build_progress};
 use super::output::Output;
 use super::{Failure, TextArgs, VoiceArgs, input, start_festival, text_progress};
 use crate::pipeline::{self, Format, Pipeline, template};
-use crate::render;
 
 #[derive(Debug, Args)]
 pub struct SayArgs {
@@ -41,8 +42,9 @@ pub struct PipelineArgs {
     /// A template from pipelines/: mp4, rtp, preview, fakesink, or one of your own.
     #[arg(long, default_value = "mp4", value_name = "NAME")]
     pub pipeline: String,
-    /// Any gst-launch description with `appsrc name=video` and `appsrc name=audio`,
-    /// instead of a template.
+    /// Any gst-launch description with a `miketalksrc` (its text, voice, model and fps
+    /// are set from these options), or with `appsrc name=video` (RGB) and
+    /// `appsrc name=audio` (S16LE mono), instead of a template.
     #[arg(long, value_name = "DESCRIPTION", conflicts_with = "pipeline")]
     pub pipeline_string: Option<String>,
     /// Where the rtp pipeline sends to.
@@ -112,10 +114,10 @@ pub fn describe(args: &PipelineArgs, direct: bool) -> Result<(String, Option<Out
     ))
 }
 
-/// Builds the pipeline of `description` for `format`; for the rtp template, writes the
-/// SDP file that describes its streams.
-pub fn build(args: &PipelineArgs, description: &str, format: Format) -> Result<Pipeline, Failure> {
-    let pipeline = Pipeline::new(description, format).map_err(|e| match e {
+/// Builds the pipeline of `description`; for the rtp template, writes the SDP file that
+/// describes its streams.
+pub fn build(args: &PipelineArgs, description: &str) -> Result<Pipeline, Failure> {
+    let pipeline = Pipeline::new(description).map_err(|e| match e {
         pipeline::Error::Parse(_) | pipeline::Error::NoSource(_) | pipeline::Error::Template(_) => {
             Failure::input(e)
         }
@@ -179,44 +181,20 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
             target.display()
         )));
     }
-    let (model, mut festival, format) =
-        face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
-    let pipeline = build(&args.out, &description, format)?;
+    let (model, festival, format) = face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
+    let pipeline = build(&args.out, &description)?;
+    let source = pipeline.source();
+    source.set_property("text", &text);
+    source.set_property("fps", format.fps);
+    source.provide(std::sync::Arc::new(model), festival);
     let bar = text_progress("rendering", text.len() as u64, output.is_some());
-    let (tx, rx) = crossbeam_channel::bounded(8);
     let started = Instant::now();
-    let producer = {
-        let stop = Arc::clone(&stop);
-        let bar = bar.clone();
-        std::thread::Builder::new()
-            .name("render".into())
-            .spawn(move || {
-                let result = render::render(
-                    &mut festival,
-                    &text,
-                    &model,
-                    format.fps,
-                    &tx,
-                    &stop,
-                    &|done| bar.set_position(done as u64),
-                );
-                drop(tx);
-                result
-            })
-            .map_err(|e| Failure::runtime(format!("can't start the renderer: {e}")))?
-    };
-    let played = pipeline.run(rx, &stop);
-    let rendered = producer
-        .join()
-        .map_err(|_| Failure::runtime("the renderer failed"))?;
+    let played = pipeline.run(&stop, &|done, _| bar.set_position(done));
     bar.finish_and_clear();
-    let summary = played.map_err(Failure::runtime)?;
-    let rendered = rendered?;
-    // Festival may find no word in what looked speakable; no frames make no video, and
-    // the temporary file is dropped rather than committed.
-    if rendered.frames == 0 && !rendered.cut && !summary.stopped {
-        return Err(Failure::input(input::UNSPEAKABLE));
-    }
+    let summary = played.map_err(|e| match e {
+        pipeline::Error::Input(_) => Failure::input(e),
+        _ => Failure::runtime(e),
+    })?;
     if summary.frames == 0 {
         return Err(Failure::runtime(
             "stopped before the first frame: nothing written",
@@ -231,7 +209,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
             .map(|p| p.display().to_string())
             .unwrap_or_default();
         out.commit()?;
-        let note = if summary.stopped || rendered.cut {
+        let note = if summary.stopped {
             " (stopped early)"
         } else {
             ""

@@ -86,7 +86,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         "miketalk: the face {:?} ({}×{} at {} fps), the voice {voice}",
         model.name, model.width, model.height, args.fps
     );
-    let pipeline = build(&args.out, &description, format)?;
+    let pipeline = build(&args.out, &description)?;
     let server = if args.stdin {
         None
     } else {

@@ -1,26 +1,22 @@
-//! The daemon behind `miketalk serve`: a live pipeline that never stops playing, a
-//! Festival worker that synthesizes queued texts ahead of the stream, and a control
-//! interface (HTTP with JSON, or lines on standard input).
+//! The daemon behind `miketalk serve`: a pipeline around a live `miketalksrc` that never
+//! stops playing, and the control interfaces (HTTP with JSON, or lines on standard input)
+//! that queue texts in its state.
 
 pub mod http;
-pub mod live;
-pub mod metrics;
 pub mod notify;
 pub mod rtsp;
-pub mod state;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
-use crossbeam_channel::Sender;
+use gstreamer::prelude::*;
 
 use crate::festival::Festival;
+use crate::live::Shared;
+pub use crate::live::{Phase, Refusal, Snapshot};
 use crate::model::FaceModel;
 use crate::pipeline::{self, Pipeline};
-use state::{Event, Shared};
-pub use state::{Phase, Refusal, Snapshot};
 
 /// The handle the control interfaces use.
 #[derive(Clone)]
@@ -168,17 +164,16 @@ impl Default for Settings {
     }
 }
 
-/// A running daemon: the pipeline playing, the speaker and the live producer.
+/// A running daemon: the pipeline playing, with its live source.
 pub struct Daemon {
     pub control: Control,
     stop: Arc<AtomicBool>,
     pipeline: Option<JoinHandle<Result<pipeline::Summary, pipeline::Error>>>,
-    threads: Vec<JoinHandle<()>>,
 }
 
 impl Daemon {
-    /// Starts the stream into `pipeline` (built for the model's size, `settings.fps` and
-    /// Festival's rate) and the Festival speaker.
+    /// Plays `pipeline` with its source live: the face of `model` at `settings.fps`,
+    /// speaking with `festival` what the control interfaces queue.
     pub fn start(
         festival: Festival,
         model: Arc<FaceModel>,
@@ -186,52 +181,33 @@ impl Daemon {
         settings: Settings,
     ) -> Daemon {
         let shared = Arc::new(Shared::new(settings.queue));
-        let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
-        let (media_tx, media_rx) = crossbeam_channel::bounded(8);
         let stop = Arc::new(AtomicBool::new(false));
-        let format = pipeline.format();
+        let source = pipeline.source();
+        source.set_property("fps", settings.fps);
+        source.set_property("queue-size", settings.queue as u32);
+        source.provide(model, festival);
+        source.attach(Arc::clone(&shared));
         pipeline.set_live(settings.lead);
-        let clock = pipeline.clock();
         // The pipeline has taken media: it plays.
         pipeline.on_first_frame(|| {
             notify::notify("READY=1");
         });
-        let speaker = {
-            let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
-            std::thread::Builder::new()
-                .name("speaker".into())
-                .spawn(move || {
-                    let _gone = SpeakerGone(&shared);
-                    speak(festival, &shared, &events_tx, &stop);
-                })
-                .expect("a thread")
-        };
-        let live = {
-            let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
-            let pace = live::Pace {
-                fps: format.fps,
-                sample_rate: format.sample_rate,
-                lead: settings.lead,
-            };
-            std::thread::Builder::new()
-                .name("live".into())
-                .spawn(move || {
-                    live::Live::new(&model, pace, &shared, clock).run(&events_rx, &media_tx, &stop)
-                })
-                .expect("a thread")
-        };
+        if notify::watchdog_enabled() {
+            pipeline.every_frames(u64::from(settings.fps), || {
+                notify::notify("WATCHDOG=1");
+            });
+        }
         let pipeline = {
             let stop = Arc::clone(&stop);
             std::thread::Builder::new()
                 .name("pipeline".into())
-                .spawn(move || pipeline.run(media_rx, &stop))
+                .spawn(move || pipeline.run(&stop, &|_, _| {}))
                 .expect("a thread")
         };
         Daemon {
             control: Control { shared },
             stop,
             pipeline: Some(pipeline),
-            threads: vec![speaker, live],
         }
     }
 
@@ -249,66 +225,6 @@ impl Daemon {
                 "the pipeline thread failed".into(),
             )))
         });
-        for t in self.threads.drain(..) {
-            let _ = t.join();
-        }
         result.unwrap_or(Ok(pipeline::Summary::default()))
-    }
-}
-
-/// Tells the state, however the speaker ends, that nothing more will be synthesized.
-struct SpeakerGone<'a>(&'a Shared);
-
-impl Drop for SpeakerGone<'_> {
-    fn drop(&mut self) {
-        self.0.speaker_stopped();
-    }
-}
-
-/// The Festival speaker: synthesizes queued texts sentence by sentence, ahead of the
-/// stream, and ends each request with an [`Event::End`] behind its sentences.
-fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
-    while !stop.load(Ordering::Relaxed) {
-        let Some(taken) = shared.take(Duration::from_millis(50)) else {
-            continue;
-        };
-        let mut outcome = Phase::Done;
-        for sentence in crate::festival::Sentences::new(&taken.text) {
-            if shared.lock().generation() != taken.generation || stop.load(Ordering::Relaxed) {
-                outcome = Phase::Interrupted;
-                break;
-            }
-            let result = festival.synthesize(sentence);
-            shared.lock().festival_restarts(festival.restarts());
-            match result {
-                Ok(u) if u.is_empty() => {}
-                Ok(utterance) => {
-                    let id = taken.id;
-                    if events.send(Event::Sentence { id, utterance }).is_err() {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!("utterance {} failed: {e}", taken.id);
-                    outcome = Phase::Failed;
-                    break;
-                }
-            }
-            // Festival's heap grows with every utterance until it is collected. Collect
-            // (~15 ms) unless it would delay what the stream waits for: a queued text
-            // with no sentence already on its way.
-            if (shared.lock().nothing_waits() || !events.is_empty())
-                && let Err(e) = festival.collect_garbage()
-            {
-                tracing::warn!("Festival's garbage collection failed: {e}");
-            }
-        }
-        let end = Event::End {
-            id: taken.id,
-            outcome,
-        };
-        if events.send(end).is_err() {
-            return;
-        }
     }
 }

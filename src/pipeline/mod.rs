@@ -1,19 +1,22 @@
-//! The media pipeline: two appsrc elements, `video` and `audio`, feeding any
-//! gst-launch-style description (a template from `pipelines/` or the user's own), with
-//! explicit timestamps from frame indices and sample counts, and the bus watched for
-//! errors, which come back naming the element.
+//! The media pipeline: any gst-launch-style description (a template from `pipelines/` or
+//! the user's own) around one `miketalksrc` — named in it, or feeding its two appsrc
+//! elements, `video` and `audio` — with the bus watched for errors, which come back naming
+//! the element.
 
 mod priming;
 pub mod template;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError};
 use gstreamer as gst;
+use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer_app as gst_app;
 use gstreamer_video as gst_video;
+
+use crate::plugin::miketalksrc::MiketalkSrc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -29,9 +32,12 @@ pub enum Error {
     #[error("the pipeline description is invalid: {0}")]
     Parse(String),
     #[error(
-        "the pipeline has no appsrc named {0:?}: it needs `appsrc name=video` and `appsrc name=audio`"
+        "the pipeline has no miketalksrc and no appsrc named {0:?}: it needs `miketalksrc` or both `appsrc name=video` and `appsrc name=audio`"
     )]
     NoSource(&'static str),
+    /// What the source was given can't be spoken.
+    #[error("{0}")]
+    Input(String),
     #[error("{element}: {message}")]
     Element { element: String, message: String },
     #[error("the pipeline did not drain within {} s of the end of its stream, so it was stopped", .0.as_secs())]
@@ -66,7 +72,7 @@ fn package_of(element: &str) -> &'static str {
     )
 }
 
-/// What the producer hands the pipeline, in presentation order.
+/// What a producer hands the element's pads, in presentation order.
 pub enum Media {
     /// Frame `index` (shown at index / fps), RGB rows without padding.
     Video { index: u64, rgb: Vec<u8> },
@@ -92,72 +98,145 @@ pub struct Summary {
     pub stopped: bool,
 }
 
+/// A pipeline around one `miketalksrc`: named in the description, or made here to feed
+/// the description's two appsrc elements.
 pub struct Pipeline {
     pipeline: gst::Pipeline,
-    video: Source,
-    audio: Source,
-    info: gst_video::VideoInfo,
-    format: Format,
+    source: MiketalkSrc,
+    bridge: Option<Bridge>,
+    frames: Arc<AtomicU64>,
+    samples: Arc<AtomicU64>,
 }
 
-/// How much the video source may hold before a push waits: enough to absorb the skew
-/// between the streams, little enough to keep memory flat.
+/// How much a bridged video appsrc may hold before the element's video pad waits.
 const VIDEO_QUEUE: gst::ClockTime = gst::ClockTime::from_mseconds(500);
-/// How much the audio source may hold. Both sources are fed from one thread, so a full
-/// audio source would starve the video: an encoder that holds seconds of frames before it
-/// outputs one (x264's defaults: lookahead, B-frames) keeps a muxer waiting for video,
-/// the audio backs up, and nothing moves again. Audio is small (30 s of 16 kHz mono is
-/// under 1 MB), so it may run far ahead.
+/// How much a bridged audio appsrc may hold: audio is small, and may run far ahead of a
+/// video encoder that holds seconds of frames (x264's lookahead and B-frames).
 const AUDIO_QUEUE: gst::ClockTime = gst::ClockTime::from_seconds(30);
 /// After the end of the stream (or a stop), how long the pipeline has to drain before it
 /// is stopped and the run reported stalled.
 const DRAIN_LIMIT: Duration = Duration::from_secs(5);
 
-/// One appsrc, and a wake-up for the thread waiting for room in it.
-struct Source {
-    src: gst_app::AppSrc,
-    max: gst::ClockTime,
-    room: std::sync::Arc<(std::sync::Mutex<()>, std::sync::Condvar)>,
+/// The appsrc contract: `appsrc name=video` and `appsrc name=audio` in a description,
+/// fed from a `miketalksrc` added beside them. Its pads stay unlinked: a probe on each
+/// hands the appsrc what the pad pushes (buffers, caps, EOS), on the pad's own thread,
+/// and answers the video pad's caps query with RGB. (Appsinks would have to preroll,
+/// while the description's sinks wait for data that only PLAYING would bring them.)
+struct Bridge {
+    sources: [gst_app::AppSrc; 2],
+    /// Set before the pipeline stops, so that a wait for room in an appsrc ends.
+    closing: Arc<AtomicBool>,
 }
 
-impl Source {
-    fn new(src: gst_app::AppSrc, max: gst::ClockTime) -> Source {
-        let room = std::sync::Arc::new((std::sync::Mutex::new(()), std::sync::Condvar::new()));
-        let wake = std::sync::Arc::clone(&room);
-        // A push never blocks inside GStreamer, where a stop could not reach it: it waits
-        // here, for room or for the stop, and appsrc says when it wants more.
-        src.set_block(false);
-        src.set_max_time(max);
-        src.set_property("min-percent", 50u32);
-        src.set_callbacks(
-            gst_app::AppSrcCallbacks::builder()
-                .need_data(move |_, _| wake.1.notify_all())
-                .build(),
-        );
-        Source { src, max, room }
-    }
-
-    /// Waits until the source has room, or `stop` is set (false).
-    fn wait_for_room(&self, stop: &AtomicBool) -> bool {
-        let (lock, cvar) = &*self.room;
-        let mut guard = lock.lock().unwrap_or_else(|e| e.into_inner());
-        while self.src.current_level_time() >= self.max {
-            if stop.load(Ordering::Relaxed) {
-                return false;
-            }
-            guard = cvar
-                .wait_timeout(guard, Duration::from_millis(20))
-                .unwrap_or_else(|e| e.into_inner())
-                .0;
+impl Bridge {
+    fn build(pipeline: &gst::Pipeline, source: &MiketalkSrc) -> Result<Bridge, Error> {
+        let appsrc = |name: &'static str| {
+            pipeline
+                .by_name(name)
+                .and_then(|e| e.downcast::<gst_app::AppSrc>().ok())
+                .ok_or(Error::NoSource(name))
+        };
+        let (video, audio) = (appsrc("video")?, appsrc("audio")?);
+        let closing = Arc::new(AtomicBool::new(false));
+        for (name, src, max) in [
+            ("video", &video, VIDEO_QUEUE),
+            ("audio", &audio, AUDIO_QUEUE),
+        ] {
+            src.set_format(gst::Format::Time);
+            src.set_stream_type(gst_app::AppStreamType::Stream);
+            src.set_max_bytes(0);
+            src.set_max_buffers(0);
+            src.set_max_time(max);
+            // A push never blocks inside GStreamer, where a stop could not reach it: it
+            // waits in `forward`, for room or for the pipeline to close.
+            src.set_block(false);
+            src.set_property("min-percent", 50u32);
+            let room: Arc<Room> = Arc::default();
+            let wake = Arc::clone(&room);
+            src.set_callbacks(
+                gst_app::AppSrcCallbacks::builder()
+                    .need_data(move |_, _| wake.1.notify_all())
+                    .build(),
+            );
+            let pad = source
+                .static_pad(name)
+                .ok_or_else(|| Error::Init(format!("miketalksrc has no {name} pad")))?;
+            let (to, closing) = (src.clone(), Arc::clone(&closing));
+            let rgb = (name == "video").then(|| {
+                gst::Caps::builder("video/x-raw")
+                    .field("format", "RGB")
+                    .build()
+            });
+            let types = gst::PadProbeType::BUFFER
+                | gst::PadProbeType::EVENT_DOWNSTREAM
+                | gst::PadProbeType::QUERY_DOWNSTREAM;
+            pad.add_probe(types, move |_, info| {
+                match &mut info.data {
+                    Some(gst::PadProbeData::Buffer(buffer)) => {
+                        let pushed = forward(&to, max, &room, &closing)
+                            .and_then(|()| to.push_buffer(buffer.clone()));
+                        info.flow_res = pushed;
+                    }
+                    Some(gst::PadProbeData::Event(event)) => match event.view() {
+                        gst::EventView::Caps(c) => to.set_caps(Some(&c.caps_owned())),
+                        gst::EventView::Eos(_) => {
+                            let _ = to.end_of_stream();
+                        }
+                        _ => {}
+                    },
+                    Some(gst::PadProbeData::Query(query)) => match query.view_mut() {
+                        gst::QueryViewMut::Caps(q) => {
+                            let ours = rgb.clone().unwrap_or_else(gst::Caps::new_any);
+                            let result = match q.filter() {
+                                Some(filter) => filter.intersect(&ours),
+                                None => ours,
+                            };
+                            q.set_result(&result);
+                        }
+                        _ => return gst::PadProbeReturn::Ok,
+                    },
+                    _ => return gst::PadProbeReturn::Ok,
+                }
+                gst::PadProbeReturn::Handled
+            });
         }
-        true
+        Ok(Bridge {
+            sources: [video, audio],
+            closing,
+        })
     }
 }
+
+/// Waits until `src` holds less than `max`, or the pipeline closes.
+fn forward(
+    src: &gst_app::AppSrc,
+    max: gst::ClockTime,
+    room: &Room,
+    closing: &AtomicBool,
+) -> Result<(), gst::FlowError> {
+    let (lock, cvar) = room;
+    let mut guard = lock.lock().unwrap_or_else(|e| e.into_inner());
+    while src.current_level_time() >= max {
+        if closing.load(Ordering::Relaxed) {
+            return Err(gst::FlowError::Flushing);
+        }
+        guard = cvar
+            .wait_timeout(guard, Duration::from_millis(20))
+            .unwrap_or_else(|e| e.into_inner())
+            .0;
+    }
+    Ok(())
+}
+
+/// Where a wait for room in an appsrc sleeps, woken when it asks for data.
+type Room = (std::sync::Mutex<()>, std::sync::Condvar);
 
 impl Pipeline {
-    /// Builds the pipeline of `description` and sets up its two sources for `format`.
-    pub fn new(description: &str, format: Format) -> Result<Pipeline, Error> {
+    /// Builds the pipeline of `description`: its `miketalksrc`, or its two appsrc
+    /// elements fed from one made here.
+    pub fn new(description: &str) -> Result<Pipeline, Error> {
         gst::init().map_err(|e| Error::Init(e.to_string()))?;
+        crate::plugin::register_static().map_err(|e| Error::Init(e.to_string()))?;
         let element = gst::parse::launch(description).map_err(|e| {
             let message = e.to_string();
             if let Some(gst::ParseError::NoSuchElement) = e.kind::<gst::ParseError>() {
@@ -170,56 +249,75 @@ impl Pipeline {
         let pipeline = element
             .downcast::<gst::Pipeline>()
             .map_err(|_| Error::Parse("the description must have more than one element".into()))?;
-        let source = |name: &'static str| {
-            pipeline
-                .by_name(name)
-                .and_then(|e| e.downcast::<gst_app::AppSrc>().ok())
-                .ok_or(Error::NoSource(name))
+        let named = pipeline
+            .iterate_recurse()
+            .into_iter()
+            .filter_map(Result::ok)
+            .filter_map(|e| e.downcast::<MiketalkSrc>().ok())
+            .collect::<Vec<_>>();
+        let (source, made) = match named.as_slice() {
+            [one] => (one.clone(), false),
+            [] => {
+                let source = gst::ElementFactory::make("miketalksrc")
+                    .name("miketalk")
+                    .build()
+                    .map_err(|e| Error::Init(e.to_string()))?
+                    .downcast::<MiketalkSrc>()
+                    .map_err(|_| Error::Init("miketalksrc is not miketalk's".into()))?;
+                pipeline
+                    .add(&source)
+                    .map_err(|e| Error::Parse(e.to_string()))?;
+                (source, true)
+            }
+            _ => {
+                return Err(Error::Parse(
+                    "the description has more than one miketalksrc".into(),
+                ));
+            }
         };
-        let (video, audio) = (source("video")?, source("audio")?);
-        priming::compensate(&pipeline);
-        let info =
-            gst_video::VideoInfo::builder(gst_video::VideoFormat::Rgb, format.width, format.height)
-                .fps(gst::Fraction::new(format.fps as i32, 1))
-                .build()
-                .map_err(|e| {
-                    Error::Parse(format!(
-                        "video format {}×{}: {e}",
-                        format.width, format.height
-                    ))
-                })?;
-        let audio_caps = gst::Caps::builder("audio/x-raw")
-            .field("format", "S16LE")
-            .field("layout", "interleaved")
-            .field("rate", format.sample_rate as i32)
-            .field("channels", 1)
-            .build();
-        let video_caps = info.to_caps().map_err(|e| Error::Parse(e.to_string()))?;
-        for (src, caps) in [(&video, video_caps), (&audio, audio_caps)] {
-            src.set_caps(Some(&caps));
-            src.set_format(gst::Format::Time);
-            src.set_stream_type(gst_app::AppStreamType::Stream);
-            src.set_max_bytes(0);
-            src.set_max_buffers(0);
+        let (frames, samples) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+        for (pad, count, per_sample) in [("video", &frames, false), ("audio", &samples, true)] {
+            let count = Arc::clone(count);
+            if let Some(pad) = source.static_pad(pad) {
+                pad.add_probe(gst::PadProbeType::BUFFER, move |_, info| {
+                    let n = match info.buffer() {
+                        Some(b) if per_sample => (b.size() / 2) as u64,
+                        _ => 1,
+                    };
+                    count.fetch_add(n, Ordering::Relaxed);
+                    gst::PadProbeReturn::Ok
+                });
+            }
         }
-        let (video, audio) = (
-            Source::new(video, VIDEO_QUEUE),
-            Source::new(audio, AUDIO_QUEUE),
-        );
+        // After the counts, whose probes must see each buffer before the bridge's take it.
+        let bridge = if made {
+            Some(Bridge::build(&pipeline, &source)?)
+        } else {
+            None
+        };
+        priming::compensate(&pipeline);
         Ok(Pipeline {
             pipeline,
-            video,
-            audio,
-            info,
-            format,
+            source,
+            bridge,
+            frames,
+            samples,
         })
     }
 
-    /// Makes both sources live sources whose media runs `lead` ahead of the clock: the
-    /// latency they report, which sinks and mixers downstream allow for.
-    pub fn set_live(&self, lead: std::time::Duration) {
+    /// The element the frames come from, to set its text, model and voice.
+    pub fn source(&self) -> &MiketalkSrc {
+        &self.source
+    }
+
+    /// Makes the source live, its media entering the pipeline at most `lead` after its
+    /// time: the latency it reports, which sinks and mixers downstream allow for.
+    pub fn set_live(&self, lead: Duration) {
+        let lead_ms = u32::try_from(lead.as_millis()).unwrap_or(u32::MAX);
+        self.source.set_property("is-live", true);
+        self.source.set_property("latency", lead_ms);
         let lead = gst::ClockTime::from_nseconds(lead.as_nanos() as u64);
-        for src in [&self.video.src, &self.audio.src] {
+        for src in self.bridge.iter().flat_map(|b| &b.sources) {
             src.set_is_live(true);
             src.set_latency(Some(lead), Some(lead));
         }
@@ -230,20 +328,9 @@ impl Pipeline {
         self.pipeline.by_name(name)
     }
 
-    pub fn format(&self) -> Format {
-        self.format
-    }
-
-    /// The pipeline's clock, for a producer that paces itself on it.
-    pub fn clock(&self) -> Clock {
-        Clock {
-            pipeline: self.pipeline.clone(),
-        }
-    }
-
-    /// Calls `f` once, when the first video frame leaves its source into the pipeline.
+    /// Calls `f` once, when the first video frame leaves the source into the pipeline.
     pub fn on_first_frame(&self, f: impl FnOnce() + Send + 'static) {
-        let Some(pad) = self.video.src.static_pad("src") else {
+        let Some(pad) = self.source.static_pad("video") else {
             return;
         };
         let f = std::sync::Mutex::new(Some(f));
@@ -255,14 +342,35 @@ impl Pipeline {
         });
     }
 
-    /// Plays the pipeline, pushing what arrives on `media` until the channel closes (or
-    /// `stop` is set), then ends both streams and waits for the pipeline to finish.
-    pub fn run(self, media: Receiver<Media>, stop: &AtomicBool) -> Result<Summary, Error> {
+    /// Calls `f` on every `n`th video frame leaving the source.
+    pub fn every_frames(&self, n: u64, f: impl Fn() + Send + Sync + 'static) {
+        let Some(pad) = self.source.static_pad("video") else {
+            return;
+        };
+        let seen = AtomicU64::new(0);
+        pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
+            if seen
+                .fetch_add(1, Ordering::Relaxed)
+                .is_multiple_of(n.max(1))
+            {
+                f();
+            }
+            gst::PadProbeReturn::Ok
+        });
+    }
+
+    /// Plays the pipeline until its stream ends (or `stop` is set: then the source ends
+    /// it early) and the pipeline has drained. `progress` hears the source's progress
+    /// (bytes of text done, of all).
+    pub fn run(self, stop: &AtomicBool, progress: &dyn Fn(u64, u64)) -> Result<Summary, Error> {
         let bus = self
             .pipeline
             .bus()
             .ok_or_else(|| Error::Init("a pipeline without a bus".into()))?;
-        let result = self.play(&bus, media, stop);
+        let result = self.play(&bus, stop, progress);
+        if let Some(b) = &self.bridge {
+            b.closing.store(true, Ordering::SeqCst);
+        }
         let _ = self.pipeline.set_state(gst::State::Null);
         result
     }
@@ -270,89 +378,59 @@ impl Pipeline {
     fn play(
         &self,
         bus: &gst::Bus,
-        media: Receiver<Media>,
         stop: &AtomicBool,
+        progress: &dyn Fn(u64, u64),
     ) -> Result<Summary, Error> {
         self.pipeline.set_state(gst::State::Playing).map_err(|_| {
-            bus_error(bus).unwrap_or(Error::Element {
-                element: "pipeline".into(),
-                message: "can't start playing".into(),
-            })
+            let first = bus.pop_filtered(&[gst::MessageType::Error]);
+            first
+                .and_then(|msg| match msg.view() {
+                    gst::MessageView::Error(err) => Some(element_error(err, &self.source)),
+                    _ => None,
+                })
+                .unwrap_or(Error::Element {
+                    element: "pipeline".into(),
+                    message: "can't start playing".into(),
+                })
         })?;
         let mut summary = Summary::default();
+        let mut draining: Option<Instant> = None;
         loop {
-            if let Some(e) = bus_error(bus) {
-                return Err(e);
-            }
-            if stop.load(Ordering::Relaxed) {
+            if draining.is_none() && stop.load(Ordering::Relaxed) {
                 summary.stopped = true;
-                break;
+                // Encoders and muxers finish what they hold; a file is complete at EOS.
+                self.source.send_event(gst::event::Eos::new());
+                draining = Some(Instant::now());
             }
-            match media.recv_timeout(Duration::from_millis(50)) {
-                Ok(item) => {
-                    let source = match item {
-                        Media::Video { .. } => &self.video,
-                        Media::Audio { .. } => &self.audio,
-                    };
-                    if !source.wait_for_room(stop) {
-                        summary.stopped = true;
-                        break;
-                    }
-                    if self.push(item, &mut summary).is_err() {
-                        // A refused push means the pipeline failed: the bus says why.
-                        return Err(wait_error(bus));
-                    }
-                }
-                Err(RecvTimeoutError::Timeout) => continue,
-                Err(RecvTimeoutError::Disconnected) => break,
+            if let Some(since) = draining
+                && since.elapsed() > DRAIN_LIMIT
+            {
+                return Err(Error::Stalled(DRAIN_LIMIT));
             }
-        }
-        let _ = self.video.src.end_of_stream();
-        let _ = self.audio.src.end_of_stream();
-        // Encoders and muxers finish what they hold; a file is complete at EOS. Asked to
-        // stop, the run ends within a few seconds whatever the pipeline does.
-        let limit = if summary.stopped {
-            DRAIN_LIMIT
-        } else {
-            Duration::from_secs(30)
-        };
-        let started = Instant::now();
-        while started.elapsed() < limit {
-            let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(100)) else {
+            let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(50)) else {
                 continue;
             };
             match msg.view() {
-                gst::MessageView::Eos(_) => return Ok(summary),
-                gst::MessageView::Error(err) => return Err(element_error(err)),
+                gst::MessageView::Eos(_) => break,
+                gst::MessageView::Error(err) => return Err(element_error(err, &self.source)),
+                gst::MessageView::Element(m) => {
+                    if let Some(s) = m.structure().filter(|s| s.name() == "miketalk-progress") {
+                        let field = |f| s.get::<u64>(f).unwrap_or(0);
+                        progress(field("done"), field("total"));
+                    }
+                }
                 _ => {}
             }
         }
-        Err(Error::Stalled(limit))
-    }
-
-    fn push(&self, item: Media, summary: &mut Summary) -> Result<(), gst::FlowError> {
-        let (fps, rate) = (self.format.fps, self.format.sample_rate);
-        match item {
-            Media::Video { .. } => {
-                self.video
-                    .src
-                    .push_buffer(item.into_buffer(Some(&self.info), fps, rate)?)?;
-                summary.frames += 1;
-            }
-            Media::Audio { ref samples, .. } => {
-                let n = samples.len() as u64;
-                self.audio
-                    .src
-                    .push_buffer(item.into_buffer(Some(&self.info), fps, rate)?)?;
-                summary.samples += n;
-            }
-        }
-        Ok(())
+        summary.frames = self.frames.load(Ordering::Relaxed);
+        summary.samples = self.samples.load(Ordering::Relaxed);
+        Ok(summary)
     }
 }
 
 impl Media {
-    /// The buffer of this frame (RGB laid out as `video` says, at `fps`) or these samples
+    /// The buffer of this frame (RGB, or I420 converted here, laid out as `video` says,
+    /// at `fps`) or these samples
     /// (S16LE mono at `rate`), timestamped from its frame index or sample offset: the one
     /// frame-time rule of the appsrc path and the elements alike.
     pub fn into_buffer(
@@ -377,11 +455,28 @@ impl Media {
                     buffer.set_pts(pts);
                     buffer.set_duration(next - pts);
                     let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
-                    // GStreamer's RGB rows are padded to 4 bytes; the renderer's are not.
-                    let stride = info.stride()[0] as usize;
-                    let row = info.width() as usize * 3;
-                    for (dst, src) in map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row)) {
-                        dst[..row].copy_from_slice(src);
+                    let (width, height) = (info.width() as usize, info.height() as usize);
+                    match info.format() {
+                        gst_video::VideoFormat::I420 => {
+                            let at = |i: usize| info.offset()[i];
+                            let stride = |i: usize| info.stride()[i] as usize;
+                            let planes = crate::color::Planes {
+                                offsets: [at(0), at(1), at(2)],
+                                strides: [stride(0), stride(1), stride(2)],
+                            };
+                            crate::color::rgb_to_i420(&rgb, width, height, planes, &mut map);
+                        }
+                        _ => {
+                            // GStreamer's RGB rows are padded to 4 bytes; the renderer's
+                            // are not.
+                            let stride = info.stride()[0] as usize;
+                            let row = width * 3;
+                            for (dst, src) in
+                                map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row))
+                            {
+                                dst[..row].copy_from_slice(src);
+                            }
+                        }
                     }
                 }
                 Ok(buffer)
@@ -404,18 +499,32 @@ impl Media {
     }
 }
 
-/// A pipeline's clock as a live producer sees it: the running time, which starts when
+/// An element's clock as a live producer sees it: the running time, which starts when
 /// the pipeline starts playing and is what buffer timestamps are compared with.
 #[derive(Clone)]
 pub struct Clock {
-    pipeline: gst::Pipeline,
+    element: glib::WeakRef<gst::Element>,
 }
 
 impl Clock {
+    /// The clock of `element`'s pipeline (held weakly: the element may own its producer).
+    pub fn of(element: &gst::Element) -> Clock {
+        Clock {
+            element: element.downgrade(),
+        }
+    }
+
+    fn now_and_base(&self) -> (Option<gst::Clock>, Option<gst::ClockTime>) {
+        match self.element.upgrade() {
+            Some(e) => (e.clock(), e.base_time()),
+            None => (None, None),
+        }
+    }
+
     /// The running time, once the pipeline plays.
     pub fn running_time(&self) -> Option<Duration> {
-        let clock = self.pipeline.clock()?;
-        let now = clock.time().checked_sub(self.pipeline.base_time()?)?;
+        let (clock, base) = self.now_and_base();
+        let now = clock?.time().checked_sub(base?)?;
         Some(Duration::from_nanos(now.nseconds()))
     }
 
@@ -423,7 +532,7 @@ impl Clock {
     /// pipeline plays there is no running time: it waits a little and returns false, for
     /// the caller to check whether it should still wait.
     pub fn wait_until(&self, t: Duration) -> bool {
-        let (Some(clock), Some(base)) = (self.pipeline.clock(), self.pipeline.base_time()) else {
+        let (Some(clock), Some(base)) = self.now_and_base() else {
             std::thread::sleep(Duration::from_millis(5));
             return false;
         };
@@ -433,11 +542,20 @@ impl Clock {
     }
 }
 
-fn element_error(err: &gst::message::Error) -> Error {
+fn element_error(err: &gst::message::Error, source: &MiketalkSrc) -> Error {
+    let from_source = err
+        .src()
+        .is_some_and(|s| s == source.upcast_ref::<gst::Object>());
+    let error = err.error();
+    if from_source
+        && (error.matches(gst::ResourceError::Settings) || error.matches(gst::StreamError::Format))
+    {
+        return Error::Input(error.message().to_owned());
+    }
     let element = err
         .src()
         .map_or_else(|| "pipeline".to_owned(), |s| s.name().to_string());
-    let mut message = err.error().to_string();
+    let mut message = error.to_string();
     if let Some(debug) = err.debug() {
         // The debug text's last line usually names the cause ("Permission denied").
         if let Some(reason) = debug
@@ -449,26 +567,6 @@ fn element_error(err: &gst::message::Error) -> Error {
         }
     }
     Error::Element { element, message }
-}
-
-fn bus_error(bus: &gst::Bus) -> Option<Error> {
-    let msg = bus.pop_filtered(&[gst::MessageType::Error])?;
-    match msg.view() {
-        gst::MessageView::Error(err) => Some(element_error(err)),
-        _ => None,
-    }
-}
-
-fn wait_error(bus: &gst::Bus) -> Error {
-    bus.timed_pop_filtered(gst::ClockTime::from_seconds(2), &[gst::MessageType::Error])
-        .and_then(|msg| match msg.view() {
-            gst::MessageView::Error(err) => Some(element_error(err)),
-            _ => None,
-        })
-        .unwrap_or(Error::Element {
-            element: "pipeline".into(),
-            message: "it stopped taking data".into(),
-        })
 }
 
 /// The SDP description of the `rtp` template's streams, for VLC, ffplay or gst-launch to

@@ -131,9 +131,10 @@ fn read_template(path: &Path) -> Result<Option<String>, Error> {
     let has_source = |name: &str| {
         text.contains(&format!("name={name}")) || text.contains(&format!("name=\"{name}\""))
     };
-    if !text.contains("appsrc") || !has_source("video") || !has_source("audio") {
+    let appsrc = text.contains("appsrc") && has_source("video") && has_source("audio");
+    if !text.contains("miketalksrc") && !appsrc {
         return Err(refuse(
-            "it has no `appsrc name=video` and `appsrc name=audio`",
+            "it has no `miketalksrc`, nor `appsrc name=video` and `appsrc name=audio`",
         ));
     }
     Ok(Some(text))
@@ -200,7 +201,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn shipped_templates_load_and_name_both_sources() {
+    fn shipped_templates_load_and_name_the_source() {
         for name in [
             "mp4",
             "rtp",
@@ -211,7 +212,9 @@ mod tests {
         ] {
             let t = load(name).unwrap();
             assert!(
-                t.contains("appsrc name=video") && t.contains("appsrc name=audio"),
+                t.contains("miketalksrc name=miketalk")
+                    && t.contains("miketalk.video")
+                    && t.contains("miketalk.audio"),
                 "{name}"
             );
             assert!(!t.contains('#'), "{name} kept a comment");

@@ -1,12 +1,105 @@
 //! The GStreamer plugin `miketalk` (libgstmiketalk.so): its elements, registered when
 //! GStreamer loads the library from its plugin path, or statically by the binary.
 
+pub mod miketalk;
 pub mod miketalksrc;
+mod output;
+
+use std::path::Path;
+use std::sync::Arc;
 
 use gstreamer as gst;
+use gstreamer::prelude::*;
+
+use crate::festival::{self, Festival};
+use crate::live::{Notice, Phase};
+use crate::model::{self, FaceModel};
+use crate::pipeline::Format;
 
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), gst::glib::BoolError> {
-    miketalksrc::register(plugin)
+    miketalksrc::register(plugin)?;
+    miketalk::register(plugin)
+}
+
+/// What an element speaks with: the model, a started Festival, and the format they make.
+struct Face {
+    model: Arc<FaceModel>,
+    festival: Festival,
+    format: Format,
+}
+
+impl Face {
+    /// Loads the model at `path` (the default model if None) unless one is `given`, and
+    /// starts Festival with `voice` unless one is given; or the sentence that says why not.
+    fn prepare(
+        path: Option<&Path>,
+        voice: &str,
+        fps: u32,
+        given: Option<(Arc<FaceModel>, Option<Festival>)>,
+    ) -> Result<Face, gst::ErrorMessage> {
+        let (model, festival) = given.map_or((None, None), |(m, f)| (Some(m), f));
+        let model = match model {
+            Some(m) => m,
+            None => Arc::new(model::load_or_default(path, &|_, _| {}).map_err(|e| {
+                let which = path.map_or_else(
+                    || "the default model".to_owned(),
+                    |p| format!("the model {}", p.display()),
+                );
+                gst::error_msg!(gst::ResourceError::OpenRead, ("can't load {which}: {e}"))
+            })?),
+        };
+        let init = |e: festival::Error| gst::error_msg!(gst::LibraryError::Init, ("{e}"));
+        let mut festival = match festival {
+            Some(f) => f,
+            None => Festival::start(festival::Settings {
+                voice: Some(voice.to_owned()),
+                ..Default::default()
+            })
+            .map_err(init)?,
+        };
+        let format = Format {
+            width: model.width,
+            height: model.height,
+            fps,
+            sample_rate: festival.sample_rate().map_err(init)?,
+        };
+        Ok(Face {
+            model,
+            festival,
+            format,
+        })
+    }
+}
+
+/// Posts an utterance's start or end on the bus as an element message from `element`:
+/// `miketalk-utterance-start` (id, text, stream-time) or `miketalk-utterance-end` (id,
+/// outcome: done, failed or interrupted; stream-time).
+fn post_notice(element: &gst::Element, notice: &Notice) {
+    let at = |d: &std::time::Duration| gst::ClockTime::from_nseconds(d.as_nanos() as u64);
+    let structure = match notice {
+        Notice::Started { id, text, at: t } => gst::Structure::builder("miketalk-utterance-start")
+            .field("id", id)
+            .field("text", text)
+            .field("stream-time", at(t))
+            .build(),
+        Notice::Ended { id, outcome, at: t } => {
+            let outcome = match outcome {
+                Phase::Failed => "failed",
+                Phase::Interrupted => "interrupted",
+                _ => "done",
+            };
+            gst::Structure::builder("miketalk-utterance-end")
+                .field("id", id)
+                .field("outcome", outcome)
+                .field("stream-time", at(t))
+                .build()
+        }
+    };
+    let _ = element.post_message(
+        gst::message::Element::builder(structure)
+            .src(element)
+            .build(),
+    );
 }
 
 // The crate declares no licence; GStreamer accepts "unknown" and shows it as such.
@@ -24,9 +117,11 @@ gst::plugin_define!(
 /// Registers the plugin's elements in this process, for a program linked with the
 /// library rather than loading it from GST_PLUGIN_PATH. Call after `gst::init`; calling
 /// it again is harmless.
+///
+/// The static elements win over a copy of the plugin installed in a plugin folder: their
+/// factories are pointed at this process's types, so the file is never loaded beside them.
 pub fn register_static() -> Result<(), gst::glib::BoolError> {
-    if gst::ElementFactory::find("miketalksrc").is_some() {
-        return Ok(());
-    }
-    plugin_register_static()
+    static REGISTERED: std::sync::OnceLock<Result<(), gst::glib::BoolError>> =
+        std::sync::OnceLock::new();
+    REGISTERED.get_or_init(plugin_register_static).clone()
 }

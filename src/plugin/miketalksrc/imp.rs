@@ -1,25 +1,24 @@
 //! The workings of `miketalksrc`: its settings, the set-up on READY→PAUSED (the text,
-//! the model, Festival), the render thread, and one pad task per stream pushing its media.
+//! the model, Festival), and the producer feeding the two pads (see `plugin::output`):
+//! one text rendered to the end (not live), or the live face taking texts as they come.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, LazyLock, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender};
 use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
-use gstreamer_audio as gst_audio;
-use gstreamer_base as gst_base;
-use gstreamer_video as gst_video;
 
 use crate::festival::{self, Festival};
-use crate::model::{self, FaceModel};
-use crate::pipeline::Media;
+use crate::live::{self, Notice, Phase, Refusal, Shared};
+use crate::model::FaceModel;
+use crate::pipeline::{Clock, Format};
+use crate::plugin::output::{self, Feed, MAX_FPS, MIN_FPS, Outputs};
+use crate::plugin::{Face, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -32,25 +31,15 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 
 const DEFAULT_VOICE: &str = festival::DEFAULT_VOICE;
 const DEFAULT_FPS: u32 = 25;
-const MIN_FPS: u32 = 1;
-const MAX_FPS: u32 = 120;
+const DEFAULT_LATENCY_MS: u32 = 100;
+const MAX_LATENCY_MS: u32 = 10_000;
+const DEFAULT_QUEUE: u32 = 16;
+const MAX_QUEUE: u32 = 1024;
 /// The most text one run speaks, from `text` or `location`: hours of speech, and a bound
 /// on what a stray property value (a whole file pasted in) can cost.
 pub const MAX_TEXT_BYTES: usize = 1 << 20;
 
-/// Frames the render thread may be ahead of the video pad: enough to absorb the skew
-/// between the streams, little enough to keep memory flat (a frame is w×h×3 bytes).
-const VIDEO_QUEUE_FRAMES: usize = 8;
-/// Seconds of audio the render thread may be ahead of the audio pad. One thread renders
-/// both streams in time order, so a full audio queue would stop the video too: an
-/// encoder that holds seconds of frames before its first output (x264's lookahead and
-/// B-frames) keeps a muxer waiting for video while audio backs up. 30 s of 16 kHz mono is
-/// under 1 MB.
-const AUDIO_QUEUE_SECONDS: usize = 30;
-/// How long a waiting thread goes before it looks again at whether it should stop.
-const POLL: Duration = Duration::from_millis(50);
-
-const UNSPEAKABLE: &str = "the text has nothing Festival's English voices can speak: \
+pub const UNSPEAKABLE: &str = "the text has nothing Festival's English voices can speak: \
     it needs Latin letters or digits (English words, numbers)";
 
 #[derive(Debug, Clone)]
@@ -60,6 +49,9 @@ struct Settings {
     voice: String,
     model: Option<PathBuf>,
     fps: u32,
+    is_live: bool,
+    latency_ms: u32,
+    queue: u32,
 }
 
 impl Default for Settings {
@@ -70,48 +62,46 @@ impl Default for Settings {
             voice: DEFAULT_VOICE.to_owned(),
             model: None,
             fps: DEFAULT_FPS,
+            is_live: false,
+            latency_ms: DEFAULT_LATENCY_MS,
+            queue: DEFAULT_QUEUE,
         }
     }
 }
 
-/// One run, from READY→PAUSED to PAUSED→READY.
-struct State {
-    /// Tells the render thread, and a pad task waiting on it, to stop.
-    stop: Arc<AtomicBool>,
-    render: Option<JoinHandle<()>>,
+/// What a program linking the library hands the element instead of paths: a model it
+/// has loaded, a Festival it has started, the state its control interface reads.
+#[derive(Default)]
+struct Provided {
+    model: Option<Arc<FaceModel>>,
+    festival: Option<Festival>,
+    shared: Option<Arc<Shared>>,
+}
+
+/// The producer of one run, from READY→PAUSED to PAUSED→READY.
+enum State {
+    /// One text, rendered to the end by this thread.
+    Once(JoinHandle<()>),
+    /// The live face, taking texts from its state.
+    Live {
+        engine: live::Engine,
+        shared: Arc<Shared>,
+    },
 }
 
 /// What the set-up gathers before anything runs.
 struct Prepared {
-    text: String,
-    model: FaceModel,
+    text: Option<String>,
+    model: Arc<FaceModel>,
     festival: Festival,
-    fps: u32,
-    rate: u32,
-}
-
-/// What a pad task owns: its pad's media, and what it needs to timestamp it.
-struct Stream {
-    pad: gst::Pad,
-    media: Receiver<Media>,
-    /// The events that open the stream, sent before the first buffer.
-    opening: Vec<gst::Event>,
-    video: Option<gst_video::VideoInfo>,
-    fps: u64,
-    rate: u64,
-    /// Set by the render thread when it failed (and said so on the bus): the stream then
-    /// ends without EOS, which would claim a complete stream.
-    failed: Arc<AtomicBool>,
+    format: Format,
 }
 
 pub struct MiketalkSrc {
-    video: gst::Pad,
-    audio: gst::Pad,
+    outputs: Outputs,
     settings: Mutex<Settings>,
+    provided: Mutex<Provided>,
     state: Mutex<Option<State>>,
-    /// The two pads' flow results combined: one unlinked pad is fine (a pipeline may want
-    /// the video alone), both unlinked is an error; one error is an error.
-    flow: Mutex<gst_base::UniqueFlowCombiner>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -125,27 +115,11 @@ impl ObjectSubclass for MiketalkSrc {
     type ParentType = gst::Element;
 
     fn with_class(klass: &Self::Class) -> Self {
-        let pad = |name: &str| {
-            let templ = klass
-                .pad_template(name)
-                .expect("the class has its pad templates");
-            // Fixed caps: a caps query answers with the caps of the model and voice once
-            // they are known, the template before.
-            gst::Pad::builder_from_template(&templ)
-                .name(name)
-                .flags(gst::PadFlags::FIXED_CAPS)
-                .build()
-        };
-        let (video, audio) = (pad("video"), pad("audio"));
-        let mut flow = gst_base::UniqueFlowCombiner::new();
-        flow.add_pad(&video);
-        flow.add_pad(&audio);
         MiketalkSrc {
-            video,
-            audio,
+            outputs: Outputs::new(|name| klass.pad_template(name)),
             settings: Mutex::new(Settings::default()),
+            provided: Mutex::new(Provided::default()),
             state: Mutex::new(None),
-            flow: Mutex::new(flow),
         }
     }
 }
@@ -156,8 +130,11 @@ impl ObjectImpl for MiketalkSrc {
             vec![
                 glib::ParamSpecString::builder("text")
                     .nick("Text")
-                    .blurb("The text to speak: English, at most 1 MiB of UTF-8")
-                    .mutable_ready()
+                    .blurb(
+                        "The text to speak: English, at most 1 MiB of UTF-8. Live, each new \
+                         text set while playing is queued and spoken in turn",
+                    )
+                    .mutable_playing()
                     .build(),
                 glib::ParamSpecString::builder("location")
                     .nick("Location")
@@ -183,24 +160,92 @@ impl ObjectImpl for MiketalkSrc {
                     .default_value(DEFAULT_FPS)
                     .mutable_ready()
                     .build(),
+                glib::ParamSpecBoolean::builder("is-live")
+                    .nick("Live")
+                    .blurb(
+                        "Live: the face plays from the start, at rest, paced on the pipeline \
+                         clock, and speaks each text given while playing (the text property, \
+                         the say signal). Not live: it speaks the text and ends",
+                    )
+                    .default_value(false)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("latency")
+                    .nick("Latency")
+                    .blurb(
+                        "Live: the most a frame may enter the pipeline after its time, in \
+                         milliseconds, which the latency query reports for sinks to allow for",
+                    )
+                    .maximum(MAX_LATENCY_MS)
+                    .default_value(DEFAULT_LATENCY_MS)
+                    .mutable_ready()
+                    .build(),
+                glib::ParamSpecUInt::builder("queue-size")
+                    .nick("Queue size")
+                    .blurb("Live: how many texts may wait to be spoken; beyond, say refuses them")
+                    .minimum(1)
+                    .maximum(MAX_QUEUE)
+                    .default_value(DEFAULT_QUEUE)
+                    .mutable_ready()
+                    .build(),
             ]
         });
         PROPERTIES.as_ref()
     }
 
+    fn signals() -> &'static [glib::subclass::Signal] {
+        static SIGNALS: LazyLock<Vec<glib::subclass::Signal>> = LazyLock::new(|| {
+            vec![
+                // Queues a text (live); returns its utterance id, 0 if it was refused.
+                glib::subclass::Signal::builder("say")
+                    .param_types([String::static_type()])
+                    .return_type::<u64>()
+                    .action()
+                    .class_handler(|args| {
+                        let element = args[0].get::<super::MiketalkSrc>().expect("the element");
+                        let text = args[1].get::<String>().unwrap_or_default();
+                        Some(element.imp().say(&text).to_value())
+                    })
+                    .build(),
+                // Cuts what is said and drops what waits: the face goes back to rest.
+                glib::subclass::Signal::builder("interrupt")
+                    .action()
+                    .class_handler(|args| {
+                        let element = args[0].get::<super::MiketalkSrc>().expect("the element");
+                        element.imp().interrupt();
+                        None
+                    })
+                    .build(),
+            ]
+        });
+        SIGNALS.as_ref()
+    }
+
     fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
-        let mut settings = lock(&self.settings);
         let string = || {
             value
                 .get::<Option<String>>()
                 .expect("type checked upstream")
         };
+        if pspec.name() == "text"
+            && let Some(shared) = self.live_shared()
+        {
+            // Live and playing: a new text to say.
+            if let Some(text) = string() {
+                self.say_with(&shared, &text);
+            }
+            return;
+        }
+        let mut settings = lock(&self.settings);
         match pspec.name() {
             "text" => settings.text = string(),
             "location" => settings.location = string().map(PathBuf::from),
             "voice" => settings.voice = string().unwrap_or_else(|| DEFAULT_VOICE.to_owned()),
             "model" => settings.model = string().map(PathBuf::from),
             "fps" => settings.fps = value.get().expect("type checked upstream"),
+            "is-live" => settings.is_live = value.get().expect("type checked upstream"),
+            "latency" => settings.latency_ms = value.get().expect("type checked upstream"),
+            "queue-size" => settings.queue = value.get().expect("type checked upstream"),
             name => unimplemented!("property {name}"),
         }
     }
@@ -214,6 +259,9 @@ impl ObjectImpl for MiketalkSrc {
             "voice" => settings.voice.to_value(),
             "model" => path(&settings.model).to_value(),
             "fps" => settings.fps.to_value(),
+            "is-live" => settings.is_live.to_value(),
+            "latency" => settings.latency_ms.to_value(),
+            "queue-size" => settings.queue.to_value(),
             name => unimplemented!("property {name}"),
         }
     }
@@ -221,10 +269,9 @@ impl ObjectImpl for MiketalkSrc {
     fn constructed(&self) {
         self.parent_constructed();
         let obj = self.obj();
-        obj.add_pad(&self.video)
-            .expect("a new element takes its video pad");
-        obj.add_pad(&self.audio)
-            .expect("a new element takes its audio pad");
+        self.outputs.add_to(&*obj);
+        // A source: bins send it EOS and seeks, and count it in their latency.
+        obj.set_element_flags(gst::ElementFlags::SOURCE);
     }
 }
 
@@ -237,7 +284,8 @@ impl ElementImpl for MiketalkSrc {
                 "MikeTalk talking face",
                 "Source/Audio/Video",
                 "Speaks a text with Festival and shows a face saying it, morphed between \
-                 viseme images: raw RGB video on the video pad, S16LE mono audio on the audio pad",
+                 viseme images: raw video (I420 or RGB) on the video pad, S16LE mono audio \
+                 on the audio pad; live, it speaks each text it is given",
                 "miketalk",
             )
         });
@@ -245,31 +293,20 @@ impl ElementImpl for MiketalkSrc {
     }
 
     fn pad_templates() -> &'static [gst::PadTemplate] {
-        static TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
-            let video = gst_video::VideoCapsBuilder::new()
-                .format(gst_video::VideoFormat::Rgb)
-                .framerate_range(
-                    gst::Fraction::new(MIN_FPS as i32, 1)..=gst::Fraction::new(MAX_FPS as i32, 1),
-                )
-                .build();
-            let audio = gst_audio::AudioCapsBuilder::new_interleaved()
-                .format(gst_audio::AudioFormat::S16le)
-                .channels(1)
-                .build();
-            [("video", video), ("audio", audio)]
-                .into_iter()
-                .map(|(name, caps)| {
-                    gst::PadTemplate::new(
-                        name,
-                        gst::PadDirection::Src,
-                        gst::PadPresence::Always,
-                        &caps,
-                    )
-                    .expect("valid pad template")
-                })
-                .collect()
-        });
+        static TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(output::templates);
         TEMPLATES.as_ref()
+    }
+
+    fn send_event(&self, event: gst::Event) -> bool {
+        match event.view() {
+            // As a source does: finish what is queued, then EOS on both pads.
+            gst::EventView::Eos(_) => {
+                gst::debug!(CAT, imp = self, "asked to end the stream");
+                self.outputs.finish();
+                true
+            }
+            _ => false,
+        }
     }
 
     fn change_state(
@@ -288,12 +325,10 @@ impl ElementImpl for MiketalkSrc {
             },
             _ => None,
         };
-        if transition == gst::StateChange::PausedToReady
-            && let Some(state) = lock(&self.state).as_ref()
-        {
-            state.stop.store(true, Ordering::Relaxed);
+        if transition == gst::StateChange::PausedToReady {
+            self.outputs.finish();
         }
-        let success = self.parent_change_state(transition)?;
+        let mut success = self.parent_change_state(transition)?;
         match transition {
             gst::StateChange::ReadyToPaused => {
                 if let Some(prepared) = prepared
@@ -302,7 +337,7 @@ impl ElementImpl for MiketalkSrc {
                     self.post_error_message(e);
                     self.stop();
                     // Back to READY as if the change had not begun: inactive pads.
-                    for pad in [&self.video, &self.audio] {
+                    for pad in [&self.outputs.video, &self.outputs.audio] {
                         let _ = pad.set_active(false);
                     }
                     return Err(gst::StateChangeError);
@@ -312,218 +347,198 @@ impl ElementImpl for MiketalkSrc {
             gst::StateChange::PausedToReady => self.stop(),
             _ => {}
         }
+        // A live source produces nothing to preroll on.
+        if lock(&self.settings).is_live
+            && matches!(
+                transition,
+                gst::StateChange::ReadyToPaused | gst::StateChange::PlayingToPaused
+            )
+        {
+            success = gst::StateChangeSuccess::NoPreroll;
+        }
         Ok(success)
     }
 }
 
 impl MiketalkSrc {
+    /// Hands the element a model and a started Festival to use instead of loading its
+    /// `model` and starting Festival with its `voice`, for its next start.
+    pub fn provide(&self, model: Arc<FaceModel>, festival: Festival) {
+        let mut p = lock(&self.provided);
+        p.model = Some(model);
+        p.festival = Some(festival);
+    }
+
+    /// Makes the live face take its texts from `shared`, and report there what it does.
+    pub fn attach(&self, shared: Arc<Shared>) {
+        lock(&self.provided).shared = Some(shared);
+    }
+
+    /// The live face's state, while it runs.
+    fn live_shared(&self) -> Option<Arc<Shared>> {
+        match lock(&self.state).as_ref() {
+            Some(State::Live { shared, .. }) => Some(Arc::clone(shared)),
+            _ => None,
+        }
+    }
+
+    fn say(&self, text: &str) -> u64 {
+        match self.live_shared() {
+            Some(shared) => self.say_with(&shared, text),
+            None => {
+                gst::element_imp_warning!(
+                    self,
+                    gst::ResourceError::Settings,
+                    ("say works while a live miketalksrc plays (is-live=true): set text instead")
+                );
+                0
+            }
+        }
+    }
+
+    fn say_with(&self, shared: &Shared, text: &str) -> u64 {
+        let refused = |why: &str| {
+            gst::element_imp_warning!(self, gst::ResourceError::Settings, ("{why}"));
+            0
+        };
+        if text.len() > MAX_TEXT_BYTES {
+            return refused("the text is larger than 1 MiB: split it into smaller parts");
+        }
+        match shared.enqueue(text, false) {
+            Ok(id) => id,
+            Err(Refusal::Empty) => refused(UNSPEAKABLE),
+            Err(Refusal::QueueFull) => {
+                refused("the queue of texts is full: wait for one to be spoken, or interrupt")
+            }
+            Err(Refusal::Unavailable) => refused("Festival has stopped: nothing more can be said"),
+        }
+    }
+
+    fn interrupt(&self) {
+        if let Some(shared) = self.live_shared() {
+            shared.interrupt();
+        }
+    }
+
     /// The text, the model and a started Festival, or the one sentence that says why not.
     fn prepare(&self) -> Result<Prepared, gst::ErrorMessage> {
         let settings = lock(&self.settings).clone();
         let text = read_text(&settings)?;
-        let model = model::load_or_default(settings.model.as_deref(), &|_, _| {}).map_err(|e| {
-            let which = settings.model.as_ref().map_or_else(
-                || "the default model".to_owned(),
-                |p| format!("the model {}", p.display()),
-            );
-            gst::error_msg!(gst::ResourceError::OpenRead, ("can't load {which}: {e}"))
-        })?;
-        let mut festival = Festival::start(festival::Settings {
-            voice: Some(settings.voice.clone()),
-            ..Default::default()
-        })
-        .map_err(|e| gst::error_msg!(gst::LibraryError::Init, ("{e}")))?;
-        let rate = festival
-            .sample_rate()
-            .map_err(|e| gst::error_msg!(gst::LibraryError::Init, ("{e}")))?;
+        if text.is_none() && !settings.is_live {
+            return Err(gst::error_msg!(
+                gst::ResourceError::Settings,
+                ("there is nothing to speak: set the text or location property")
+            ));
+        }
+        let given = {
+            let mut p = lock(&self.provided);
+            p.model.clone().map(|m| (m, p.festival.take()))
+        };
+        let face = Face::prepare(
+            settings.model.as_deref(),
+            &settings.voice,
+            settings.fps,
+            given,
+        )?;
         Ok(Prepared {
             text,
-            model,
-            festival,
-            fps: settings.fps,
-            rate,
+            model: face.model,
+            festival: face.festival,
+            format: face.format,
         })
     }
 
-    /// Starts the render thread and the two pad tasks.
+    /// Negotiates the pads, starts their tasks and the producer.
     fn start(&self, p: Prepared) -> Result<(), gst::ErrorMessage> {
-        let video_info = gst_video::VideoInfo::builder(
-            gst_video::VideoFormat::Rgb,
-            p.model.width,
-            p.model.height,
-        )
-        .fps(gst::Fraction::new(p.fps as i32, 1))
-        .build()
-        .map_err(|e| {
-            gst::error_msg!(
-                gst::CoreError::Negotiation,
-                (
-                    "the model's frames ({}×{}) make no video: {e}",
-                    p.model.width,
-                    p.model.height
-                )
-            )
-        })?;
-        let audio_info = gst_audio::AudioInfo::builder(gst_audio::AudioFormat::S16le, p.rate, 1)
-            .build()
-            .map_err(|e| {
-                gst::error_msg!(
-                    gst::CoreError::Negotiation,
-                    ("the voice's rate {} Hz: {e}", p.rate)
-                )
-            })?;
-        let caps = |c: Result<gst::Caps, glib::BoolError>| {
-            c.map_err(|e| gst::error_msg!(gst::CoreError::Negotiation, ("{e}")))
-        };
-        let (video_caps, audio_caps) = (caps(video_info.to_caps())?, caps(audio_info.to_caps())?);
-
-        let stop = Arc::new(AtomicBool::new(false));
-        let failed = Arc::new(AtomicBool::new(false));
-        let (video_tx, video_rx) = crossbeam_channel::bounded(VIDEO_QUEUE_FRAMES);
-        let audio_items = (AUDIO_QUEUE_SECONDS * p.rate as usize).div_ceil(render::AUDIO_CHUNK);
-        let (audio_tx, audio_rx) = crossbeam_channel::bounded(audio_items.max(1));
-        let group = gst::GroupId::next();
+        let settings = lock(&self.settings).clone();
         let obj = self.obj();
-        let opening = |pad: &gst::Pad, name: &str, caps: gst::Caps| {
-            let id = pad.create_stream_id(&*obj, Some(name));
-            vec![
-                gst::event::StreamStart::builder(&id)
-                    .group_id(group)
-                    .build(),
-                gst::event::Caps::new(&caps),
-                gst::event::Segment::new(&gst::FormattedSegment::<gst::ClockTime>::new()),
-            ]
+        let latency = settings
+            .is_live
+            .then(|| gst::ClockTime::from_mseconds(u64::from(settings.latency_ms)));
+        self.outputs.set_latency(latency);
+        let feed = self.outputs.start(&*obj, p.format)?;
+        let thread = |e: std::io::Error| {
+            gst::error_msg!(gst::CoreError::Thread, ("can't start a thread: {e}"))
         };
-        let streams = [
-            Stream {
-                pad: self.video.clone(),
-                media: video_rx,
-                opening: opening(&self.video, "video", video_caps),
-                video: Some(video_info),
-                fps: u64::from(p.fps),
-                rate: u64::from(p.rate),
-                failed: Arc::clone(&failed),
-            },
-            Stream {
-                pad: self.audio.clone(),
-                media: audio_rx,
-                opening: opening(&self.audio, "audio", audio_caps),
-                video: None,
-                fps: u64::from(p.fps),
-                rate: u64::from(p.rate),
-                failed: Arc::clone(&failed),
-            },
-        ];
-        lock(&self.flow).reset();
-        let render = {
+        let state = if settings.is_live {
+            let shared = lock(&self.provided)
+                .shared
+                .clone()
+                .unwrap_or_else(|| Arc::new(Shared::new(settings.queue as usize)));
+            if let Some(text) = &p.text {
+                self.say_with(&shared, text);
+            }
+            let pace = live::Pace {
+                fps: p.format.fps,
+                sample_rate: p.format.sample_rate,
+            };
             let weak = obj.downgrade();
-            let stop = Arc::clone(&stop);
-            std::thread::Builder::new()
-                .name("miketalksrc-render".into())
-                .spawn(move || render_thread(weak, p, video_tx, audio_tx, &stop, &failed))
-                .map_err(|e| {
-                    gst::error_msg!(
-                        gst::CoreError::Thread,
-                        ("can't start the render thread: {e}")
-                    )
-                })?
-        };
-        *lock(&self.state) = Some(State {
-            stop,
-            render: Some(render),
-        });
-        for mut stream in streams {
-            let weak = obj.downgrade();
-            let pad = stream.pad.clone();
-            pad.start_task(move || match weak.upgrade() {
-                Some(element) => element.imp().step(&mut stream),
-                None => {
-                    let _ = stream.pad.pause_task();
+            let notice = move |n: Notice| {
+                if let Some(element) = weak.upgrade() {
+                    element.imp().post_notice(&n);
                 }
-            })
-            .map_err(|e| {
-                gst::error_msg!(gst::CoreError::Thread, ("can't start a pad task: {e}"))
-            })?;
-        }
+            };
+            let out = live::Output {
+                stop: feed.stop_handle(),
+                deliver: Box::new(move |m| feed.deliver(m)),
+                notice: Box::new(notice),
+            };
+            let engine = live::Engine::start(
+                p.festival,
+                p.model,
+                Arc::clone(&shared),
+                (pace, Clock::of(obj.upcast_ref())),
+                out,
+            )
+            .map_err(thread)?;
+            State::Live { engine, shared }
+        } else {
+            let weak = obj.downgrade();
+            let handle = std::thread::Builder::new()
+                .name("miketalksrc-render".into())
+                .spawn(move || render_once(weak, p, feed))
+                .map_err(thread)?;
+            State::Once(handle)
+        };
+        *lock(&self.state) = Some(state);
         Ok(())
     }
 
-    /// Stops the run: the render thread and both pad tasks, joined.
+    /// Stops the run: the producer and both pad tasks, joined.
     fn stop(&self) {
-        let state = lock(&self.state).take();
-        if let Some(state) = &state {
-            state.stop.store(true, Ordering::Relaxed);
-        }
-        // Joins each task; its closure, with its end of the channel, goes with it.
-        for pad in [&self.video, &self.audio] {
-            let _ = pad.stop_task();
-        }
-        if let Some(handle) = state.and_then(|mut s| s.render.take())
-            && handle.join().is_err()
-        {
-            gst::error!(CAT, imp = self, "the render thread panicked");
+        self.outputs.stop();
+        match lock(&self.state).take() {
+            Some(State::Once(handle)) => {
+                let joined = handle.join();
+                if joined.is_err() {
+                    gst::error!(CAT, imp = self, "the render thread panicked");
+                }
+            }
+            Some(State::Live { engine, .. }) => engine.stop(),
+            None => {}
         }
     }
 
-    /// One turn of a pad task: the next item of its stream pushed, or the end.
-    fn step(&self, s: &mut Stream) {
-        for event in s.opening.drain(..) {
-            s.pad.push_event(event);
-        }
-        match s.media.recv_timeout(POLL) {
-            Ok(item) => {
-                let pushed = s.buffer(item).and_then(|b| s.pad.push(b));
-                let combined = lock(&self.flow).update_pad_flow(&s.pad, pushed);
-                if let Err(err) = combined {
-                    self.pause(s, err);
-                }
-            }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => {
-                if !s.failed.load(Ordering::Relaxed) {
-                    gst::debug!(CAT, obj = s.pad, "end of stream");
-                    s.pad.push_event(gst::event::Eos::new());
-                }
-                let _ = s.pad.pause_task();
-            }
-        }
+    fn post_notice(&self, notice: &Notice) {
+        post_notice(self.obj().upcast_ref(), notice);
     }
 
-    /// Pauses a pad task after a failed push, as a source does: flushing is a seek or a
-    /// stop (silent); EOS from downstream ends the stream; anything else is an error.
-    fn pause(&self, s: &Stream, err: gst::FlowError) {
-        gst::debug!(CAT, obj = s.pad, "pausing the task: {err:?}");
-        let _ = s.pad.pause_task();
-        match err {
-            gst::FlowError::Flushing => {}
-            gst::FlowError::Eos => {
-                s.pad.push_event(gst::event::Eos::new());
-            }
-            _ => {
-                gst::element_imp_error!(
-                    self,
-                    gst::StreamError::Failed,
-                    ("Internal data stream error."),
-                    ["streaming stopped, reason {err:?}"]
-                );
-                s.pad.push_event(gst::event::Eos::new());
-            }
-        }
+    fn post_progress(&self, done: usize, total: usize) {
+        let structure = gst::Structure::builder("miketalk-progress")
+            .field("done", done as u64)
+            .field("total", total as u64)
+            .build();
+        let _ = self.obj().post_message(
+            gst::message::Element::builder(structure)
+                .src(&*self.obj())
+                .build(),
+        );
     }
 }
 
-impl Stream {
-    /// The buffer of `item`, timestamped from its frame index or sample offset.
-    fn buffer(&self, item: Media) -> Result<gst::Buffer, gst::FlowError> {
-        let fps = u32::try_from(self.fps).map_err(|_| gst::FlowError::Error)?;
-        let rate = u32::try_from(self.rate).map_err(|_| gst::FlowError::Error)?;
-        item.into_buffer(self.video.as_ref(), fps, rate)
-    }
-}
-
-/// The text of `location` or `text`, checked: there, within [`MAX_TEXT_BYTES`], UTF-8,
-/// with something Festival can say.
-fn read_text(settings: &Settings) -> Result<String, gst::ErrorMessage> {
+/// The text of `location` or `text` (None if neither is set), checked: there, within
+/// [`MAX_TEXT_BYTES`], UTF-8, with something Festival can say.
+fn read_text(settings: &Settings) -> Result<Option<String>, gst::ErrorMessage> {
     let limit = MAX_TEXT_BYTES >> 20;
     let text = match (&settings.text, &settings.location) {
         (Some(_), Some(_)) => {
@@ -532,12 +547,7 @@ fn read_text(settings: &Settings) -> Result<String, gst::ErrorMessage> {
                 ("both text and location are set: set one")
             ));
         }
-        (None, None) => {
-            return Err(gst::error_msg!(
-                gst::ResourceError::Settings,
-                ("there is nothing to speak: set the text or location property")
-            ));
-        }
+        (None, None) => return Ok(None),
         (Some(text), None) => {
             if text.len() > MAX_TEXT_BYTES {
                 return Err(gst::error_msg!(
@@ -555,7 +565,7 @@ fn read_text(settings: &Settings) -> Result<String, gst::ErrorMessage> {
             ("{UNSPEAKABLE}")
         ));
     }
-    Ok(text)
+    Ok(Some(text))
 }
 
 fn read_file(path: &Path) -> Result<String, gst::ErrorMessage> {
@@ -577,66 +587,62 @@ fn read_file(path: &Path) -> Result<String, gst::ErrorMessage> {
         .map_err(|_| gst::error_msg!(gst::ResourceError::Read, ("{name} is not UTF-8 text")))
 }
 
-/// Renders the text into the two channels, video and audio; a failure is posted on the
-/// bus, and marked so the pads end without EOS.
-fn render_thread(
-    element: glib::WeakRef<super::MiketalkSrc>,
-    mut p: Prepared,
-    video: Sender<Media>,
-    audio: Sender<Media>,
-    stop: &AtomicBool,
-    failed: &AtomicBool,
-) {
-    // Waits for room in small steps, so a stop reaches it even when a pad no longer
-    // takes anything.
-    let deliver = |item: Media| {
-        let out = match item {
-            Media::Video { .. } => &video,
-            Media::Audio { .. } => &audio,
-        };
-        let mut item = item;
-        loop {
-            match out.send_timeout(item, POLL) {
-                Ok(()) => return true,
-                Err(SendTimeoutError::Timeout(back)) if !stop.load(Ordering::Relaxed) => {
-                    item = back
-                }
-                Err(_) => return false,
-            }
+/// Renders the one text into `feed`, telling the bus its start, progress and end; a
+/// failure is posted as an error, and the pads end without EOS.
+fn render_once(element: glib::WeakRef<super::MiketalkSrc>, mut p: Prepared, feed: Feed) {
+    let text = p.text.take().unwrap_or_default();
+    let with = |f: &dyn Fn(&MiketalkSrc)| {
+        if let Some(element) = element.upgrade() {
+            f(element.imp());
         }
     };
-    let result = render::render_to(
+    with(&|imp| {
+        imp.post_notice(&Notice::Started {
+            id: 1,
+            text: text.clone(),
+            at: Duration::ZERO,
+        })
+    });
+    let total = text.len();
+    let result = render::render(
         &mut p.festival,
-        &p.text,
+        &text,
         &p.model,
-        p.fps,
-        &deliver,
-        stop,
-        &|_| {},
+        p.format.fps,
+        &|item| feed.deliver(item),
+        feed.stop_flag(),
+        &|done| with(&|imp| imp.post_progress(done, total)),
     );
     let problem = match result {
-        Err(e) => Some(e.to_string()),
+        Err(e) => Some((gst::StreamError::Failed, e.to_string())),
         // Festival may find no word in what looked speakable: no frames make no video.
-        Ok(r) if r.frames == 0 && !r.cut => Some(UNSPEAKABLE.to_owned()),
+        Ok(r) if r.frames == 0 && !r.cut => {
+            Some((gst::StreamError::Format, UNSPEAKABLE.to_owned()))
+        }
         Ok(r) => {
-            if let Some(element) = element.upgrade() {
+            with(&|imp| {
                 gst::debug!(
                     CAT,
-                    obj = element,
+                    imp = imp,
                     "rendered {} frames, {} samples",
                     r.frames,
                     r.samples
                 );
-            }
+                let outcome = if r.cut {
+                    Phase::Interrupted
+                } else {
+                    Phase::Done
+                };
+                let at = Duration::from_nanos(r.frames * 1_000_000_000 / u64::from(p.format.fps));
+                imp.post_notice(&Notice::Ended { id: 1, outcome, at });
+            });
             None
         }
     };
-    if let Some(message) = problem {
-        failed.store(true, Ordering::Relaxed);
-        if let Some(element) = element.upgrade() {
-            gst::element_error!(element, gst::StreamError::Failed, ("{message}"));
-        }
+    if let Some((kind, message)) = problem {
+        feed.fail();
+        with(&|imp| gst::element_imp_error!(imp, kind, ("{message}")));
     }
-    // The channels close here, after `failed` is set: the pads see the end after it.
-    drop((video, audio));
+    // The queues close here, after a failure is marked: the pads see the end after it.
+    drop(feed);
 }

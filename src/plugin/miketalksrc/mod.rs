@@ -1,11 +1,15 @@
 //! `miketalksrc`: a source element speaking a text as a talking face, on two pads:
-//! `video` (raw RGB at the model's size) and `audio` (Festival's S16LE mono).
+//! `video` (raw I420 or RGB at the model's size) and `audio` (Festival's S16LE mono); live,
+//! the face plays at rest and speaks each text it is given.
 
 mod imp;
+
+pub use imp::{MAX_TEXT_BYTES, UNSPEAKABLE};
 
 use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
+use gstreamer::subclass::prelude::*;
 
 glib::wrapper! {
     pub struct MiketalkSrc(ObjectSubclass<imp::MiketalkSrc>) @extends gst::Element, gst::Object;
@@ -18,4 +22,21 @@ pub fn register(plugin: &gst::Plugin) -> Result<(), glib::BoolError> {
         gst::Rank::NONE,
         MiketalkSrc::static_type(),
     )
+}
+
+impl MiketalkSrc {
+    /// Hands the element a loaded model and a started Festival for its next start,
+    /// instead of its `model` and `voice` properties.
+    pub fn provide(
+        &self,
+        model: std::sync::Arc<crate::model::FaceModel>,
+        festival: crate::festival::Festival,
+    ) {
+        self.imp().provide(model, festival);
+    }
+
+    /// Makes the live face take its texts from `shared` and report there what it does.
+    pub fn attach(&self, shared: std::sync::Arc<crate::live::Shared>) {
+        self.imp().attach(shared);
+    }
 }

@@ -1,4 +1,4 @@
-//! The daemon's one state: the queue, every request's phase, what is on screen and the
+//! The live face's one state: the queue, every request's phase, what is on screen and the
 //! counters, under one lock and changed only by the transitions below.
 //!
 //! A request moves queued → synthesizing → playing → done | failed | interrupted, and
@@ -63,6 +63,7 @@ struct Waiting {
 
 struct Active {
     id: u64,
+    text: String,
     phase: Phase,
     /// When the request arrived, until its first frame is shown.
     received: Option<Instant>,
@@ -128,6 +129,14 @@ impl State {
     /// Whether `id` is taken and not yet ended: its events are still to be shown.
     pub fn is_active(&self, id: u64) -> bool {
         self.active.iter().any(|a| a.id == id)
+    }
+
+    /// The text of `id`, while it is taken.
+    pub fn text(&self, id: u64) -> Option<&str> {
+        self.active
+            .iter()
+            .find(|a| a.id == id)
+            .map(|a| a.text.as_str())
     }
 
     pub fn generation(&self) -> u64 {
@@ -263,6 +272,7 @@ impl Shared {
         let w = s.queue.pop_front()?;
         s.active.push_back(Active {
             id: w.id,
+            text: w.text.clone(),
             phase: Phase::Synthesizing,
             received: Some(w.received),
         });

@@ -6,9 +6,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use crossbeam_channel::{Receiver, TryRecvError};
 
-use super::state::{Event, Shared};
+use super::state::{Event, Phase, Shared};
 use crate::festival::Utterance;
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
@@ -20,9 +20,19 @@ use crate::render::Renderer;
 pub struct Pace {
     pub fps: u32,
     pub sample_rate: u32,
-    /// The sources' latency: how long the pipeline has to encode and send a frame after
-    /// its time has come, which sinks and mixers downstream allow for.
-    pub lead: Duration,
+}
+
+/// What the stream tells its owner, at the running time of the frame it happens on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Notice {
+    /// The first frame of request `id` is shown.
+    Started { id: u64, text: String, at: Duration },
+    /// Request `id` has left the screen: said to the end, failed or interrupted.
+    Ended {
+        id: u64,
+        outcome: Phase,
+        at: Duration,
+    },
 }
 
 /// One sentence being spoken.
@@ -50,6 +60,8 @@ pub struct Live<'a> {
     shown: Frame,
     /// The interrupt generation last seen.
     heard: u64,
+    /// The request whose start was told and whose end not yet.
+    on_screen: Option<u64>,
 }
 
 impl<'a> Live<'a> {
@@ -70,20 +82,28 @@ impl<'a> Live<'a> {
                 alpha: 0.0,
             },
             heard: shared.lock().generation(),
+            on_screen: None,
         }
     }
 
-    /// Produces the stream until `stop` is set, the speaker is gone or the pipeline stops
-    /// taking media.
-    pub fn run(mut self, events: &Receiver<Event>, out: &Sender<Media>, stop: &AtomicBool) {
+    /// Produces the stream into `deliver` until `stop` is set, the speaker is gone or
+    /// `deliver` refuses media; `notice` hears each request start and end.
+    pub fn run(
+        mut self,
+        events: &Receiver<Event>,
+        deliver: &dyn Fn(Media) -> bool,
+        stop: &AtomicBool,
+        notice: &dyn Fn(Notice),
+    ) {
         let (fps, rate) = (u64::from(self.pace.fps), u64::from(self.pace.sample_rate));
         let frame_time = Duration::from_nanos(1_000_000_000 / fps);
         for k in 0u64.. {
             if stop.load(Ordering::Relaxed) {
                 return;
             }
-            self.barge_in();
-            if self.playing.is_none() && !self.next_sentence(events, k) {
+            let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
+            self.barge_in(pts, notice);
+            if self.playing.is_none() && !self.next_sentence(events, k, pts, notice) {
                 return;
             }
             let (a0, a1) = (k * rate / fps, (k + 1) * rate / fps);
@@ -92,7 +112,6 @@ impl<'a> Live<'a> {
             self.shown = frame;
             let rgb = self.renderer.draw(&frame).to_vec();
             // The frame goes in when its time comes on the pipeline's clock.
-            let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
             while !self.clock.wait_until(pts) {
                 if stop.load(Ordering::Relaxed) {
                     return;
@@ -102,11 +121,8 @@ impl<'a> Live<'a> {
                 offset: a0,
                 samples,
             };
-            if out.send(audio).is_err() || out.send(Media::Video { index: k, rgb }).is_err() {
+            if !deliver(audio) || !deliver(Media::Video { index: k, rgb }) {
                 return;
-            }
-            if k % fps == 0 && super::notify::watchdog_enabled() {
-                super::notify::notify("WATCHDOG=1");
             }
             // Late: the frame entered the pipeline a frame or more after its time came.
             let late = self
@@ -115,8 +131,14 @@ impl<'a> Live<'a> {
                 .is_some_and(|now| now > pts + frame_time);
             let mut state = self.shared.lock();
             state.frame(late);
-            if let Some(received) = self.playing.as_ref().and_then(|p| state.playing(p.id)) {
+            if let Some(id) = self.playing.as_ref().map(|p| p.id)
+                && let Some(received) = state.playing(id)
+            {
                 state.latency(received.elapsed().as_secs_f64());
+                let text = state.text(id).unwrap_or_default().to_owned();
+                drop(state);
+                self.on_screen = Some(id);
+                notice(Notice::Started { id, text, at: pts });
             }
         }
     }
@@ -133,12 +155,19 @@ impl<'a> Live<'a> {
     /// After an interrupt: drop what is playing and go back to rest from the current
     /// shape. What was on its way is skipped as it arrives: its request is no longer
     /// active, while a request taken since the interrupt is.
-    fn barge_in(&mut self) {
+    fn barge_in(&mut self, at: Duration, notice: &dyn Fn(Notice)) {
         let now = self.shared.lock().generation();
         if now == self.heard {
             return;
         }
         self.heard = now;
+        if let Some(id) = self.on_screen.take() {
+            notice(Notice::Ended {
+                id,
+                outcome: Phase::Interrupted,
+                at,
+            });
+        }
         if self.playing.take().is_some() {
             self.rest = Rest::Fading {
                 from: self.nearest(),
@@ -150,7 +179,13 @@ impl<'a> Live<'a> {
     /// Takes the next event: a sentence starts from the shape shown (its leading pause
     /// takes the mouth to rest within its first quarter), an end closes its request.
     /// False when the speaker is gone and nothing will come again.
-    fn next_sentence(&mut self, events: &Receiver<Event>, k: u64) -> bool {
+    fn next_sentence(
+        &mut self,
+        events: &Receiver<Event>,
+        k: u64,
+        at: Duration,
+        notice: &dyn Fn(Notice),
+    ) -> bool {
         loop {
             let event = match events.try_recv() {
                 Ok(e) => e,
@@ -158,7 +193,13 @@ impl<'a> Live<'a> {
                 Err(TryRecvError::Disconnected) => return false,
             };
             match event {
-                Event::End { id, outcome } => self.shared.lock().end(id, outcome),
+                Event::End { id, outcome } => {
+                    self.shared.lock().end(id, outcome);
+                    if self.on_screen == Some(id) {
+                        self.on_screen = None;
+                        notice(Notice::Ended { id, outcome, at });
+                    }
+                }
                 Event::Sentence { id, utterance } if self.shared.lock().is_active(id) => {
                     self.start(id, utterance, k);
                     return true;

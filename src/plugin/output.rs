@@ -1,0 +1,389 @@
+//! The two source pads of miketalk's elements and what feeds them: `video` (I420 with
+//! BT.601 colorimetry, or RGB, at the model's size) and `audio` (S16LE mono at the voice's
+//! rate). Each pad has a bounded queue and its own task draining it, as a GStreamer
+//! source's pads have their own streaming threads: a downstream that holds one stream
+//! (an encoder's lookahead, a muxer waiting for the other stream) never stalls the other.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender};
+use gstreamer as gst;
+use gstreamer::glib;
+use gstreamer::prelude::*;
+use gstreamer_audio as gst_audio;
+use gstreamer_base as gst_base;
+use gstreamer_video as gst_video;
+
+use crate::pipeline::{Format, Media};
+use crate::render;
+
+pub const MIN_FPS: u32 = 1;
+pub const MAX_FPS: u32 = 120;
+
+/// Frames a producer may be ahead of the video pad: enough to absorb the skew between
+/// the streams, little enough to keep memory flat (a frame is w×h×3 bytes).
+const VIDEO_QUEUE_FRAMES: usize = 8;
+/// Seconds of audio a producer may be ahead of the audio pad. One producer renders both
+/// streams in time order, so a full audio queue would stop the video too: an encoder that
+/// holds seconds of frames before its first output keeps a muxer waiting for video while
+/// audio backs up. 30 s of 16 kHz mono is under 1 MB.
+const AUDIO_QUEUE_SECONDS: usize = 30;
+/// How long a waiting thread goes before it looks again at whether it should stop.
+const POLL: Duration = Duration::from_millis(50);
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The pad templates: `video` offers I420 first (what encoders want), then RGB.
+pub fn templates() -> Vec<gst::PadTemplate> {
+    let rates = gst::Fraction::new(MIN_FPS as i32, 1)..=gst::Fraction::new(MAX_FPS as i32, 1);
+    let video = gst_video::VideoCapsBuilder::new()
+        .format_list([gst_video::VideoFormat::I420, gst_video::VideoFormat::Rgb])
+        .framerate_range(rates)
+        .build();
+    let audio = gst_audio::AudioCapsBuilder::new_interleaved()
+        .format(gst_audio::AudioFormat::S16le)
+        .channels(1)
+        .build();
+    [("video", video), ("audio", audio)]
+        .into_iter()
+        .map(|(name, caps)| {
+            gst::PadTemplate::new(
+                name,
+                gst::PadDirection::Src,
+                gst::PadPresence::Always,
+                &caps,
+            )
+            .expect("valid pad template")
+        })
+        .collect()
+}
+
+/// What a producer hands its media to. Dropping it ends both streams (with EOS, unless
+/// [`Feed::fail`] was called).
+pub struct Feed {
+    video: Sender<Media>,
+    audio: Sender<Media>,
+    stop: Arc<AtomicBool>,
+    failed: Arc<AtomicBool>,
+}
+
+impl Feed {
+    /// Queues `item` for its pad, waiting for room in small steps so that a stop reaches
+    /// it even when a pad no longer takes anything. False once the outputs stop.
+    pub fn deliver(&self, item: Media) -> bool {
+        let out = match item {
+            Media::Video { .. } => &self.video,
+            Media::Audio { .. } => &self.audio,
+        };
+        let mut item = item;
+        loop {
+            match out.send_timeout(item, POLL) {
+                Ok(()) => return true,
+                Err(SendTimeoutError::Timeout(back)) if !self.stopping() => item = back,
+                Err(_) => return false,
+            }
+        }
+    }
+
+    /// Set when the outputs stop, or when downstream asked for the end (EOS): the
+    /// producer should finish.
+    pub fn stop_flag(&self) -> &AtomicBool {
+        &self.stop
+    }
+
+    /// The flag itself, for a producer on threads of its own.
+    pub fn stop_handle(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// The run failed and said so on the bus: the pads end without EOS, which would claim
+    /// a complete stream.
+    pub fn fail(&self) {
+        self.failed.store(true, Ordering::Relaxed);
+    }
+}
+
+/// The two pads, their flow results combined, and the running tasks' stop flag.
+pub struct Outputs {
+    pub video: gst::Pad,
+    pub audio: gst::Pad,
+    /// One unlinked pad is fine (a pipeline may want the video alone), both unlinked is
+    /// an error; one error is an error.
+    flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
+    stop: Mutex<Option<Arc<AtomicBool>>>,
+    /// The latency a live element reports: None when not live.
+    latency: Arc<Mutex<Option<gst::ClockTime>>>,
+}
+
+/// What a pad task owns: its pad's media, and what it needs to timestamp it.
+struct Stream {
+    pad: gst::Pad,
+    media: Receiver<Media>,
+    /// The events that open the stream, sent before the first buffer.
+    opening: Vec<gst::Event>,
+    video: Option<gst_video::VideoInfo>,
+    format: Format,
+    failed: Arc<AtomicBool>,
+    flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
+    element: glib::WeakRef<gst::Element>,
+}
+
+impl Outputs {
+    /// The pads of a new element, made from its class's `video` and `audio` templates
+    /// (see [`templates`]), which `template` looks up by name.
+    pub fn new(template: impl Fn(&str) -> Option<gst::PadTemplate>) -> Outputs {
+        let latency = Arc::new(Mutex::new(None::<gst::ClockTime>));
+        let pad = |name: &str| {
+            let templ = template(name).expect("the class has its pad templates");
+            let latency = Arc::clone(&latency);
+            // Fixed caps: a caps query answers with the negotiated caps once they are
+            // set, the template before.
+            gst::Pad::builder_from_template(&templ)
+                .name(name)
+                .flags(gst::PadFlags::FIXED_CAPS)
+                .query_function(move |pad, parent, query| match query.view_mut() {
+                    gst::QueryViewMut::Latency(q) => {
+                        match *lock(&latency) {
+                            Some(min) => q.set(true, min, Some(min)),
+                            None => q.set(false, gst::ClockTime::ZERO, gst::ClockTime::NONE),
+                        }
+                        true
+                    }
+                    _ => gst::Pad::query_default(pad, parent, query),
+                })
+                .build()
+        };
+        let (video, audio) = (pad("video"), pad("audio"));
+        let mut flow = gst_base::UniqueFlowCombiner::new();
+        flow.add_pad(&video);
+        flow.add_pad(&audio);
+        Outputs {
+            video,
+            audio,
+            flow: Arc::new(Mutex::new(flow)),
+            stop: Mutex::new(None),
+            latency,
+        }
+    }
+
+    /// Adds both pads to `element` (from `constructed`).
+    pub fn add_to(&self, element: &impl IsA<gst::Element>) {
+        for pad in [&self.video, &self.audio] {
+            element.add_pad(pad).expect("a new element takes its pads");
+        }
+    }
+
+    /// Live with `latency` (what the latency query answers, min and max), or not (None).
+    pub fn set_latency(&self, latency: Option<gst::ClockTime>) {
+        *lock(&self.latency) = latency;
+    }
+
+    /// Negotiates both streams for `format` and starts a task on each pad; the producer
+    /// feeds them through the [`Feed`] returned. Call once the pads are active.
+    pub fn start(
+        &self,
+        element: &impl IsA<gst::Element>,
+        format: Format,
+    ) -> Result<Feed, gst::ErrorMessage> {
+        let negotiation = |what: String| gst::error_msg!(gst::CoreError::Negotiation, ("{what}"));
+        let video_info = self.negotiate_video(format)?;
+        let audio_info =
+            gst_audio::AudioInfo::builder(gst_audio::AudioFormat::S16le, format.sample_rate, 1)
+                .build()
+                .map_err(|e| {
+                    negotiation(format!("the voice's rate {} Hz: {e}", format.sample_rate))
+                })?;
+        let video_caps = video_info
+            .to_caps()
+            .map_err(|e| negotiation(e.to_string()))?;
+        let audio_caps = audio_info
+            .to_caps()
+            .map_err(|e| negotiation(e.to_string()))?;
+
+        let stop = Arc::new(AtomicBool::new(false));
+        let failed = Arc::new(AtomicBool::new(false));
+        let (video_tx, video_rx) = crossbeam_channel::bounded(VIDEO_QUEUE_FRAMES);
+        let audio_items =
+            (AUDIO_QUEUE_SECONDS * format.sample_rate as usize).div_ceil(render::AUDIO_CHUNK);
+        let (audio_tx, audio_rx) = crossbeam_channel::bounded(audio_items.max(1));
+        let group = gst::GroupId::next();
+        let element = element.upcast_ref::<gst::Element>();
+        let opening = |pad: &gst::Pad, name: &str, caps: gst::Caps| {
+            let id = pad.create_stream_id(element, Some(name));
+            vec![
+                gst::event::StreamStart::builder(&id)
+                    .group_id(group)
+                    .build(),
+                gst::event::Caps::new(&caps),
+                gst::event::Segment::new(&gst::FormattedSegment::<gst::ClockTime>::new()),
+            ]
+        };
+        let stream = |pad: &gst::Pad, media, caps, video| Stream {
+            pad: pad.clone(),
+            media,
+            opening: opening(pad, &pad.name(), caps),
+            video,
+            format,
+            failed: Arc::clone(&failed),
+            flow: Arc::clone(&self.flow),
+            element: element.downgrade(),
+        };
+        let streams = [
+            stream(&self.video, video_rx, video_caps, Some(video_info)),
+            stream(&self.audio, audio_rx, audio_caps, None),
+        ];
+        lock(&self.flow).reset();
+        *lock(&self.stop) = Some(Arc::clone(&stop));
+        for mut stream in streams {
+            let pad = stream.pad.clone();
+            pad.start_task(move || stream.step()).map_err(|e| {
+                gst::error_msg!(gst::CoreError::Thread, ("can't start a pad task: {e}"))
+            })?;
+        }
+        Ok(Feed {
+            video: video_tx,
+            audio: audio_tx,
+            stop,
+            failed,
+        })
+    }
+
+    /// The video format downstream takes: I420 unless it asks for RGB.
+    fn negotiate_video(&self, format: Format) -> Result<gst_video::VideoInfo, gst::ErrorMessage> {
+        let info = |f: gst_video::VideoFormat| {
+            let builder = gst_video::VideoInfo::builder(f, format.width, format.height)
+                .fps(gst::Fraction::new(format.fps as i32, 1));
+            match f {
+                gst_video::VideoFormat::I420 => builder
+                    // GStreamer's "bt601": limited range, the BT.601 matrix and transfer,
+                    // SMPTE 170M primaries.
+                    .colorimetry(&gst_video::VideoColorimetry::new(
+                        gst_video::VideoColorRange::Range16_235,
+                        gst_video::VideoColorMatrix::Bt601,
+                        gst_video::VideoTransferFunction::Bt601,
+                        gst_video::VideoColorPrimaries::Smpte170m,
+                    ))
+                    .chroma_site(gst_video::VideoChromaSite::MPEG2),
+                _ => builder,
+            }
+            .build()
+        };
+        let made = |r: Result<gst_video::VideoInfo, glib::BoolError>| {
+            r.map_err(|e| {
+                gst::error_msg!(
+                    gst::CoreError::Negotiation,
+                    (
+                        "the model's frames ({}×{}) make no video: {e}",
+                        format.width,
+                        format.height
+                    )
+                )
+            })
+        };
+        let i420 = made(info(gst_video::VideoFormat::I420))?;
+        let rgb = made(info(gst_video::VideoFormat::Rgb))?;
+        let mut ours = gst::Caps::new_empty();
+        for i in [&i420, &rgb] {
+            ours.merge(
+                i.to_caps()
+                    .map_err(|e| gst::error_msg!(gst::CoreError::Negotiation, ("{e}")))?,
+            );
+        }
+        let taken = self.video.peer_query_caps(Some(&ours));
+        if taken.is_empty() {
+            return Err(gst::error_msg!(
+                gst::CoreError::Negotiation,
+                (
+                    "downstream of the video pad takes neither I420 nor RGB at {}×{}, {} fps",
+                    format.width,
+                    format.height,
+                    format.fps
+                )
+            ));
+        }
+        let rgb_first = taken
+            .structure(0)
+            .and_then(|s| s.get::<&str>("format").ok())
+            .is_some_and(|f| f == "RGB");
+        Ok(if rgb_first { rgb } else { i420 })
+    }
+
+    /// Tells the producer to finish; the pads push what is queued, then EOS.
+    pub fn finish(&self) {
+        if let Some(stop) = lock(&self.stop).as_ref() {
+            stop.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// Stops both tasks (after the pads were deactivated, so a push returns at once) and
+    /// joins them.
+    pub fn stop(&self) {
+        self.finish();
+        for pad in [&self.video, &self.audio] {
+            let _ = pad.stop_task();
+        }
+        *lock(&self.stop) = None;
+    }
+}
+
+impl Stream {
+    /// One turn of the pad task: the next item pushed, or the end.
+    fn step(&mut self) {
+        for event in self.opening.drain(..) {
+            self.pad.push_event(event);
+        }
+        match self.media.recv_timeout(POLL) {
+            Ok(item) => {
+                let pushed = item
+                    .into_buffer(
+                        self.video.as_ref(),
+                        self.format.fps,
+                        self.format.sample_rate,
+                    )
+                    .and_then(|b| self.pad.push(b));
+                let combined = lock(&self.flow).update_pad_flow(&self.pad, pushed);
+                if let Err(err) = combined {
+                    self.pause(err);
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => {
+                if !self.failed.load(Ordering::Relaxed) {
+                    self.pad.push_event(gst::event::Eos::new());
+                }
+                let _ = self.pad.pause_task();
+            }
+        }
+    }
+
+    /// Pauses the task after a failed push, as a source does: flushing is a seek or a
+    /// stop (silent); EOS from downstream ends the stream; anything else is an error.
+    fn pause(&self, err: gst::FlowError) {
+        let _ = self.pad.pause_task();
+        match err {
+            gst::FlowError::Flushing => {}
+            gst::FlowError::Eos => {
+                self.pad.push_event(gst::event::Eos::new());
+            }
+            _ => {
+                if let Some(element) = self.element.upgrade() {
+                    gst::element_error!(
+                        element,
+                        gst::StreamError::Failed,
+                        ("Internal data stream error."),
+                        ["streaming stopped, reason {err:?}"]
+                    );
+                }
+                self.pad.push_event(gst::event::Eos::new());
+            }
+        }
+    }
+}
