@@ -42,11 +42,14 @@ CLOSED_BELOW = 0.03
 
 def probe(video):
     """(width, height, frames per second) of the video's first video stream."""
-    out = subprocess.run(
+    probed = subprocess.run(
         ["ffprobe", "-v", "error", "-select_streams", "v:0",
          "-show_entries", "stream=width,height,r_frame_rate", "-of", "json", str(video)],
-        check=True, capture_output=True, text=True).stdout
-    stream = json.loads(out)["streams"][0]
+        capture_output=True, text=True)
+    streams = json.loads(probed.stdout or "{}").get("streams") if probed.returncode == 0 else None
+    if not streams:
+        raise SystemExit(f"{video}: no video stream ({probed.stderr.strip() or 'ffprobe failed'})")
+    stream = streams[0]
     num, den = stream["r_frame_rate"].split("/")
     return int(stream["width"]), int(stream["height"]), float(num) / float(den)
 
@@ -60,14 +63,18 @@ def frames(video, width, height, upscale):
         command += ["-vf", f"scale={w}:{h}:flags=bicubic"]
     command += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
     size = w * h * 3
-    with subprocess.Popen(command, stdout=subprocess.PIPE) as decoder:
-        while True:
-            data = decoder.stdout.read(size)
-            if len(data) < size:
-                break
+    decoder = subprocess.Popen(command, stdout=subprocess.PIPE)
+    try:
+        while len(data := decoder.stdout.read(size)) == size:
             yield np.frombuffer(data, np.uint8).reshape(h, w, 3)
-    if decoder.returncode not in (0, None):
-        raise SystemExit(f"ffmpeg failed on {video} (exit {decoder.returncode})")
+        if decoder.wait() != 0:
+            raise SystemExit(f"ffmpeg failed on {video} (exit {decoder.returncode})")
+    finally:
+        # Left early (a frame range): stop the decoder rather than let it hit a closed pipe.
+        if decoder.poll() is None:
+            decoder.kill()
+            decoder.wait()
+        decoder.stdout.close()
 
 
 def aperture(shape):
