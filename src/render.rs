@@ -43,6 +43,17 @@ impl<'m> Renderer<'m> {
     /// The picture of `frame`, RGB.
     pub fn draw(&mut self, frame: &Frame) -> &[u8] {
         let m = self.model;
+        if let Some(mix) = &frame.mix {
+            let n = mix.weights.iter().take_while(|w| **w > 0.0).count().max(1);
+            let images: Vec<&[u8]> = mix.visemes[..n]
+                .iter()
+                .map(|&v| m.visemes[v].image.as_raw().as_slice())
+                .collect();
+            let flow = |i: usize, j: usize| m.flow(mix.visemes[i], mix.visemes[j]);
+            self.morpher
+                .blend(&images, &mix.weights[..n], &flow, &mut self.frame);
+            return &self.frame;
+        }
         let (a, b) = (&m.visemes[frame.from].image, &m.visemes[frame.to].image);
         self.morpher.morph(
             a.as_raw(),
@@ -56,20 +67,21 @@ impl<'m> Renderer<'m> {
     }
 }
 
-/// Speaks `text` with `model` at `fps`, handing media to `deliver` (which says whether
-/// it was taken) in presentation order: audio in chunks, each frame once the audio before
-/// it is handed over. `progress` is told the bytes of text done after each sentence.
+/// Speaks `text` with `model`, its mouth moved by `sync` (a new stream, which sets the
+/// frame rate), handing media to `deliver` (which says whether it was taken) in
+/// presentation order: audio in chunks, each frame once the audio before it is handed
+/// over. `progress` is told the bytes of text done after each sentence.
 pub fn render(
     festival: &mut Festival,
     text: &str,
     model: &FaceModel,
-    fps: u32,
+    mut sync: Lipsync,
     deliver: &dyn Fn(Media) -> bool,
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, festival::Error> {
     let mut renderer = Renderer::new(model);
-    let mut sync = Lipsync::new(fps, model.silence());
+    let fps = sync.fps();
     let map = |p| model.visemes_for(p);
     let mut audio: VecDeque<(u64, Vec<i16>)> = VecDeque::new();
     let mut done = Rendered::default();

@@ -384,6 +384,24 @@ fn gst_launch_writes_an_mp4_with_b_frames_and_a_long_lookahead() {
 }
 
 #[test]
+fn gst_inspect_lists_the_plugin_with_both_elements() {
+    let dir = tempfile::tempdir().unwrap();
+    // `--plugin`: the element `miketalk` (the filter) has the plugin's name.
+    let inspected = gst_tool(dir.path(), "gst-inspect-1.0", &["--plugin", "miketalk"]);
+    let out = String::from_utf8_lossy(&inspected.stdout);
+    assert!(inspected.status.success(), "{out}");
+    for expected in [
+        "Plugin Details",
+        "libgstmiketalk.so",
+        "miketalksrc: MikeTalk talking face",
+        "miketalk: MikeTalk text to talking face",
+        "2 elements",
+    ] {
+        assert!(out.contains(expected), "no {expected:?} in:\n{out}");
+    }
+}
+
+#[test]
 fn gst_inspect_lists_the_element_honestly() {
     let dir = tempfile::tempdir().unwrap();
     let inspected = gst_tool(dir.path(), "gst-inspect-1.0", &["miketalksrc"]);

@@ -99,6 +99,27 @@ pub struct TextArgs {
     pub file: Option<PathBuf>,
 }
 
+/// How the mouth moves from viseme to viseme (`--coarticulation`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Coarticulation {
+    /// The paper's: every viseme reached in full, a morph between two at a time.
+    None,
+    /// Dominance functions: up to three visemes mixed, short phones undershooting.
+    #[default]
+    Dominance,
+}
+
+impl Coarticulation {
+    /// The value of the elements' `coarticulation` property.
+    pub fn nick(self) -> &'static str {
+        match self {
+            Coarticulation::None => "none",
+            Coarticulation::Dominance => "dominance",
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct VoiceArgs {
     /// The Festival voice (see `miketalk voices`).

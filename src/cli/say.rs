@@ -31,6 +31,10 @@ pub struct SayArgs {
     /// Frames per second.
     #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
     pub fps: u32,
+    /// How the mouth moves between visemes: dominance mixes neighbouring visemes as lips
+    /// do; none reaches each in full, as the paper's morph does.
+    #[arg(long, value_enum, default_value_t)]
+    pub coarticulation: super::Coarticulation,
 }
 
 /// Where the stream goes: a pipeline template with its values, or a description.
@@ -186,6 +190,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     let source = pipeline.source();
     source.set_property("text", &text);
     source.set_property("fps", format.fps);
+    source.set_property_from_str("coarticulation", args.coarticulation.nick());
     source.provide(std::sync::Arc::new(model), festival);
     let bar = text_progress("rendering", text.len() as u64, output.is_some());
     let started = Instant::now();

@@ -24,7 +24,7 @@ const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
     options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
-    voice, fps, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
+    voice, fps, coarticulation, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
     the token from it. See systemd/miketalk.toml."
 )]
 pub struct ServeArgs {
@@ -53,6 +53,10 @@ pub struct ServeArgs {
     /// Frames per second.
     #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(FPS))]
     pub fps: u32,
+    /// How the mouth moves between visemes: dominance mixes neighbouring visemes as lips
+    /// do; none reaches each in full, as the paper's morph does.
+    #[arg(long, value_enum, default_value_t)]
+    pub coarticulation: super::Coarticulation,
     /// The latency the live sources report, in milliseconds: how long the pipeline has to
     /// encode and send each frame after its time comes on the pipeline's clock.
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
@@ -95,6 +99,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let stop = stop_on_signals()?;
     let settings = daemon::Settings {
         fps: args.fps,
+        coarticulation: args.coarticulation.nick(),
         lead: Duration::from_millis(args.lead_ms),
         queue: args.queue as usize,
     };
@@ -231,6 +236,7 @@ pub struct ConfigFile {
     model: Option<PathBuf>,
     voice: Option<String>,
     fps: Option<u32>,
+    coarticulation: Option<super::Coarticulation>,
     lead_ms: Option<u64>,
     queue: Option<u64>,
     on_stop: Option<OnStop>,
@@ -283,6 +289,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.model => args.model, "model";
         file.voice => args.voice.voice, "voice";
         file.fps => args.fps, "fps";
+        file.coarticulation => args.coarticulation, "coarticulation";
         file.lead_ms => args.lead_ms, "lead_ms";
         file.queue => args.queue, "queue";
         file.on_stop => args.on_stop, "on_stop";

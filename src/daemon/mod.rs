@@ -148,6 +148,8 @@ impl Control {
 #[derive(Debug, Clone, Copy)]
 pub struct Settings {
     pub fps: u32,
+    /// The `coarticulation` of the source: "dominance" or "none".
+    pub coarticulation: &'static str,
     /// The sources' latency: how long the pipeline has to encode and send a frame.
     pub lead: std::time::Duration,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
@@ -158,6 +160,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             fps: 25,
+            coarticulation: "dominance",
             lead: std::time::Duration::from_millis(300),
             queue: 16,
         }
@@ -184,6 +187,7 @@ impl Daemon {
         let stop = Arc::new(AtomicBool::new(false));
         let source = pipeline.source();
         source.set_property("fps", settings.fps);
+        source.set_property_from_str("coarticulation", settings.coarticulation);
         source.set_property("queue-size", settings.queue as u32);
         source.provide(model, festival);
         source.attach(Arc::clone(&shared));

@@ -2,6 +2,12 @@
 //! the phone's midpoint; a transition runs from one midpoint to the next (a diphone);
 //! frame k, at time k/fps, shows the transition containing its time at
 //! α = (t − start) / duration. Frame times come from the frame index, never from a sum.
+//!
+//! With coarticulation (after Cohen & Massaro's dominance functions), each keyframe
+//! instead pulls on the mouth with a strength that falls off with the distance from its
+//! time, over a reach that grows with its phone's length: a frame mixes the visemes of the
+//! keyframes around it by their pulls. Short phones undershoot, neighbours blend, and the
+//! closures (m, b, p) and pauses, which pull far harder, still reach their targets.
 
 pub mod export;
 
@@ -16,16 +22,50 @@ pub struct Keyframe {
     /// Seconds from the start of the stream.
     pub time: f64,
     pub viseme: usize,
+    /// How hard it pulls the mouth to its viseme, with coarticulation.
+    pub strength: f64,
+    /// Seconds over which its pull falls to 1/e, with coarticulation.
+    pub reach: f64,
 }
 
-/// What one frame shows: the morph from viseme `from` to viseme `to` at `alpha`.
+/// How the mouth goes from viseme to viseme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Coarticulation {
+    /// The paper's: every viseme reached in full, a morph between two at a time.
+    None,
+    /// Dominance functions: several visemes mixed, short phones undershooting.
+    #[default]
+    Dominance,
+}
+
+/// Up to three visemes and their weights (summing to 1), the heaviest first.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mix {
+    pub visemes: [usize; 3],
+    pub weights: [f32; 3],
+}
+
+/// What one frame shows: the morph from viseme `from` to viseme `to` at `alpha`, or, with
+/// coarticulation, the mix of several (`from`, `to` and `alpha` then name its two heaviest).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Frame {
     pub index: u64,
     pub from: usize,
     pub to: usize,
     pub alpha: f32,
+    pub mix: Option<Mix>,
 }
+
+/// The pull of a pause or a closure, against 1 for any other phone.
+const STRONG: f64 = 12.0;
+/// A keyframe's reach as a share of its phone's length, and its bounds in seconds.
+const REACH_SHARE: f64 = 0.55;
+const REACH_MIN: f64 = 0.025;
+const REACH_MAX: f64 = 0.12;
+/// How far from a frame's time keyframes are counted: beyond, their pull is negligible.
+const HORIZON: f64 = 8.0 * REACH_MAX;
+/// A mix whose heaviest weight reaches this shows that viseme alone.
+const SNAP: f32 = 0.97;
 
 /// Which viseme (or, for a diphthong without one, which two) a phoneme shows.
 pub type VisemeMap<'a> = &'a dyn Fn(Phoneme) -> (usize, Option<usize>);
@@ -44,25 +84,28 @@ pub fn keyframes(utterance: &Utterance, map: VisemeMap) -> Vec<Keyframe> {
         let (start, end) = (offset + phone.start, offset + phone.end);
         let length = end - start;
         let at = |fraction: f64| start + fraction * length;
-        let mut key = |fraction: f64, viseme: usize| {
+        let reach = (REACH_SHARE * length).clamp(REACH_MIN, REACH_MAX);
+        let mut key = |fraction: f64, viseme: usize, strength: f64, reach: f64| {
             keys.push(Keyframe {
                 time: at(fraction),
                 viseme,
+                strength,
+                reach,
             })
         };
         match (phone.phoneme, map(phone.phoneme)) {
             (Phoneme::Silence, (v, _)) => {
-                key(0.25, v);
-                key(0.75, v);
+                key(0.25, v, STRONG, reach / 2.0);
+                key(0.75, v, STRONG, reach / 2.0);
             }
             (Phoneme::M | Phoneme::B | Phoneme::P, (v, _)) => {
-                key(0.1, v);
-                key(0.9, v);
+                key(0.1, v, STRONG, REACH_MIN);
+                key(0.9, v, STRONG, REACH_MIN);
             }
-            (_, (v, None)) => key(0.5, v),
+            (_, (v, None)) => key(0.5, v, 1.0, reach),
             (_, (a, Some(b))) => {
-                key(0.25, a);
-                key(0.75, b);
+                key(0.25, a, 1.0, reach / 2.0);
+                key(0.75, b, 1.0, reach / 2.0);
             }
         }
     }
@@ -78,23 +121,34 @@ pub struct Lipsync {
     keys: VecDeque<Keyframe>,
     next: u64,
     total: Option<u64>,
+    coarticulation: Coarticulation,
 }
 
 impl Lipsync {
-    /// A stream at `fps` frames a second that starts at rest on `silence`.
+    /// A stream at `fps` frames a second that starts at rest on `silence`, morphing as
+    /// the paper does (see [`Lipsync::coarticulated`]).
     pub fn new(fps: u32, silence: usize) -> Lipsync {
         assert!(fps > 0, "a frame rate of zero");
         let mut keys = VecDeque::new();
         keys.push_back(Keyframe {
             time: 0.0,
             viseme: silence,
+            strength: STRONG,
+            reach: REACH_MIN,
         });
         Lipsync {
             fps,
             keys,
             next: 0,
             total: None,
+            coarticulation: Coarticulation::None,
         }
+    }
+
+    /// The same stream with `coarticulation`.
+    pub fn coarticulated(mut self, coarticulation: Coarticulation) -> Lipsync {
+        self.coarticulation = coarticulation;
+        self
     }
 
     pub fn fps(&self) -> u32 {
@@ -133,6 +187,9 @@ impl Lipsync {
         if self.total.is_some_and(|total| self.next >= total) {
             return None;
         }
+        if self.coarticulation == Coarticulation::Dominance {
+            return self.next_mixed();
+        }
         let t = self.frame_time(self.next);
         // Drop keyframes wholly behind us, keeping the one at or before t.
         while self.keys.len() > 1 && self.keys[1].time <= t {
@@ -152,6 +209,7 @@ impl Lipsync {
                     from: current.viseme,
                     to: next.viseme,
                     alpha: alpha as f32,
+                    mix: None,
                 }
             }
             // Past the last keyframe: only once the stream is over do we know it holds.
@@ -160,8 +218,72 @@ impl Lipsync {
                 from: current.viseme,
                 to: current.viseme,
                 alpha: 0.0,
+                mix: None,
             },
             None => return None,
+        };
+        self.next += 1;
+        Some(frame)
+    }
+
+    /// The next frame with coarticulation: the keyframes within [`HORIZON`] of its time
+    /// mixed by their pulls, once all of them are known.
+    fn next_mixed(&mut self) -> Option<Frame> {
+        let t = self.frame_time(self.next);
+        let known = self.keys.back().is_some_and(|k| k.time >= t + HORIZON);
+        if !known && self.total.is_none() {
+            return None;
+        }
+        while self.keys.len() > 1 && self.keys[1].time < t - HORIZON {
+            self.keys.pop_front();
+        }
+        // Between the two keyframes of a closure or a pause, that viseme holds in full.
+        let held = self
+            .keys
+            .iter()
+            .zip(self.keys.iter().skip(1))
+            .find(|(a, b)| {
+                a.time <= t && t <= b.time && a.viseme == b.viseme && a.strength >= STRONG
+            });
+        let mut pulls: Vec<(usize, f64)> = Vec::with_capacity(4);
+        if let Some((a, _)) = held {
+            pulls.push((a.viseme, 1.0));
+        }
+        for k in self
+            .keys
+            .iter()
+            .take_while(|k| k.time <= t + HORIZON)
+            .filter(|_| held.is_none())
+        {
+            let d = (t - k.time).abs() / k.reach;
+            let pull = k.strength * (-d * d.sqrt()).exp();
+            match pulls.iter_mut().find(|(v, _)| *v == k.viseme) {
+                Some((_, p)) => *p += pull,
+                None => pulls.push((k.viseme, pull)),
+            }
+        }
+        pulls.sort_by(|a, b| b.1.total_cmp(&a.1));
+        pulls.truncate(3);
+        let total: f64 = pulls.iter().map(|p| p.1).sum();
+        let mut mix = Mix {
+            visemes: [pulls[0].0; 3],
+            weights: [0.0; 3],
+        };
+        if total > 0.0 && pulls[0].1 / total < f64::from(SNAP) {
+            for (i, (v, p)) in pulls.iter().enumerate() {
+                mix.visemes[i] = *v;
+                mix.weights[i] = (p / total) as f32;
+            }
+        } else {
+            mix.weights[0] = 1.0;
+        }
+        let (w0, w1) = (mix.weights[0], mix.weights[1]);
+        let frame = Frame {
+            index: self.next,
+            from: mix.visemes[0],
+            to: mix.visemes[1],
+            alpha: if w0 + w1 > 0.0 { w1 / (w0 + w1) } else { 0.0 },
+            mix: Some(mix),
         };
         self.next += 1;
         Some(frame)
@@ -171,7 +293,11 @@ impl Lipsync {
 /// Every frame of a finished set of utterances (their offsets already set), for tests
 /// and exports.
 pub fn frames(utterances: &[Utterance], map: VisemeMap, silence: usize, fps: u32) -> Vec<Frame> {
-    let mut sync = Lipsync::new(fps, silence);
+    frames_of(Lipsync::new(fps, silence), utterances, map)
+}
+
+/// Every frame of `utterances` from the stream `sync`.
+pub fn frames_of(mut sync: Lipsync, utterances: &[Utterance], map: VisemeMap) -> Vec<Frame> {
     let mut out = Vec::new();
     let mut duration = 0.0;
     for u in utterances {
@@ -325,6 +451,90 @@ mod tests {
             .find(|f| f.index == 81_000)
             .unwrap();
         assert!(shows(&f, 2), "{f:?}");
+    }
+
+    /// The weight of viseme `v` in `frame`'s mix.
+    fn weight(frame: &Frame, v: usize) -> f32 {
+        let mix = frame.mix.expect("a coarticulated frame");
+        mix.visemes
+            .iter()
+            .zip(mix.weights)
+            .filter(|(x, _)| **x == v)
+            .map(|(_, w)| w)
+            .sum()
+    }
+
+    fn coarticulated(utterances: &[Utterance], fps: u32) -> Vec<Frame> {
+        let sync = Lipsync::new(fps, 0).coarticulated(Coarticulation::Dominance);
+        frames_of(sync, utterances, &map)
+    }
+
+    #[test]
+    fn with_coarticulation_short_phones_undershoot_and_closures_still_close() {
+        // A 40 ms i between two long aa, then a 70 ms m, then a pause.
+        let u = utterance(
+            &[
+                ("sil", 0.0, 0.3),
+                ("aa", 0.3, 0.5),
+                ("i", 0.5, 0.54),
+                ("aa", 0.54, 0.74),
+                ("m", 0.74, 0.81),
+                ("aa", 0.81, 1.0),
+                ("sil", 1.0, 1.4),
+            ],
+            0,
+        );
+        let f = coarticulated(std::slice::from_ref(&u), 100);
+        // As many frames as without coarticulation, and each a mix summing to 1.
+        assert_eq!(
+            f.len(),
+            frames(std::slice::from_ref(&u), &map, 0, 100).len()
+        );
+        for frame in &f {
+            let sum: f32 = frame.mix.unwrap().weights.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-4, "{frame:?}");
+        }
+        // i, at 0.52 s, is pulled toward its neighbours: shown, but not in full.
+        let i = weight(&f[52], 3);
+        assert!((0.2..0.8).contains(&i), "i at {i}: {:?}", f[52]);
+        // m closes the lips in full at its middle; the pauses rest in full.
+        assert_eq!(weight(&f[77], 1), 1.0, "{:?}", f[77]);
+        for k in [10, 130] {
+            assert_eq!(weight(&f[k], 0), 1.0, "{:?}", f[k]);
+        }
+        // The long aa still opens nearly fully at its middle.
+        assert!(weight(&f[40], 2) > 0.85, "{:?}", f[40]);
+        // Neighbours blend: a short i between aa and e shows a mouth between all three
+        // (e maps to viseme 0 here, as an ordinary vowel, not a pause).
+        let u = utterance(
+            &[
+                ("sil", 0.0, 0.3),
+                ("aa", 0.3, 0.45),
+                ("i", 0.45, 0.5),
+                ("e", 0.5, 0.6),
+                ("sil", 0.6, 1.0),
+            ],
+            0,
+        );
+        let f = coarticulated(&[u], 100);
+        let mid = &f[47];
+        for v in [2, 3, 0] {
+            assert!(weight(mid, v) > 0.05, "viseme {v} in {mid:?}");
+        }
+        assert!(weight(mid, 3) > weight(mid, 2), "{mid:?}");
+    }
+
+    #[test]
+    fn with_coarticulation_frames_wait_for_what_follows() {
+        let mut sync = Lipsync::new(10, 0).coarticulated(Coarticulation::Dominance);
+        let a = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 2.0)], 0);
+        sync.push(&a, &map);
+        // Frames are known up to the horizon before the last keyframe (aa's at 1.1 s).
+        let before = std::iter::from_fn(|| sync.next_frame()).count();
+        assert!((1..11).contains(&before), "{before}");
+        sync.finish(2.0);
+        let after = std::iter::from_fn(|| sync.next_frame()).count();
+        assert_eq!(before + after, 20);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crossbeam_channel::{Receiver, TryRecvError};
 
 use super::state::{Event, Phase, Shared};
 use crate::festival::Utterance;
-use crate::lipsync::{Frame, Lipsync};
+use crate::lipsync::{Coarticulation, Frame, Lipsync};
 use crate::model::FaceModel;
 use crate::pipeline::{Clock, Media};
 use crate::render::Renderer;
@@ -20,6 +20,7 @@ use crate::render::Renderer;
 pub struct Pace {
     pub fps: u32,
     pub sample_rate: u32,
+    pub coarticulation: Coarticulation,
 }
 
 /// What the stream tells its owner, at the running time of the frame it happens on.
@@ -80,6 +81,7 @@ impl<'a> Live<'a> {
                 from: silence,
                 to: silence,
                 alpha: 0.0,
+                mix: None,
             },
             heard: shared.lock().generation(),
             on_screen: None,
@@ -211,7 +213,8 @@ impl<'a> Live<'a> {
     }
 
     fn start(&mut self, id: u64, utterance: Utterance, k: u64) {
-        let mut sync = Lipsync::new(self.pace.fps, self.nearest());
+        let mut sync =
+            Lipsync::new(self.pace.fps, self.nearest()).coarticulated(self.pace.coarticulation);
         sync.push(&utterance, &|p| self.model.visemes_for(p));
         sync.finish(utterance.duration());
         self.rest = Rest::Still;
@@ -249,6 +252,7 @@ impl<'a> Live<'a> {
                     from: *from,
                     to: silence,
                     alpha: (*step as f32 / fade_frames as f32).min(1.0),
+                    mix: None,
                 };
                 if *step >= fade_frames {
                     self.rest = Rest::Still;
@@ -260,6 +264,7 @@ impl<'a> Live<'a> {
                 from: silence,
                 to: silence,
                 alpha: 0.0,
+                mix: None,
             },
         }
     }

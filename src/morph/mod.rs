@@ -8,6 +8,10 @@
 //! one has nothing, and taken alone it showed as dark specks on the lips until the very
 //! last frame; dissolved at the frame's α it fades as it should.
 
+mod blend;
+
+pub use blend::MAX_BLEND;
+
 use crate::flow::{Rect, SparseFlow};
 
 /// How a forward-warped pixel lands.
@@ -125,6 +129,8 @@ pub struct Morpher {
     hole: Vec<bool>,
     mask: Vec<bool>,
     filled: Vec<u8>,
+    /// A blend's warps and their rows of filled holes, one per image, made as needed.
+    warps: Vec<(Vec<f32>, Vec<f32>)>,
 }
 
 impl Morpher {
@@ -145,6 +151,7 @@ impl Morpher {
             hole: vec![false; n],
             mask: vec![false; n],
             filled: vec![0; n * 3],
+            warps: Vec::new(),
         }
     }
 
@@ -515,28 +522,36 @@ fn forward_warp(
                 Some(&z) => z,
                 None => splat_weight(settings, u, v, round_trip_miss(back, x, y, u, v)),
             };
-            let (r, g, b) = (r * z, g * z, b * z);
-            let mut add = |d: usize, wt: f32| {
-                let a = &mut acc[d * ACC..(d + 1) * ACC];
-                a[0] += wt * r;
-                a[1] += wt * g;
-                a[2] += wt * b;
-                a[3] += wt * z;
-                a[4] += wt;
-            };
-            match settings.splat {
-                Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
-                Splat::Bilinear => {
-                    let (x0, y0) = (tx as usize, ty as usize);
-                    let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
-                    let x1 = (x0 + 1).min(w - 1);
-                    let y1 = (y0 + 1).min(h - 1);
-                    add(y0 * w + x0, (1.0 - fx) * (1.0 - fy));
-                    add(y0 * w + x1, fx * (1.0 - fy));
-                    add(y1 * w + x0, (1.0 - fx) * fy);
-                    add(y1 * w + x1, fx * fy);
-                }
-            }
+            splat(acc, w, h, tx, ty, [r, g, b], z, settings.splat);
+        }
+    }
+}
+
+/// Lands colour `rgb` with collision weight `z` at (`tx`, `ty`) in `acc` (`w` wide, `h`
+/// high), on the nearest pixel or spread bilinearly over the four around it.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn splat(acc: &mut [f32], w: usize, h: usize, tx: f32, ty: f32, rgb: [f32; 3], z: f32, how: Splat) {
+    let (r, g, b) = (rgb[0] * z, rgb[1] * z, rgb[2] * z);
+    let mut add = |d: usize, wt: f32| {
+        let a = &mut acc[d * ACC..(d + 1) * ACC];
+        a[0] += wt * r;
+        a[1] += wt * g;
+        a[2] += wt * b;
+        a[3] += wt * z;
+        a[4] += wt;
+    };
+    match how {
+        Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
+        Splat::Bilinear => {
+            let (x0, y0) = (tx as usize, ty as usize);
+            let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
+            let x1 = (x0 + 1).min(w - 1);
+            let y1 = (y0 + 1).min(h - 1);
+            add(y0 * w + x0, (1.0 - fx) * (1.0 - fy));
+            add(y0 * w + x1, fx * (1.0 - fy));
+            add(y1 * w + x0, (1.0 - fx) * fy);
+            add(y1 * w + x1, fx * fy);
         }
     }
 }

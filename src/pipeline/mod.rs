@@ -106,7 +106,11 @@ pub struct Pipeline {
     bridge: Option<Bridge>,
     frames: Arc<AtomicU64>,
     samples: Arc<AtomicU64>,
+    /// Called with each video frame's number as it leaves the source.
+    watchers: Watchers,
 }
+
+type Watchers = Arc<std::sync::Mutex<Vec<Box<dyn FnMut(u64) + Send>>>>;
 
 /// How much a bridged video appsrc may hold before the element's video pad waits.
 const VIDEO_QUEUE: gst::ClockTime = gst::ClockTime::from_mseconds(500);
@@ -276,15 +280,23 @@ impl Pipeline {
             }
         };
         let (frames, samples) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+        let watchers: Watchers = Arc::default();
         for (pad, count, per_sample) in [("video", &frames, false), ("audio", &samples, true)] {
             let count = Arc::clone(count);
+            let watchers = (!per_sample).then(|| Arc::clone(&watchers));
             if let Some(pad) = source.static_pad(pad) {
                 pad.add_probe(gst::PadProbeType::BUFFER, move |_, info| {
                     let n = match info.buffer() {
                         Some(b) if per_sample => (b.size() / 2) as u64,
                         _ => 1,
                     };
-                    count.fetch_add(n, Ordering::Relaxed);
+                    let before = count.fetch_add(n, Ordering::Relaxed);
+                    if let Some(watchers) = &watchers {
+                        let mut all = watchers.lock().unwrap_or_else(|e| e.into_inner());
+                        for watch in all.iter_mut() {
+                            watch(before);
+                        }
+                    }
                     gst::PadProbeReturn::Ok
                 });
             }
@@ -302,6 +314,7 @@ impl Pipeline {
             bridge,
             frames,
             samples,
+            watchers,
         })
     }
 
@@ -330,33 +343,28 @@ impl Pipeline {
 
     /// Calls `f` once, when the first video frame leaves the source into the pipeline.
     pub fn on_first_frame(&self, f: impl FnOnce() + Send + 'static) {
-        let Some(pad) = self.source.static_pad("video") else {
-            return;
-        };
-        let f = std::sync::Mutex::new(Some(f));
-        pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
-            if let Some(f) = f.lock().ok().and_then(|mut f| f.take()) {
+        let mut f = Some(f);
+        self.watch(move |_| {
+            if let Some(f) = f.take() {
                 f();
             }
-            gst::PadProbeReturn::Remove
         });
     }
 
-    /// Calls `f` on every `n`th video frame leaving the source.
-    pub fn every_frames(&self, n: u64, f: impl Fn() + Send + Sync + 'static) {
-        let Some(pad) = self.source.static_pad("video") else {
-            return;
-        };
-        let seen = AtomicU64::new(0);
-        pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
-            if seen
-                .fetch_add(1, Ordering::Relaxed)
-                .is_multiple_of(n.max(1))
-            {
+    /// Calls `f` on every `n`th video frame leaving the source, from the first.
+    pub fn every_frames(&self, n: u64, f: impl Fn() + Send + 'static) {
+        self.watch(move |k| {
+            if k.is_multiple_of(n.max(1)) {
                 f();
             }
-            gst::PadProbeReturn::Ok
         });
+    }
+
+    fn watch(&self, watcher: impl FnMut(u64) + Send + 'static) {
+        self.watchers
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(Box::new(watcher));
     }
 
     /// Plays the pipeline until its stream ends (or `stop` is set: then the source ends

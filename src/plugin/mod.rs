@@ -9,6 +9,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use gstreamer as gst;
+use gstreamer::glib;
 use gstreamer::prelude::*;
 
 use crate::festival::{self, Festival};
@@ -19,6 +20,43 @@ use crate::pipeline::Format;
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), gst::glib::BoolError> {
     miketalksrc::register(plugin)?;
     miketalk::register(plugin)
+}
+
+/// The `coarticulation` property of both elements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, glib::Enum)]
+#[enum_type(name = "GstMiketalkCoarticulation")]
+pub enum Coarticulation {
+    /// Every viseme reached in full, a morph between two at a time (the paper's).
+    #[enum_value(
+        name = "None: every viseme in full, two at a time (the paper)",
+        nick = "none"
+    )]
+    None,
+    /// Dominance functions mixing up to three visemes; short phones undershoot.
+    #[default]
+    #[enum_value(
+        name = "Dominance: visemes mixed by their phones' pull",
+        nick = "dominance"
+    )]
+    Dominance,
+}
+
+impl From<Coarticulation> for crate::lipsync::Coarticulation {
+    fn from(c: Coarticulation) -> Self {
+        match c {
+            Coarticulation::None => crate::lipsync::Coarticulation::None,
+            Coarticulation::Dominance => crate::lipsync::Coarticulation::Dominance,
+        }
+    }
+}
+
+/// The `coarticulation` property, as both elements declare it.
+fn coarticulation_property() -> glib::ParamSpec {
+    glib::ParamSpecEnum::builder_with_default("coarticulation", Coarticulation::default())
+        .nick("Coarticulation")
+        .blurb("How the mouth goes from viseme to viseme")
+        .mutable_ready()
+        .build()
 }
 
 /// What an element speaks with: the model, a started Festival, and the format they make.

@@ -16,12 +16,13 @@ use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
 use crate::festival::{self, Festival};
+use crate::lipsync::Lipsync;
 use crate::live::{Notice, Phase};
 use crate::model::FaceModel;
 use crate::pipeline::{Format, Media};
 use crate::plugin::miketalksrc::{MAX_TEXT_BYTES, UNSPEAKABLE};
 use crate::plugin::output::{self, Feed, MAX_FPS, MIN_FPS, Outputs};
-use crate::plugin::{Face, post_notice};
+use crate::plugin::{Coarticulation, Face, coarticulation_property, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -40,6 +41,7 @@ struct Settings {
     voice: String,
     model: Option<PathBuf>,
     fps: u32,
+    coarticulation: Coarticulation,
 }
 
 impl Default for Settings {
@@ -48,6 +50,7 @@ impl Default for Settings {
             voice: DEFAULT_VOICE.to_owned(),
             model: None,
             fps: DEFAULT_FPS,
+            coarticulation: Coarticulation::default(),
         }
     }
 }
@@ -57,6 +60,7 @@ struct State {
     model: Arc<FaceModel>,
     festival: Festival,
     format: Format,
+    coarticulation: Coarticulation,
     /// None once the output has ended (EOS).
     feed: Option<Feed>,
     /// Text without timestamps, waiting for the end of its sentence.
@@ -135,6 +139,7 @@ impl ObjectImpl for Miketalk {
                     .default_value(DEFAULT_FPS)
                     .mutable_ready()
                     .build(),
+                coarticulation_property(),
             ]
         });
         PROPERTIES.as_ref()
@@ -151,6 +156,9 @@ impl ObjectImpl for Miketalk {
             "voice" => settings.voice = string().unwrap_or_else(|| DEFAULT_VOICE.to_owned()),
             "model" => settings.model = string().map(PathBuf::from),
             "fps" => settings.fps = value.get().expect("type checked upstream"),
+            "coarticulation" => {
+                settings.coarticulation = value.get().expect("type checked upstream")
+            }
             name => unimplemented!("property {name}"),
         }
     }
@@ -165,6 +173,7 @@ impl ObjectImpl for Miketalk {
                 .map(|p| p.display().to_string())
                 .to_value(),
             "fps" => settings.fps.to_value(),
+            "coarticulation" => settings.coarticulation.to_value(),
             name => unimplemented!("property {name}"),
         }
     }
@@ -247,6 +256,7 @@ impl ElementImpl for Miketalk {
                             model: face.model,
                             festival: face.festival,
                             format: face.format,
+                            coarticulation: lock(&self.settings).coarticulation,
                             feed: Some(feed),
                             pending: Vec::new(),
                             next_frame: 0,
@@ -418,7 +428,8 @@ impl Miketalk {
             &mut state.festival,
             text,
             &state.model,
-            state.format.fps,
+            Lipsync::new(state.format.fps, state.model.silence())
+                .coarticulated(state.coarticulation.into()),
             &shifted,
             feed.stop_flag(),
             &|_| {},

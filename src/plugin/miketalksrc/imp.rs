@@ -14,11 +14,12 @@ use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
 use crate::festival::{self, Festival};
+use crate::lipsync::Lipsync;
 use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::model::FaceModel;
 use crate::pipeline::{Clock, Format};
 use crate::plugin::output::{self, Feed, MAX_FPS, MIN_FPS, Outputs};
-use crate::plugin::{Face, post_notice};
+use crate::plugin::{Coarticulation, Face, coarticulation_property, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -49,6 +50,7 @@ struct Settings {
     voice: String,
     model: Option<PathBuf>,
     fps: u32,
+    coarticulation: Coarticulation,
     is_live: bool,
     latency_ms: u32,
     queue: u32,
@@ -62,6 +64,7 @@ impl Default for Settings {
             voice: DEFAULT_VOICE.to_owned(),
             model: None,
             fps: DEFAULT_FPS,
+            coarticulation: Coarticulation::default(),
             is_live: false,
             latency_ms: DEFAULT_LATENCY_MS,
             queue: DEFAULT_QUEUE,
@@ -92,6 +95,7 @@ enum State {
 /// What the set-up gathers before anything runs.
 struct Prepared {
     text: Option<String>,
+    coarticulation: Coarticulation,
     model: Arc<FaceModel>,
     festival: Festival,
     format: Format,
@@ -160,6 +164,7 @@ impl ObjectImpl for MiketalkSrc {
                     .default_value(DEFAULT_FPS)
                     .mutable_ready()
                     .build(),
+                coarticulation_property(),
                 glib::ParamSpecBoolean::builder("is-live")
                     .nick("Live")
                     .blurb(
@@ -243,6 +248,9 @@ impl ObjectImpl for MiketalkSrc {
             "voice" => settings.voice = string().unwrap_or_else(|| DEFAULT_VOICE.to_owned()),
             "model" => settings.model = string().map(PathBuf::from),
             "fps" => settings.fps = value.get().expect("type checked upstream"),
+            "coarticulation" => {
+                settings.coarticulation = value.get().expect("type checked upstream")
+            }
             "is-live" => settings.is_live = value.get().expect("type checked upstream"),
             "latency" => settings.latency_ms = value.get().expect("type checked upstream"),
             "queue-size" => settings.queue = value.get().expect("type checked upstream"),
@@ -259,6 +267,7 @@ impl ObjectImpl for MiketalkSrc {
             "voice" => settings.voice.to_value(),
             "model" => path(&settings.model).to_value(),
             "fps" => settings.fps.to_value(),
+            "coarticulation" => settings.coarticulation.to_value(),
             "is-live" => settings.is_live.to_value(),
             "latency" => settings.latency_ms.to_value(),
             "queue-size" => settings.queue.to_value(),
@@ -442,6 +451,7 @@ impl MiketalkSrc {
         )?;
         Ok(Prepared {
             text,
+            coarticulation: settings.coarticulation,
             model: face.model,
             festival: face.festival,
             format: face.format,
@@ -471,6 +481,7 @@ impl MiketalkSrc {
             let pace = live::Pace {
                 fps: p.format.fps,
                 sample_rate: p.format.sample_rate,
+                coarticulation: settings.coarticulation.into(),
             };
             let weak = obj.downgrade();
             let notice = move |n: Notice| {
@@ -608,7 +619,7 @@ fn render_once(element: glib::WeakRef<super::MiketalkSrc>, mut p: Prepared, feed
         &mut p.festival,
         &text,
         &p.model,
-        p.format.fps,
+        Lipsync::new(p.format.fps, p.model.silence()).coarticulated(p.coarticulation.into()),
         &|item| feed.deliver(item),
         feed.stop_flag(),
         &|done| with(&|imp| imp.post_progress(done, total)),

@@ -1,0 +1,321 @@
+//! The morph of several visemes at once: the paper's two-image morph generalized to N.
+//! Image i moves each pixel by Σⱼ wⱼ·Fᵢⱼ — toward where the weighted mixture of the other
+//! visemes has it — and the N warps, each hole-filled along its rows, are dissolved with
+//! the weights wᵢ. With two images and weights (1−α, α) this is exactly [`Morpher::morph`]:
+//! I0 moves by α·F01 and I1 by (1−α)·F10. It shows a mouth between three visemes, which
+//! a morph between two cannot.
+
+use super::{ACC, Median, Morpher, Warp, clear, colour, fill_row, splat, splat_weight, to_u8};
+use crate::flow::{Rect, SparseFlow};
+
+/// The most images one frame blends; beyond, the smallest weights are dropped.
+pub const MAX_BLEND: usize = 3;
+
+impl Morpher {
+    /// The blend of `images` (RGB, row-major) with `weights` (non-negative, summing to
+    /// 1), given `flow(i, j)`, the flow from image i to image j.
+    pub fn blend<'f>(
+        &mut self,
+        images: &[&[u8]],
+        weights: &[f32],
+        flow: &dyn Fn(usize, usize) -> &'f SparseFlow,
+        out: &mut [u8],
+    ) {
+        let (w, h) = (self.width, self.height);
+        let n = images.len();
+        assert!(
+            n == weights.len() && (1..=MAX_BLEND).contains(&n),
+            "1 to {MAX_BLEND} images, one weight each"
+        );
+        assert!(
+            images.iter().all(|i| i.len() == w * h * 3) && out.len() == w * h * 3,
+            "image sizes differ"
+        );
+        if n == 1 {
+            out.copy_from_slice(images[0]);
+            return;
+        }
+        if n == 2 {
+            let (f01, f10) = (flow(0, 1), flow(1, 0));
+            self.morph(images[0], images[1], f01, f10, weights[1], out);
+            return;
+        }
+        let mut region = Rect {
+            x0: 0,
+            y0: 0,
+            x1: 0,
+            y1: 0,
+        };
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    region = region.union(&flow(i, j).reach);
+                }
+            }
+        }
+        dissolve_outside(images, weights, region, w, h, out);
+        if region.is_empty() {
+            return;
+        }
+        while self.warps.len() < n {
+            self.warps.push((vec![0.0; w * h * ACC], vec![0.0; w * 3]));
+        }
+        let s = self.settings;
+        for (i, image) in images.iter().enumerate() {
+            let terms: Vec<(&SparseFlow, &SparseFlow, f32)> = (0..n)
+                .filter(|&j| j != i)
+                .map(|j| (flow(i, j), flow(j, i), weights[j]))
+                .collect();
+            let acc = &mut self.warps[i].0;
+            clear(acc, region, w);
+            warp_towards(image, &terms, region, w, h, &s, acc);
+        }
+        self.combine_many(images, weights, region, out);
+        if self.settings.median == Median::Holes {
+            self.median(region, out, true);
+        } else if self.settings.median == Median::Region {
+            self.median(region, out, false);
+        }
+    }
+
+    /// The warps dissolved with `weights`, each filled along its rows where it left a hole.
+    fn combine_many(&mut self, images: &[&[u8]], weights: &[f32], region: Rect, out: &mut [u8]) {
+        let w = self.width;
+        let min = self.settings.min_weight;
+        let n = images.len();
+        for y in region.y0..region.y1 {
+            let row = y * w;
+            // Fill each warp's holes on this row first.
+            for (i, image) in images.iter().enumerate() {
+                let (acc, fill) = &mut self.warps[i];
+                let holes = (region.x0..region.x1).any(|x| acc[(row + x) * ACC + 4] <= min);
+                if holes {
+                    let warp = Warp {
+                        acc,
+                        source: image,
+                        width: w,
+                        min,
+                    };
+                    fill_row(&warp, region, y, region.x0..region.x1, fill);
+                }
+            }
+            for x in region.x0..region.x1 {
+                let i = row + x;
+                let mut rgb = [0.0f32; 3];
+                let mut reached = false;
+                for (k, weight) in weights.iter().enumerate().take(n) {
+                    let (acc, fill) = &self.warps[k];
+                    reached |= acc[i * ACC + 4] > min;
+                    let c = colour(acc, fill, min, i, x);
+                    for (v, c) in rgb.iter_mut().zip(c) {
+                        *v += weight * c;
+                    }
+                }
+                self.hole[i] = !reached;
+                for (c, v) in rgb.iter().enumerate() {
+                    out[i * 3 + c] = to_u8(*v);
+                }
+            }
+        }
+    }
+}
+
+/// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` (each a flow
+/// from this image, the flow back, and its scale) into `acc`; the splat weight is the
+/// terms' weights averaged by scale.
+fn warp_towards(
+    image: &[u8],
+    terms: &[(&SparseFlow, &SparseFlow, f32)],
+    region: Rect,
+    w: usize,
+    h: usize,
+    settings: &super::Settings,
+    acc: &mut [f32],
+) {
+    let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
+    let total: f32 = terms.iter().map(|t| t.2).sum::<f32>().max(1e-6);
+    for y in region.y0..region.y1 {
+        for x in region.x0..region.x1 {
+            let src = (y * w + x) * 3;
+            let rgb = [
+                f32::from(image[src]),
+                f32::from(image[src + 1]),
+                f32::from(image[src + 2]),
+            ];
+            let (mut u, mut v, mut z) = (0.0f32, 0.0f32, 0.0f32);
+            for (flow, back, scale) in terms {
+                let r = flow.rect;
+                if x < r.x0 || x >= r.x1 || y < r.y0 || y >= r.y1 {
+                    z += scale;
+                    continue;
+                }
+                let j = (y - r.y0) * r.width() + (x - r.x0);
+                let (fu, fv) = (flow.u[j], flow.v[j]);
+                u += scale * fu;
+                v += scale * fv;
+                z += scale
+                    * match flow.weight.get(j) {
+                        Some(&z) => z,
+                        None if fu == 0.0 && fv == 0.0 => 1.0,
+                        None => splat_weight(
+                            settings,
+                            fu,
+                            fv,
+                            super::round_trip_miss(back, x, y, fu, fv),
+                        ),
+                    };
+            }
+            let z = z / total;
+            if u == 0.0 && v == 0.0 {
+                let a = &mut acc[(y * w + x) * ACC..(y * w + x + 1) * ACC];
+                a[0] += rgb[0];
+                a[1] += rgb[1];
+                a[2] += rgb[2];
+                a[3] += 1.0;
+                a[4] += 1.0;
+                continue;
+            }
+            let (tx, ty) = (x as f32 + u, y as f32 + v);
+            if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
+                continue;
+            }
+            splat(acc, w, h, tx, ty, rgb, z, settings.splat);
+        }
+    }
+}
+
+/// Σ wᵢ·Iᵢ everywhere outside `region`, where nothing moves.
+fn dissolve_outside(
+    images: &[&[u8]],
+    weights: &[f32],
+    region: Rect,
+    w: usize,
+    h: usize,
+    out: &mut [u8],
+) {
+    let fixed: Vec<u32> = weights
+        .iter()
+        .map(|&wt| (wt * 256.0).round() as u32)
+        .collect();
+    let mix = |p: usize| -> u8 {
+        let sum: u32 = images
+            .iter()
+            .zip(&fixed)
+            .map(|(i, &f)| u32::from(i[p]) * f)
+            .sum();
+        ((sum + 128) >> 8).min(255) as u8
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let inside = !region.is_empty()
+                && (region.y0..region.y1).contains(&y)
+                && (region.x0..region.x1).contains(&x);
+            if inside {
+                continue;
+            }
+            let p = (y * w + x) * 3;
+            for c in 0..3 {
+                out[p + c] = mix(p + c);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::Flow;
+    use crate::morph::Morpher;
+
+    fn image(w: usize, h: usize, seed: usize) -> Vec<u8> {
+        (0..w * h * 3)
+            .map(|i| ((i * 13 + seed * 71) % 253) as u8)
+            .collect()
+    }
+
+    fn shift(w: usize, h: usize, u: f32) -> SparseFlow {
+        let mut f = Flow::zero(w, h);
+        for y in 8..24 {
+            for x in 8..24 {
+                f.u[y * w + x] = u;
+            }
+        }
+        SparseFlow::from_dense(&f, 0.0)
+    }
+
+    #[test]
+    fn a_single_weight_is_that_image_and_two_are_the_pairwise_morph() {
+        let (w, h) = (32, 32);
+        let images = [image(w, h, 1), image(w, h, 2), image(w, h, 3)];
+        let f01 = shift(w, h, 3.0);
+        let f10 = shift(w, h, -3.0);
+        let flows = |i: usize, j: usize| -> &SparseFlow { if i < j { &f01 } else { &f10 } };
+        let mut m = Morpher::new(w, h);
+        let mut out = vec![0; w * h * 3];
+        m.blend(&[&images[2]], &[1.0], &flows, &mut out);
+        assert_eq!(out, images[2]);
+        let mut pair = vec![0; w * h * 3];
+        m.morph(&images[0], &images[1], &f01, &f10, 0.3, &mut pair);
+        m.blend(&[&images[0], &images[1]], &[0.7, 0.3], &flows, &mut out);
+        assert_eq!(out, pair);
+    }
+
+    #[test]
+    fn three_equal_images_with_no_motion_stay_put() {
+        let (w, h) = (24, 20);
+        let img = image(w, h, 5);
+        let still = SparseFlow::from_dense(&Flow::zero(w, h), 0.0);
+        let flows = |_: usize, _: usize| -> &SparseFlow { &still };
+        let mut m = Morpher::new(w, h);
+        let mut out = vec![0; w * h * 3];
+        m.blend(&[&img, &img, &img], &[0.5, 0.3, 0.2], &flows, &mut out);
+        assert_eq!(out, img);
+    }
+
+    #[test]
+    fn a_three_way_blend_moves_a_square_to_the_weighted_position() {
+        // A bright square at x = 8..16 in image 0, shifted by +4 in image 1 and +8 in
+        // image 2 (flows between them accordingly): weights (0.25, 0.25, 0.5) put it at
+        // 0.25·0 + 0.25·4 + 0.5·8 = +5.
+        let (w, h) = (40, 16);
+        let square = |dx: usize| {
+            let mut img = vec![20u8; w * h * 3];
+            for y in 4..12 {
+                for x in 8 + dx..16 + dx {
+                    img[(y * w + x) * 3..(y * w + x) * 3 + 3].fill(220);
+                }
+            }
+            img
+        };
+        let images = [square(0), square(4), square(8)];
+        let offsets = [0.0f32, 4.0, 8.0];
+        let mut flows = Vec::new();
+        for i in 0..3 {
+            for j in 0..3 {
+                let mut f = Flow::zero(w, h);
+                let d = offsets[j] - offsets[i];
+                for y in 4..12 {
+                    for x in 0..w {
+                        let from = offsets[i] as usize + 8;
+                        if (from..from + 8).contains(&x) {
+                            f.u[y * w + x] = d;
+                        }
+                    }
+                }
+                flows.push(SparseFlow::from_dense(&f, 0.0));
+            }
+        }
+        let lookup = |i: usize, j: usize| -> &SparseFlow { &flows[i * 3 + j] };
+        let mut m = Morpher::new(w, h);
+        let mut out = vec![0; w * h * 3];
+        m.blend(
+            &[&images[0], &images[1], &images[2]],
+            &[0.25, 0.25, 0.5],
+            &lookup,
+            &mut out,
+        );
+        let bright: Vec<usize> = (0..w).filter(|&x| out[(8 * w + x) * 3] > 160).collect();
+        assert_eq!(bright.first(), Some(&13), "{bright:?}");
+        assert_eq!(bright.last(), Some(&20), "{bright:?}");
+    }
+}
