@@ -1,8 +1,9 @@
 //! The real-time factor of `say` to MP4: seconds of talking face written per wall-clock
 //! second, Festival, morphing and encoding included, for a text of about a minute at the
 //! default model's size (the placeholder at 360×288), and the time from the start to the
-//! first frame reaching the file sink. A bench binary: one run of each, timed once, with
-//! the mp4 template and, for the ratio, the earlier one that let x264 encode RGB as 4:4:4.
+//! first frame reaching the file sink. A bench binary: the best of two runs of each, with
+//! the mp4 template (with and without coarticulation) and, for the ratio, the earlier one
+//! that let x264 encode RGB as 4:4:4, through the appsrc elements, without coarticulation.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
@@ -38,21 +39,41 @@ fn main() {
     let model = Arc::new(model::build(&manifest, &|_, _| {}).expect("building the model"));
     // Interleaved, the best of two each: the first run also pays GStreamer's start-up.
     let mp4 = template::load("mp4").expect("mp4");
-    let (mut now, mut before) = (0f64, 0f64);
+    let (mut now, mut pairwise, mut before) = (0f64, 0f64, 0f64);
     for _ in 0..2 {
-        now = now.max(say(&model, &mp4, dir.path(), "mp4"));
-        before = before.max(say(&model, RGB_444, dir.path(), "mp4, RGB as 4:4:4"));
+        now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance"));
+        pairwise = pairwise.max(say(
+            &model,
+            &mp4,
+            dir.path(),
+            "mp4, no coarticulation",
+            "none",
+        ));
+        before = before.max(say(
+            &model,
+            RGB_444,
+            dir.path(),
+            "mp4, RGB as 4:4:4",
+            "none",
+        ));
     }
     println!(
-        "say/mp4: {:.2}x the speed of the 4:4:4 template",
-        now / before
+        "say/mp4: {:.2}x the speed of the 4:4:4 template without coarticulation (without coarticulation itself: {:.2}x)",
+        now / before,
+        pairwise / before
     );
 }
 
-/// Writes the text through `template`; the real-time factor.
-fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, label: &str) -> f64 {
+/// Writes the text through `template` with `coarticulation`; the real-time factor.
+fn say(
+    model: &Arc<model::FaceModel>,
+    template: &str,
+    dir: &std::path::Path,
+    label: &str,
+    coarticulation: &str,
+) -> f64 {
     let out = dir.join("talk.mp4");
-    let fps = 25;
+    let fps: u32 = 25;
 
     let started = Instant::now();
     let festival = Festival::start(Settings::default()).expect("Festival");
@@ -78,6 +99,7 @@ fn say(model: &Arc<model::FaceModel>, template: &str, dir: &std::path::Path, lab
     let source = pipeline.source();
     source.set_property("text", TEXT);
     source.set_property("fps", fps);
+    source.set_property_from_str("coarticulation", coarticulation);
     source.provide(Arc::clone(model), festival);
     let summary = pipeline
         .run(&AtomicBool::new(false), &|_, _| {})

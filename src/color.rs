@@ -14,11 +14,12 @@ fn luma(r: i32, g: i32, b: i32) -> u8 {
     (((66 * r + 129 * g + 25 * b + 128) >> 8) + 16) as u8
 }
 
-/// Cb and Cr (BT.601, 16..=240) of an RGB value given as sums of `n` pixels.
-fn chroma(r: i32, g: i32, b: i32, n: i32) -> (u8, u8) {
-    let half = 128 * n;
-    let cb = (-38 * r - 74 * g + 112 * b + half).div_euclid(256 * n) + 128;
-    let cr = (112 * r - 94 * g - 18 * b + half).div_euclid(256 * n) + 128;
+/// Cb and Cr (BT.601, 16..=240) of an RGB value given as weighted sums of pixels whose
+/// weights add up to 8 (the shift by 11 is a floor division by 256 × 8).
+#[inline]
+fn chroma(r: i32, g: i32, b: i32) -> (u8, u8) {
+    let cb = ((-38 * r - 74 * g + 112 * b + 1024) >> 11) + 128;
+    let cr = ((112 * r - 94 * g - 18 * b + 1024) >> 11) + 128;
     (cb.clamp(16, 240) as u8, cr.clamp(16, 240) as u8)
 }
 
@@ -26,42 +27,29 @@ fn chroma(r: i32, g: i32, b: i32, n: i32) -> (u8, u8) {
 /// `planes`. Each chroma sample weighs its column's pixel 1/2 and its neighbours 1/4,
 /// over its two rows; edges repeat.
 pub fn rgb_to_i420(rgb: &[u8], width: usize, height: usize, planes: Planes, out: &mut [u8]) {
-    let px = |x: usize, y: usize| {
-        let i = (y * width + x) * 3;
-        (
-            i32::from(rgb[i]),
-            i32::from(rgb[i + 1]),
-            i32::from(rgb[i + 2]),
-        )
-    };
     let [oy, ou, ov] = planes.offsets;
     let [sy, su, sv] = planes.strides;
-    for y in 0..height {
+    let stride = width * 3;
+    for (y, src) in rgb.chunks_exact(stride).take(height).enumerate() {
         let row = &mut out[oy + y * sy..][..width];
-        for (x, dst) in row.iter_mut().enumerate() {
-            let (r, g, b) = px(x, y);
-            *dst = luma(r, g, b);
+        for (dst, px) in row.iter_mut().zip(src.chunks_exact(3)) {
+            *dst = luma(i32::from(px[0]), i32::from(px[1]), i32::from(px[2]));
         }
     }
-    for cy in 0..height.div_ceil(2) {
-        let rows = [2 * cy, (2 * cy + 1).min(height - 1)];
-        for cx in 0..width.div_ceil(2) {
+    let (cw, ch) = (width.div_ceil(2), height.div_ceil(2));
+    // One chroma row at a time: the two source rows summed, then the 1-2-1 taps.
+    let mut sum = vec![0i32; stride];
+    for cy in 0..ch {
+        let (r0, r1) = (2 * cy, (2 * cy + 1).min(height - 1));
+        let (a, b) = (&rgb[r0 * stride..][..stride], &rgb[r1 * stride..][..stride]);
+        for ((s, &p), &q) in sum.iter_mut().zip(a).zip(b) {
+            *s = i32::from(p) + i32::from(q);
+        }
+        for cx in 0..cw {
             let x = 2 * cx;
-            let columns = [
-                (x.saturating_sub(1), 1),
-                (x, 2),
-                ((x + 1).min(width - 1), 1),
-            ];
-            let (mut r, mut g, mut b) = (0, 0, 0);
-            for y in rows {
-                for (x, w) in columns {
-                    let (pr, pg, pb) = px(x, y);
-                    r += w * pr;
-                    g += w * pg;
-                    b += w * pb;
-                }
-            }
-            let (cb, cr) = chroma(r, g, b, 8);
+            let (l, r) = (x.saturating_sub(1), (x + 1).min(width - 1));
+            let tap = |c: usize| sum[l * 3 + c] + 2 * sum[x * 3 + c] + sum[r * 3 + c];
+            let (cb, cr) = chroma(tap(0), tap(1), tap(2));
             out[ou + cy * su + cx] = cb;
             out[ov + cy * sv + cx] = cr;
         }

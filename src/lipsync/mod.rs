@@ -73,6 +73,8 @@ const CLOSURE: f64 = 0.35;
 /// How far from a frame's time keyframes are counted: beyond, their pull is negligible
 /// (e^-11 at five reaches).
 const HORIZON: f64 = 5.0 * REACH_MAX;
+/// A third viseme lighter than this share of the mix is left out.
+const MINOR: f64 = 0.1;
 /// A mix whose heaviest weight reaches this shows that viseme alone.
 const SNAP: f32 = 0.97;
 
@@ -283,6 +285,11 @@ impl Lipsync {
         }
         pulls.sort_by(|a, b| b.1.total_cmp(&a.1));
         pulls.truncate(3);
+        // A third viseme of little weight costs a third more work and shows nothing.
+        let all: f64 = pulls.iter().map(|p| p.1).sum();
+        if pulls.len() == 3 && pulls[2].1 < MINOR * all {
+            pulls.truncate(2);
+        }
         let total: f64 = pulls.iter().map(|p| p.1).sum();
         let mut mix = Mix {
             visemes: [pulls[0].0; 3],

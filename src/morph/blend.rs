@@ -184,7 +184,8 @@ fn warp_towards(
     }
 }
 
-/// Σ wᵢ·Iᵢ everywhere outside `region`, where nothing moves.
+/// Σ wᵢ·Iᵢ of three images everywhere outside `region`, where nothing moves, in 8-bit
+/// fixed point.
 fn dissolve_outside(
     images: &[&[u8]],
     weights: &[f32],
@@ -193,30 +194,28 @@ fn dissolve_outside(
     h: usize,
     out: &mut [u8],
 ) {
-    let fixed: Vec<u32> = weights
-        .iter()
-        .map(|&wt| (wt * 256.0).round() as u32)
-        .collect();
-    let mix = |p: usize| -> u8 {
-        let sum: u32 = images
-            .iter()
-            .zip(&fixed)
-            .map(|(i, &f)| u32::from(i[p]) * f)
-            .sum();
-        ((sum + 128) >> 8).min(255) as u8
+    // Three weights in 1/256ths summing to 256, so that the sum fits 16 bits and the
+    // loop vectorizes.
+    let [wa, wb] = [weights[0], weights[1]].map(|wt| (wt * 256.0).round() as u16);
+    let wc = 256u16.saturating_sub(wa + wb);
+    let (a, b, c) = (images[0], images[1], images[2]);
+    let mut mix = |from: usize, to: usize| {
+        let (a, b, c) = (&a[from..to], &b[from..to], &c[from..to]);
+        for (i, o) in out[from..to].iter_mut().enumerate() {
+            let sum = (u16::from(a[i]) * wa)
+                .wrapping_add(u16::from(b[i]) * wb)
+                .wrapping_add(u16::from(c[i]) * wc);
+            *o = ((u32::from(sum) + 128) >> 8).min(255) as u8;
+        }
     };
+    let stride = w * 3;
     for y in 0..h {
-        for x in 0..w {
-            let inside = !region.is_empty()
-                && (region.y0..region.y1).contains(&y)
-                && (region.x0..region.x1).contains(&x);
-            if inside {
-                continue;
-            }
-            let p = (y * w + x) * 3;
-            for c in 0..3 {
-                out[p + c] = mix(p + c);
-            }
+        let row = y * stride;
+        if region.is_empty() || y < region.y0 || y >= region.y1 {
+            mix(row, row + stride);
+        } else {
+            mix(row, row + region.x0 * 3);
+            mix(row + region.x1 * 3, row + stride);
         }
     }
 }
