@@ -78,6 +78,20 @@ fn x264_with_its_defaults_or_b_frames_and_lookahead_runs_to_the_end() {
 }
 
 #[test]
+fn a_pipeline_string_may_name_miketalksrc_whose_settings_say_sets() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("named.mp4");
+    // Its own text is replaced by say's; its model too.
+    let pipeline = "miketalksrc name=face text=\"Something else entirely.\" face.video ! queue ! videoconvert ! x264enc ! h264parse ! mp4mux name=mux ! filesink location={output} \
+                    face.audio ! queue ! audioconvert ! avenc_aac ! mux.";
+    let text = "Mama made a pie for Bob. And a cake for Alice, which took a long time to bake.";
+    let o = finish_within(say(text, &out, pipeline), Duration::from_secs(120), "named");
+    common::ok(&o);
+    let d = duration_s(&out);
+    assert!(d > 4.0, "{d} s: say's text, not the element's");
+}
+
+#[test]
 fn sigterm_ends_a_run_whose_sink_never_drains_and_leaves_no_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("never.wav");
