@@ -56,18 +56,20 @@ pub struct Frame {
     pub mix: Option<Mix>,
 }
 
-// Tuned with `cargo bench --bench lips` (dlib's landmarks on ten sentences): the reach
-// long enough that the mouth moves as smoothly as the real talker's (jitter 0.018 of the
-// inter-ocular distance a frame, from 0.040 without coarticulation), short enough that open
-// vowels stay clearly open (their median 5× the closures').
+// Tuned with `cargo bench --bench lips` (dlib's landmarks on ten sentences) and by eye.
+// Vowels reach far (smoother motion: jitter 0.032 of the inter-ocular distance a frame,
+// from 0.040 without coarticulation); closures and pauses pull hard but briefly beyond
+// what they hold. Closures that pull longer smooth more (STRONG 12, HOLD_REACH 0.05 gave
+// jitter 0.018) but keep the mouth shut between them: "Mama made a pie for Bob" then
+// opened to 0.013 where it now opens to 0.127 (its open vowels' median).
 /// The pull of a pause or a closure, against 1 for any other phone.
-const STRONG: f64 = 12.0;
+const STRONG: f64 = 6.0;
 /// A keyframe's reach as a share of its phone's length, and its bounds in seconds.
 const REACH_SHARE: f64 = 1.25;
 const REACH_MIN: f64 = 0.05;
 const REACH_MAX: f64 = 0.25;
 /// The reach of a pause's or a closure's pull beyond the span it holds.
-const HOLD_REACH: f64 = 0.05;
+const HOLD_REACH: f64 = 0.03;
 /// With coarticulation, a closure (m, b, p) holds over its middle 30 %.
 const CLOSURE: f64 = 0.35;
 /// How far from a frame's time keyframes are counted: beyond, their pull is negligible
@@ -115,8 +117,8 @@ pub fn keyframes(
         };
         match (phone.phoneme, map(phone.phoneme)) {
             (Phoneme::Silence, (v, _)) => {
-                key(0.25, v, STRONG, reach / 2.0);
-                key(0.75, v, STRONG, reach / 2.0);
+                key(0.25, v, STRONG, HOLD_REACH.max(reach / 4.0));
+                key(0.75, v, STRONG, HOLD_REACH.max(reach / 4.0));
             }
             (Phoneme::M | Phoneme::B | Phoneme::P, (v, _)) => {
                 key(closure, v, STRONG, HOLD_REACH);
@@ -528,11 +530,13 @@ mod tests {
         for k in [10, 130] {
             assert_eq!(weight(&f[k], 0), 1.0, "{:?}", f[k]);
         }
-        // The aa after the pause opens as it goes, past half, though the pause, whose
-        // pull reaches far, holds its start back.
+        // The aa after the pause opens most at its middle, nearly in full.
         let aa: Vec<f32> = (30..50).map(|k| weight(&f[k], 2)).collect();
-        assert!(aa.windows(2).take(15).all(|w| w[1] >= w[0]), "{aa:?}");
-        assert!(aa.iter().any(|w| *w > 0.5), "{aa:?}");
+        let peak = (0..aa.len())
+            .max_by(|&a, &b| aa[a].total_cmp(&aa[b]))
+            .unwrap()
+            + 30;
+        assert!((38..=44).contains(&peak) && aa[peak - 30] > 0.9, "{aa:?}");
         // Neighbours blend: a short i between aa and e shows a mouth between all three
         // (e maps to viseme 0 here, as an ordinary vowel, not a pause).
         let u = utterance(
