@@ -27,13 +27,18 @@ fn init() {
     });
 }
 
-fn source(props: &[(&str, &dyn ToValue)]) -> gst::Element {
+/// An element of `factory` named `name`, with `props` set.
+fn element(factory: &str, name: &str, props: &[(&str, &dyn ToValue)]) -> gst::Element {
     init();
-    let mut builder = gst::ElementFactory::make("miketalksrc").name("s");
+    let mut builder = gst::ElementFactory::make(factory).name(name);
     for (name, value) in props {
         builder = builder.property(name, value.to_value());
     }
     builder.build().unwrap()
+}
+
+fn source(props: &[(&str, &dyn ToValue)]) -> gst::Element {
+    element("miketalksrc", "s", props)
 }
 
 fn small_model_path() -> String {
@@ -695,12 +700,7 @@ fn not_live_the_say_signal_warns_and_refuses() {
 }
 
 fn filter(props: &[(&str, &dyn ToValue)]) -> gst::Element {
-    init();
-    let mut builder = gst::ElementFactory::make("miketalk").name("m");
-    for (name, value) in props {
-        builder = builder.property(name, value.to_value());
-    }
-    builder.build().unwrap()
+    element("miketalk", "m", props)
 }
 
 fn text_buffer(text: &str, pts: Option<gst::ClockTime>) -> gst::Buffer {

@@ -50,13 +50,91 @@ impl From<Coarticulation> for crate::lipsync::Coarticulation {
     }
 }
 
-/// The `coarticulation` property, as both elements declare it.
-fn coarticulation_property() -> glib::ParamSpec {
-    glib::ParamSpecEnum::builder_with_default("coarticulation", Coarticulation::default())
-        .nick("Coarticulation")
-        .blurb("How the mouth goes from viseme to viseme")
-        .mutable_ready()
-        .build()
+const DEFAULT_FPS: u32 = 25;
+
+/// The settings both elements have: the voice, the face, the frame rate and how the mouth
+/// moves, as the properties `voice`, `model`, `fps` and `coarticulation`.
+#[derive(Debug, Clone)]
+struct FaceSettings {
+    voice: String,
+    model: Option<std::path::PathBuf>,
+    fps: u32,
+    coarticulation: Coarticulation,
+}
+
+impl Default for FaceSettings {
+    fn default() -> Self {
+        FaceSettings {
+            voice: festival::DEFAULT_VOICE.to_owned(),
+            model: None,
+            fps: DEFAULT_FPS,
+            coarticulation: Coarticulation::default(),
+        }
+    }
+}
+
+impl FaceSettings {
+    /// Their four properties.
+    fn properties() -> Vec<glib::ParamSpec> {
+        vec![
+            glib::ParamSpecString::builder("voice")
+                .nick("Voice")
+                .blurb("The Festival voice to speak with")
+                .default_value(Some(festival::DEFAULT_VOICE))
+                .mutable_ready()
+                .build(),
+            glib::ParamSpecString::builder("model")
+                .nick("Model")
+                .blurb("The face model file (.mtm); unset: the default model")
+                .mutable_ready()
+                .build(),
+            glib::ParamSpecUInt::builder("fps")
+                .nick("Frames per second")
+                .blurb("The video's frame rate")
+                .minimum(output::MIN_FPS)
+                .maximum(output::MAX_FPS)
+                .default_value(DEFAULT_FPS)
+                .mutable_ready()
+                .build(),
+            glib::ParamSpecEnum::builder_with_default("coarticulation", Coarticulation::default())
+                .nick("Coarticulation")
+                .blurb("How the mouth goes from viseme to viseme")
+                .mutable_ready()
+                .build(),
+        ]
+    }
+
+    /// Sets property `name` if it is one of theirs; false if it is not.
+    fn set(&mut self, name: &str, value: &glib::Value) -> bool {
+        let string = || {
+            value
+                .get::<Option<String>>()
+                .expect("type checked upstream")
+        };
+        match name {
+            "voice" => self.voice = string().unwrap_or_else(|| festival::DEFAULT_VOICE.to_owned()),
+            "model" => self.model = string().map(std::path::PathBuf::from),
+            "fps" => self.fps = value.get().expect("type checked upstream"),
+            "coarticulation" => self.coarticulation = value.get().expect("type checked upstream"),
+            _ => return false,
+        }
+        true
+    }
+
+    /// Property `name`, if it is one of theirs.
+    fn get(&self, name: &str) -> Option<glib::Value> {
+        Some(match name {
+            "voice" => self.voice.to_value(),
+            "model" => self
+                .model
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .to_value(),
+            "fps" => self.fps.to_value(),
+            "coarticulation" => self.coarticulation.to_value(),
+            _ => return None,
+        })
+    }
 }
 
 /// What an element speaks with: the model, a started Festival, and the format they make.

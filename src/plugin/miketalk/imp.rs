@@ -7,7 +7,6 @@
 //! read in blocks) is gathered and spoken sentence by sentence; what is left at EOS is
 //! spoken then.
 
-use std::path::PathBuf;
 use std::sync::{Arc, LazyLock, Mutex, MutexGuard};
 
 use gstreamer as gst;
@@ -21,8 +20,8 @@ use crate::live::{Notice, Phase};
 use crate::model::FaceModel;
 use crate::pipeline::{Format, Media};
 use crate::plugin::miketalksrc::{MAX_TEXT_BYTES, UNSPEAKABLE};
-use crate::plugin::output::{self, Feed, MAX_FPS, MIN_FPS, Outputs};
-use crate::plugin::{Coarticulation, Face, coarticulation_property, post_notice};
+use crate::plugin::output::{self, Feed, Outputs};
+use crate::plugin::{Coarticulation, Face, FaceSettings, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -32,28 +31,6 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
         Some("miketalk text to talking face"),
     )
 });
-
-const DEFAULT_VOICE: &str = festival::DEFAULT_VOICE;
-const DEFAULT_FPS: u32 = 25;
-
-#[derive(Debug, Clone)]
-struct Settings {
-    voice: String,
-    model: Option<PathBuf>,
-    fps: u32,
-    coarticulation: Coarticulation,
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Settings {
-            voice: DEFAULT_VOICE.to_owned(),
-            model: None,
-            fps: DEFAULT_FPS,
-            coarticulation: Coarticulation::default(),
-        }
-    }
-}
 
 /// One run, from READY→PAUSED to PAUSED→READY.
 struct State {
@@ -73,7 +50,7 @@ struct State {
 pub struct Miketalk {
     sink: gst::Pad,
     outputs: Outputs,
-    settings: Mutex<Settings>,
+    settings: Mutex<FaceSettings>,
     state: Mutex<Option<State>>,
 }
 
@@ -110,7 +87,7 @@ impl ObjectSubclass for Miketalk {
         Miketalk {
             sink,
             outputs: Outputs::new(|name| klass.pad_template(name)),
-            settings: Mutex::new(Settings::default()),
+            settings: Mutex::new(FaceSettings::default()),
             state: Mutex::new(None),
         }
     }
@@ -118,64 +95,19 @@ impl ObjectSubclass for Miketalk {
 
 impl ObjectImpl for Miketalk {
     fn properties() -> &'static [glib::ParamSpec] {
-        static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
-            vec![
-                glib::ParamSpecString::builder("voice")
-                    .nick("Voice")
-                    .blurb("The Festival voice to speak with")
-                    .default_value(Some(DEFAULT_VOICE))
-                    .mutable_ready()
-                    .build(),
-                glib::ParamSpecString::builder("model")
-                    .nick("Model")
-                    .blurb("The face model file (.mtm); unset: the default model")
-                    .mutable_ready()
-                    .build(),
-                glib::ParamSpecUInt::builder("fps")
-                    .nick("Frames per second")
-                    .blurb("The video's frame rate")
-                    .minimum(MIN_FPS)
-                    .maximum(MAX_FPS)
-                    .default_value(DEFAULT_FPS)
-                    .mutable_ready()
-                    .build(),
-                coarticulation_property(),
-            ]
-        });
+        static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(FaceSettings::properties);
         PROPERTIES.as_ref()
     }
 
     fn set_property(&self, _id: usize, value: &glib::Value, pspec: &glib::ParamSpec) {
-        let mut settings = lock(&self.settings);
-        let string = || {
-            value
-                .get::<Option<String>>()
-                .expect("type checked upstream")
-        };
-        match pspec.name() {
-            "voice" => settings.voice = string().unwrap_or_else(|| DEFAULT_VOICE.to_owned()),
-            "model" => settings.model = string().map(PathBuf::from),
-            "fps" => settings.fps = value.get().expect("type checked upstream"),
-            "coarticulation" => {
-                settings.coarticulation = value.get().expect("type checked upstream")
-            }
-            name => unimplemented!("property {name}"),
-        }
+        let known = lock(&self.settings).set(pspec.name(), value);
+        assert!(known, "property {}", pspec.name());
     }
 
     fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
-        let settings = lock(&self.settings);
-        match pspec.name() {
-            "voice" => settings.voice.to_value(),
-            "model" => settings
-                .model
-                .as_ref()
-                .map(|p| p.display().to_string())
-                .to_value(),
-            "fps" => settings.fps.to_value(),
-            "coarticulation" => settings.coarticulation.to_value(),
-            name => unimplemented!("property {name}"),
-        }
+        lock(&self.settings)
+            .get(pspec.name())
+            .unwrap_or_else(|| unimplemented!("property {}", pspec.name()))
     }
 
     fn constructed(&self) {

@@ -18,8 +18,8 @@ use crate::lipsync::Lipsync;
 use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::model::FaceModel;
 use crate::pipeline::{Clock, Format};
-use crate::plugin::output::{self, Feed, MAX_FPS, MIN_FPS, Outputs};
-use crate::plugin::{Coarticulation, Face, coarticulation_property, post_notice};
+use crate::plugin::output::{self, Feed, Outputs};
+use crate::plugin::{Coarticulation, Face, FaceSettings, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -30,8 +30,6 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-const DEFAULT_VOICE: &str = festival::DEFAULT_VOICE;
-const DEFAULT_FPS: u32 = 25;
 const DEFAULT_LATENCY_MS: u32 = 100;
 const MAX_LATENCY_MS: u32 = 10_000;
 const DEFAULT_QUEUE: u32 = 16;
@@ -47,10 +45,7 @@ pub const UNSPEAKABLE: &str = "the text has nothing Festival's English voices ca
 struct Settings {
     text: Option<String>,
     location: Option<PathBuf>,
-    voice: String,
-    model: Option<PathBuf>,
-    fps: u32,
-    coarticulation: Coarticulation,
+    face: FaceSettings,
     is_live: bool,
     latency_ms: u32,
     queue: u32,
@@ -61,10 +56,7 @@ impl Default for Settings {
         Settings {
             text: None,
             location: None,
-            voice: DEFAULT_VOICE.to_owned(),
-            model: None,
-            fps: DEFAULT_FPS,
-            coarticulation: Coarticulation::default(),
+            face: FaceSettings::default(),
             is_live: false,
             latency_ms: DEFAULT_LATENCY_MS,
             queue: DEFAULT_QUEUE,
@@ -131,7 +123,7 @@ impl ObjectSubclass for MiketalkSrc {
 impl ObjectImpl for MiketalkSrc {
     fn properties() -> &'static [glib::ParamSpec] {
         static PROPERTIES: LazyLock<Vec<glib::ParamSpec>> = LazyLock::new(|| {
-            vec![
+            let mut all = vec![
                 glib::ParamSpecString::builder("text")
                     .nick("Text")
                     .blurb(
@@ -145,26 +137,6 @@ impl ObjectImpl for MiketalkSrc {
                     .blurb("A UTF-8 text file to speak instead of text, at most 1 MiB")
                     .mutable_ready()
                     .build(),
-                glib::ParamSpecString::builder("voice")
-                    .nick("Voice")
-                    .blurb("The Festival voice to speak with")
-                    .default_value(Some(DEFAULT_VOICE))
-                    .mutable_ready()
-                    .build(),
-                glib::ParamSpecString::builder("model")
-                    .nick("Model")
-                    .blurb("The face model file (.mtm); unset: the default model")
-                    .mutable_ready()
-                    .build(),
-                glib::ParamSpecUInt::builder("fps")
-                    .nick("Frames per second")
-                    .blurb("The video's frame rate")
-                    .minimum(MIN_FPS)
-                    .maximum(MAX_FPS)
-                    .default_value(DEFAULT_FPS)
-                    .mutable_ready()
-                    .build(),
-                coarticulation_property(),
                 glib::ParamSpecBoolean::builder("is-live")
                     .nick("Live")
                     .blurb(
@@ -193,7 +165,10 @@ impl ObjectImpl for MiketalkSrc {
                     .default_value(DEFAULT_QUEUE)
                     .mutable_ready()
                     .build(),
-            ]
+            ];
+            // After text and location: voice, model, fps, coarticulation.
+            all.splice(2..2, FaceSettings::properties());
+            all
         });
         PROPERTIES.as_ref()
     }
@@ -242,15 +217,12 @@ impl ObjectImpl for MiketalkSrc {
             return;
         }
         let mut settings = lock(&self.settings);
+        if settings.face.set(pspec.name(), value) {
+            return;
+        }
         match pspec.name() {
             "text" => settings.text = string(),
             "location" => settings.location = string().map(PathBuf::from),
-            "voice" => settings.voice = string().unwrap_or_else(|| DEFAULT_VOICE.to_owned()),
-            "model" => settings.model = string().map(PathBuf::from),
-            "fps" => settings.fps = value.get().expect("type checked upstream"),
-            "coarticulation" => {
-                settings.coarticulation = value.get().expect("type checked upstream")
-            }
             "is-live" => settings.is_live = value.get().expect("type checked upstream"),
             "latency" => settings.latency_ms = value.get().expect("type checked upstream"),
             "queue-size" => settings.queue = value.get().expect("type checked upstream"),
@@ -260,14 +232,16 @@ impl ObjectImpl for MiketalkSrc {
 
     fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
         let settings = lock(&self.settings);
-        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+        if let Some(value) = settings.face.get(pspec.name()) {
+            return value;
+        }
         match pspec.name() {
             "text" => settings.text.to_value(),
-            "location" => path(&settings.location).to_value(),
-            "voice" => settings.voice.to_value(),
-            "model" => path(&settings.model).to_value(),
-            "fps" => settings.fps.to_value(),
-            "coarticulation" => settings.coarticulation.to_value(),
+            "location" => settings
+                .location
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .to_value(),
             "is-live" => settings.is_live.to_value(),
             "latency" => settings.latency_ms.to_value(),
             "queue-size" => settings.queue.to_value(),
@@ -444,14 +418,14 @@ impl MiketalkSrc {
             p.model.clone().map(|m| (m, p.festival.take()))
         };
         let face = Face::prepare(
-            settings.model.as_deref(),
-            &settings.voice,
-            settings.fps,
+            settings.face.model.as_deref(),
+            &settings.face.voice,
+            settings.face.fps,
             given,
         )?;
         Ok(Prepared {
             text,
-            coarticulation: settings.coarticulation,
+            coarticulation: settings.face.coarticulation,
             model: face.model,
             festival: face.festival,
             format: face.format,
@@ -481,7 +455,7 @@ impl MiketalkSrc {
             let pace = live::Pace {
                 fps: p.format.fps,
                 sample_rate: p.format.sample_rate,
-                coarticulation: settings.coarticulation.into(),
+                coarticulation: settings.face.coarticulation.into(),
             };
             let weak = obj.downgrade();
             let notice = move |n: Notice| {
