@@ -17,6 +17,12 @@ use crate::live::{Notice, Phase};
 use crate::model::{self, FaceModel};
 use crate::pipeline::Format;
 
+/// A lock whose holder panicked is taken as it is: every critical section in the
+/// elements leaves its data consistent.
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn plugin_init(plugin: &gst::Plugin) -> Result<(), gst::glib::BoolError> {
     miketalksrc::register(plugin)?;
     miketalk::register(plugin)

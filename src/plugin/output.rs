@@ -5,7 +5,7 @@
 //! (an encoder's lookahead, a muxer waiting for the other stream) never stalls the other.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender};
@@ -17,6 +17,7 @@ use gstreamer_base as gst_base;
 use gstreamer_video as gst_video;
 
 use crate::pipeline::{Format, Media};
+use crate::plugin::lock;
 use crate::render;
 
 pub const MIN_FPS: u32 = 1;
@@ -32,10 +33,6 @@ const VIDEO_QUEUE_FRAMES: usize = 8;
 const AUDIO_QUEUE_SECONDS: usize = 30;
 /// How long a waiting thread goes before it looks again at whether it should stop.
 const POLL: Duration = Duration::from_millis(50);
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// The pad templates: `video` offers I420 first (what encoders want), then RGB.
 pub fn templates() -> Vec<gst::PadTemplate> {

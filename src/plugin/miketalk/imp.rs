@@ -7,7 +7,7 @@
 //! read in blocks) is gathered and spoken sentence by sentence; what is left at EOS is
 //! spoken then.
 
-use std::sync::{Arc, LazyLock, Mutex, MutexGuard};
+use std::sync::{Arc, LazyLock, Mutex};
 
 use gstreamer as gst;
 use gstreamer::glib;
@@ -21,7 +21,7 @@ use crate::model::FaceModel;
 use crate::pipeline::{Format, Media};
 use crate::plugin::miketalksrc::{MAX_TEXT_BYTES, UNSPEAKABLE};
 use crate::plugin::output::{self, Feed, Outputs};
-use crate::plugin::{Coarticulation, Face, FaceSettings, post_notice};
+use crate::plugin::{Coarticulation, Face, FaceSettings, lock, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -52,10 +52,6 @@ pub struct Miketalk {
     outputs: Outputs,
     settings: Mutex<FaceSettings>,
     state: Mutex<Option<State>>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[glib::object_subclass]

@@ -4,7 +4,7 @@
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, LazyLock, Mutex, MutexGuard};
+use std::sync::{Arc, LazyLock, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -19,7 +19,7 @@ use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::model::FaceModel;
 use crate::pipeline::{Clock, Format};
 use crate::plugin::output::{self, Feed, Outputs};
-use crate::plugin::{Coarticulation, Face, FaceSettings, post_notice};
+use crate::plugin::{Coarticulation, Face, FaceSettings, lock, post_notice};
 use crate::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -98,10 +98,6 @@ pub struct MiketalkSrc {
     settings: Mutex<Settings>,
     provided: Mutex<Provided>,
     state: Mutex<Option<State>>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[glib::object_subclass]
