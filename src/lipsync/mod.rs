@@ -10,11 +10,12 @@
 //! closures (m, b, p) and pauses, which pull far harder, still reach their targets.
 
 pub mod export;
+mod trajectory;
 
 use std::collections::VecDeque;
 
 use crate::festival::Utterance;
-use crate::phoneme::Phoneme;
+use crate::phoneme::{Class, Phoneme};
 
 /// The moment a viseme is fully shown.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,6 +27,9 @@ pub struct Keyframe {
     pub strength: f64,
     /// Seconds over which its pull falls to 1/e, with coarticulation.
     pub reach: f64,
+    /// With coarticulation, the share of its pull that goes to another viseme instead,
+    /// the neutral vowel: a vowel's undershoot.
+    pub undershoot: Option<(usize, f64)>,
 }
 
 /// How the mouth goes from viseme to viseme.
@@ -56,12 +60,14 @@ pub struct Frame {
     pub mix: Option<Mix>,
 }
 
-// Tuned with `cargo bench --bench lips` (dlib's landmarks on ten sentences) and by eye.
-// Vowels reach far (smoother motion: jitter 0.032 of the inter-ocular distance a frame,
-// from 0.040 without coarticulation); closures and pauses pull hard but briefly beyond
-// what they hold. Closures that pull longer smooth more (STRONG 12, HOLD_REACH 0.05 gave
-// jitter 0.018) but keep the mouth shut between them: "Mama made a pie for Bob" then
-// opened to 0.013 where it now opens to 0.127 (its open vowels' median).
+// Tuned with `cargo bench --bench lips` (dlib's landmarks on ten sentences) and by eye:
+// jitter 0.018 of the inter-ocular distance a frame against 0.040 without coarticulation,
+// every closure shut. Pauses and closures pull hard but briefly beyond what they hold,
+// and the trajectory must meet them; the vowels between give way to its smoothness and
+// undershoot towards the neutral vowel. The price: a short vowel between two closures
+// barely opens ("Mama made a pie for Bob": 0.009 IOD, whatever the smoothing between 0.035
+// and 0.05 s), where the paper's full visemes open it to 0.2; a longer smoothing (0.06 s)
+// shuts the rest too.
 /// The pull of a pause or a closure, against 1 for any other phone.
 const STRONG: f64 = 6.0;
 /// A keyframe's reach as a share of its phone's length, and its bounds in seconds.
@@ -76,9 +82,51 @@ const CLOSURE: f64 = 0.35;
 /// (e^-11 at five reaches).
 const HORIZON: f64 = 5.0 * REACH_MAX;
 /// A third viseme lighter than this share of the mix is left out.
-const MINOR: f64 = 0.1;
+const MINOR: f64 = 0.05;
+/// The lip dominance of the alveolars and of the velars (with /h/ and /y/).
+const ALVEOLAR: f64 = 0.35;
+const VELAR: f64 = 0.25;
+/// The trajectory's smoothing length in seconds (λ = (SMOOTHING · fps)⁴ per frame), and
+/// the window each side of a frame it is solved over, in smoothing lengths.
+const SMOOTHING: f64 = 0.05;
+const SMOOTHING_WINDOW: f64 = 5.0;
+/// The confidence of a target the lips must meet (a closure, a pause), against 1: frames
+/// around a hold, by this share of its span each side, and frames a hold pulls this hard.
+const CERTAIN: f64 = 1e3;
+const HOLD_MARGIN: f64 = 0.67;
+const PULLED: f64 = 0.95;
+/// A vowel's undershoot: the share of its pull that goes to the neutral vowel, from
+/// FULL seconds long and for the shortest. Real lips seldom reach the extremes visemes are
+/// chosen for: the clip's talker opens to about 0.20 IOD, his widest frame (aa) to 0.33.
+const UNDERSHOOT_LONG: f64 = 0.45;
+const UNDERSHOOT_SHORT: f64 = 0.6;
+const FULL: f64 = 0.2;
 /// A mix whose heaviest weight reaches this shows that viseme alone.
 const SNAP: f32 = 0.97;
+
+/// How hard a phone pulls the lips to its viseme, against 1 for a vowel (Cohen &
+/// Massaro give each segment its own dominance per articulator). The lips make /f v/ and
+/// round for /w r sh/, so those pull like vowels; the tongue makes the alveolars and the
+/// back of the mouth the velars and /h/, and the lips there mostly keep the shape of the
+/// vowels around them — the mouth does not close for the /t/ of "a tap".
+fn lip_dominance(phoneme: Phoneme) -> f64 {
+    use Phoneme::*;
+    match phoneme {
+        F | V => 2.0,
+        W | R | Sh | Zh | Ch | Jh => 1.0,
+        Th | Dh => 0.6,
+        T | D | N | L | S | Z => ALVEOLAR,
+        K | G | Ng | H | Y => VELAR,
+        _ => 1.0,
+    }
+}
+
+/// The share of a vowel's pull that goes to the neutral vowel (schwa) for a vowel of
+/// `length` seconds: the shorter the vowel, the less of the way the jaw goes.
+fn undershoot(length: f64) -> f64 {
+    let short = ((FULL - length) / FULL).clamp(0.0, 1.0);
+    UNDERSHOOT_LONG + short * (UNDERSHOOT_SHORT - UNDERSHOOT_LONG)
+}
 
 /// Which viseme (or, for a diphthong without one, which two) a phoneme shows.
 pub type VisemeMap<'a> = &'a dyn Fn(Phoneme) -> (usize, Option<usize>);
@@ -101,18 +149,24 @@ pub fn keyframes(
         Coarticulation::Dominance => CLOSURE,
     };
     let offset = utterance.start();
+    let neutral = map(Phoneme::Schwa).0;
     let mut keys = Vec::with_capacity(utterance.phones.len() + 4);
     for phone in &utterance.phones {
         let (start, end) = (offset + phone.start, offset + phone.end);
         let length = end - start;
         let at = |fraction: f64| start + fraction * length;
         let reach = (REACH_SHARE * length).clamp(REACH_MIN, REACH_MAX);
+        let undershoot = (coarticulation == Coarticulation::Dominance
+            && matches!(phone.phoneme.class(), Class::Monophthong | Class::Diphthong)
+            && phone.phoneme != Phoneme::Schwa)
+            .then(|| (neutral, undershoot(length)));
         let mut key = |fraction: f64, viseme: usize, strength: f64, reach: f64| {
             keys.push(Keyframe {
                 time: at(fraction),
                 viseme,
                 strength,
                 reach,
+                undershoot,
             })
         };
         match (phone.phoneme, map(phone.phoneme)) {
@@ -124,10 +178,10 @@ pub fn keyframes(
                 key(closure, v, STRONG, HOLD_REACH);
                 key(1.0 - closure, v, STRONG, HOLD_REACH);
             }
-            (_, (v, None)) => key(0.5, v, 1.0, reach),
-            (_, (a, Some(b))) => {
-                key(0.25, a, 1.0, reach / 2.0);
-                key(0.75, b, 1.0, reach / 2.0);
+            (p, (v, None)) => key(0.5, v, lip_dominance(p), reach),
+            (p, (a, Some(b))) => {
+                key(0.25, a, lip_dominance(p), reach / 2.0);
+                key(0.75, b, lip_dominance(p), reach / 2.0);
             }
         }
     }
@@ -144,6 +198,8 @@ pub struct Lipsync {
     next: u64,
     total: Option<u64>,
     coarticulation: Coarticulation,
+    /// The trajectory solver's matrix, reused.
+    scratch: Vec<f64>,
 }
 
 impl Lipsync {
@@ -157,6 +213,7 @@ impl Lipsync {
             viseme: silence,
             strength: STRONG,
             reach: REACH_MIN,
+            undershoot: None,
         });
         Lipsync {
             fps,
@@ -164,6 +221,7 @@ impl Lipsync {
             next: 0,
             total: None,
             coarticulation: Coarticulation::None,
+            scratch: Vec::new(),
         }
     }
 
@@ -251,46 +309,79 @@ impl Lipsync {
         Some(frame)
     }
 
-    /// The next frame with coarticulation: the keyframes within [`HORIZON`] of its time
-    /// mixed by their pulls, once all of them are known.
+    /// The next frame with coarticulation: each frame of a window around it gets the mix
+    /// the keyframes within [`HORIZON`] of its time pull towards, and the mix shown is the
+    /// smoothed trajectory through them (see [`trajectory`]), once all of them are known.
     fn next_mixed(&mut self) -> Option<Frame> {
+        let fps = f64::from(self.fps);
+        let window = (SMOOTHING_WINDOW * SMOOTHING * fps).ceil() as u64;
         let t = self.frame_time(self.next);
-        let known = self.keys.back().is_some_and(|k| k.time >= t + HORIZON);
+        let ahead = window as f64 / fps + HORIZON;
+        let known = self.keys.back().is_some_and(|k| k.time >= t + ahead);
         if !known && self.total.is_none() {
             return None;
         }
-        while self.keys.len() > 1 && self.keys[1].time < t - HORIZON {
+        while self.keys.len() > 1 && self.keys[1].time < t - ahead {
             self.keys.pop_front();
         }
-        // Between the two keyframes of a closure or a pause, that viseme holds alone.
-        let held = self
-            .keys
-            .iter()
-            .zip(self.keys.iter().skip(1))
-            .find(|(a, b)| {
-                a.time <= t && t <= b.time && a.viseme == b.viseme && a.strength >= STRONG
-            })
-            .map(|(a, _)| a.viseme);
-        let mut pulls: Vec<(usize, f64)> = Vec::with_capacity(4);
-        match held {
-            Some(v) => pulls.push((v, 1.0)),
-            None => {
-                for k in self.keys.iter().take_while(|k| k.time <= t + HORIZON) {
-                    let d = (t - k.time).abs() / k.reach;
-                    let pull = k.strength * (-d * d.sqrt()).exp();
-                    match pulls.iter_mut().find(|(v, _)| *v == k.viseme) {
-                        Some((_, p)) => *p += pull,
-                        None => pulls.push((k.viseme, pull)),
+        let first = self.next.saturating_sub(window);
+        let mut last = self.next + window;
+        if let Some(total) = self.total {
+            last = last.min(total.saturating_sub(1)).max(self.next);
+        }
+        let len = (last - first + 1) as usize;
+        let mut visemes: Vec<usize> = Vec::new();
+        let mut channels: Vec<Vec<f64>> = Vec::new();
+        let mut confidence = Vec::with_capacity(len);
+        let mut held = None;
+        for (k, f) in (first..=last).enumerate() {
+            let target = self.target(self.frame_time(f));
+            confidence.push(target.confidence);
+            if f == self.next {
+                held = target.held;
+            }
+            for (v, share) in target.shares {
+                let c = match visemes.iter().position(|&x| x == v) {
+                    Some(c) => c,
+                    None => {
+                        visemes.push(v);
+                        channels.push(vec![0.0; len]);
+                        visemes.len() - 1
                     }
-                }
+                };
+                channels[c][k] = share;
             }
         }
+        let mut pulls: Vec<(usize, f64)> = match held {
+            Some(v) => vec![(v, 1.0)],
+            None => {
+                let lambda = (SMOOTHING * fps).powi(4);
+                trajectory::smooth(&confidence, lambda, &mut channels, &mut self.scratch);
+                let at = (self.next - first) as usize;
+                visemes
+                    .iter()
+                    .zip(&channels)
+                    .map(|(&v, y)| (v, y[at].max(0.0)))
+                    .filter(|p| p.1 > 0.0)
+                    .collect()
+            }
+        };
+        if pulls.is_empty() {
+            pulls.push((visemes.first().copied().unwrap_or(0), 1.0));
+        }
         pulls.sort_by(|a, b| b.1.total_cmp(&a.1));
+        // At most three visemes, and a third of little weight (it costs a third more work
+        // and shows nothing) left out, both without a jump from frame to frame: the third
+        // shows only by what it has over the fourth and over a minor share, so it fades
+        // to nothing before another takes its place or it goes.
+        let fourth = pulls.get(3).map_or(0.0, |p| p.1);
         pulls.truncate(3);
-        // A third viseme of little weight costs a third more work and shows nothing.
         let all: f64 = pulls.iter().map(|p| p.1).sum();
-        if pulls.len() == 3 && pulls[2].1 < MINOR * all {
-            pulls.truncate(2);
+        if let Some(third) = pulls.get_mut(2) {
+            third.1 = (third.1 - fourth - MINOR * all).max(0.0);
+            if third.1 == 0.0 {
+                pulls.truncate(2);
+            }
         }
         let total: f64 = pulls.iter().map(|p| p.1).sum();
         let mut mix = Mix {
@@ -316,6 +407,87 @@ impl Lipsync {
         self.next += 1;
         Some(frame)
     }
+
+    /// What the keyframes around time `t` pull the mouth towards.
+    fn target(&self, t: f64) -> Target {
+        // Between the two keyframes of a closure or a pause, that viseme holds alone.
+        let held = self
+            .keys
+            .iter()
+            .zip(self.keys.iter().skip(1))
+            .find(|(a, b)| {
+                a.time <= t && t <= b.time && a.viseme == b.viseme && a.strength >= STRONG
+            })
+            .map(|(a, _)| a.viseme);
+        if let Some(v) = held {
+            return Target {
+                shares: vec![(v, 1.0)],
+                confidence: CERTAIN,
+                held,
+            };
+        }
+        let mut shares: Vec<(usize, f64)> = Vec::with_capacity(4);
+        let (mut all, mut strong) = (0.0, 0.0);
+        for k in self
+            .keys
+            .iter()
+            .skip_while(|k| k.time < t - HORIZON)
+            .take_while(|k| k.time <= t + HORIZON)
+        {
+            let d = (t - k.time).abs() / k.reach;
+            let pull = k.strength * (-d * d.sqrt()).exp();
+            all += pull;
+            if k.strength >= STRONG {
+                strong += pull;
+            }
+            let (own, other) = match k.undershoot {
+                Some((v, share)) => (pull * (1.0 - share), Some((v, pull * share))),
+                None => (pull, None),
+            };
+            for (v, pull) in std::iter::once((k.viseme, own)).chain(other) {
+                match shares.iter_mut().find(|(x, _)| *x == v) {
+                    Some((_, p)) => *p += pull,
+                    None => shares.push((v, pull)),
+                }
+            }
+        }
+        if all > 0.0 {
+            for s in &mut shares {
+                s.1 /= all;
+            }
+        }
+        // Where a closure or a pause pulls hardest the lips must get there: its target
+        // is certain, and the smoothing bends only the phones between.
+        let near_hold = self
+            .keys
+            .iter()
+            .zip(self.keys.iter().skip(1))
+            .any(|(a, b)| {
+                let margin = HOLD_MARGIN * (b.time - a.time);
+                a.viseme == b.viseme
+                    && a.strength >= STRONG
+                    && a.time - margin <= t
+                    && t <= b.time + margin
+            });
+        let confidence = if near_hold || (all > 0.0 && strong / all >= PULLED) {
+            CERTAIN
+        } else {
+            1.0
+        };
+        Target {
+            shares,
+            confidence,
+            held: None,
+        }
+    }
+}
+
+/// A frame's wish before smoothing: the visemes pulling at it by share (summing to 1), how
+/// certain it is, and the viseme held alone if a closure or a pause holds there.
+struct Target {
+    shares: Vec<(usize, f64)>,
+    confidence: f64,
+    held: Option<usize>,
 }
 
 /// Every frame of a finished set of utterances (their offsets already set), for tests
@@ -344,7 +516,8 @@ mod tests {
 
     use crate::festival::test_utterance as utterance;
 
-    /// Visemes: 0 silence, 1 for m, 2 for aa, 3 for i; "ai" glides from 2 to 3.
+    /// Visemes: 0 silence, 1 for m, 2 for aa, 3 for i, 4 the neutral vowel (schwa); "ai"
+    /// glides from 2 to 3.
     fn map(p: Phoneme) -> (usize, Option<usize>) {
         match p {
             Phoneme::Silence => (0, None),
@@ -352,6 +525,7 @@ mod tests {
             Phoneme::Aa => (2, None),
             Phoneme::I => (3, None),
             Phoneme::Ai => (2, Some(3)),
+            Phoneme::Schwa => (4, None),
             _ => (0, None),
         }
     }
@@ -524,21 +698,29 @@ mod tests {
         }
         // i, at 0.52 s, is pulled toward its neighbours: shown, but not in full.
         let i = weight(&f[52], 3);
-        assert!((0.2..0.8).contains(&i), "i at {i}: {:?}", f[52]);
+        assert!((0.03..0.8).contains(&i), "i at {i}: {:?}", f[52]);
         // m closes the lips in full at its middle; the pauses rest in full.
         assert_eq!(weight(&f[77], 1), 1.0, "{:?}", f[77]);
         for k in [10, 130] {
             assert_eq!(weight(&f[k], 0), 1.0, "{:?}", f[k]);
         }
-        // The aa after the pause opens most at its middle, nearly in full.
+        // The aa after the pause opens most at its middle, the heaviest there but pulled
+        // part of the way to the neutral vowel.
         let aa: Vec<f32> = (30..50).map(|k| weight(&f[k], 2)).collect();
         let peak = (0..aa.len())
             .max_by(|&a, &b| aa[a].total_cmp(&aa[b]))
             .unwrap()
             + 30;
-        assert!((38..=44).contains(&peak) && aa[peak - 30] > 0.9, "{aa:?}");
-        // Neighbours blend: a short i between aa and e shows a mouth between all three
-        // (e maps to viseme 0 here, as an ordinary vowel, not a pause).
+        let neutral = weight(&f[peak], 4);
+        assert!((38..=44).contains(&peak), "{aa:?}");
+        assert!(
+            aa[peak - 30] > 0.5 && (0.2..0.5).contains(&neutral),
+            "{:?}",
+            f[peak]
+        );
+        // Neighbours blend: a 50 ms i between aa and e is swallowed by them, the mouth
+        // between aa and the neutral vowel they all undershoot towards, none in full (e
+        // maps to viseme 0 here, as an ordinary vowel, not a pause).
         let u = utterance(
             &[
                 ("sil", 0.0, 0.3),
@@ -551,10 +733,13 @@ mod tests {
         );
         let f = coarticulated(&[u], 100);
         let mid = &f[47];
-        for v in [2, 3, 0] {
-            assert!(weight(mid, v) > 0.05, "viseme {v} in {mid:?}");
+        for v in [2, 4] {
+            assert!(
+                (0.1..0.9).contains(&weight(mid, v)),
+                "viseme {v} in {mid:?}"
+            );
         }
-        assert!(weight(mid, 3) > weight(mid, 2), "{mid:?}");
+        assert!(weight(mid, 3) < weight(mid, 2), "{mid:?}");
     }
 
     #[test]
