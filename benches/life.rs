@@ -1,0 +1,316 @@
+//! Blinks and head motion (issue 12): a 60-second `miketalk say` and 60 seconds of the live
+//! element's idle stream, measured by dlib's landmarks against the real FG-NET talker.
+//!
+//! Renders TEXT (about 60 s of speech) with the release binary's `say` and the default model
+//! into target/life/say.mp4, records 1500 frames (60 s at 25 fps) of `miketalksrc
+//! is-live=true` with no text into target/life/idle.mp4, and runs scripts/life-metrics.sh on
+//! both with the real clip's measures as the reference (~/.cache/miketalk/franck-life.json,
+//! kept while the clip and the script are unchanged). Prints one table: blinks a minute,
+//! their durations, head rotation and translation speed beside the real talker's, frames
+//! jumping further than any of the real clip's, and each video's failures against issue
+//! 12's ranges (10–25 blinks a minute of 150–400 ms, head speed 0.5–1.5× the real one's).
+//!
+//! `MIKETALK_LIFE_SAY_ARGS` adds arguments to `say` (split on whitespace, e.g. `--blinks
+//! off`); `MIKETALK_LIFE_SRC_PROPS` adds properties to the idle `miketalksrc` (e.g.
+//! `head-motion=0.5`). Run with `cargo bench --bench life`.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use serde_json::Value;
+
+/// About 60 s of speech with kal_diphone: plain narrative, sentences of every length.
+const TEXT: &str = "Every morning I walk down to the harbour before the town wakes up. \
+The boats rock gently on the water, and the fishermen call to each other across the quay. \
+Some of them have worked here for forty years. They know the weather better than any \
+forecast, and they can tell a storm is coming from the colour of the sky at dawn. I buy a \
+coffee from the small kiosk by the lighthouse, and I sit on the wall to watch the gulls. On \
+a clear day you can see the islands far out to sea, blue and grey against the horizon. My \
+grandmother was born on the largest of them. She used to tell me stories about the long \
+winters there, when the ferry could not cross for weeks and the families shared whatever \
+food they had. I think about her often when I sit here. Then the church bell rings eight, \
+the shops open their shutters, and it is time to go to work. The walk back up the hill \
+takes me ten minutes, and I am never late.";
+
+/// The idle stream's length: 60 s at the default 25 fps.
+const IDLE_FRAMES: u64 = 1500;
+/// The bound on the idle recording (it runs in real time): generous, for a loaded machine.
+const IDLE_DEADLINE: Duration = Duration::from_secs(180);
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let target = target_dir();
+    let out = target.join("life");
+    fs::create_dir_all(&out).expect("creating target/life");
+    let miketalk = release_binary(root, &target);
+    let wrapper = root.join("scripts/life-metrics.sh");
+
+    let model = gstmiketalk::model::default_path();
+    let face = if model.file_name().and_then(|n| n.to_str()) == Some(gstmiketalk::model::FRANCK) {
+        "the real franck face"
+    } else {
+        "the placeholder face (the real one is not built: scripts/setup.sh builds it)"
+    };
+    eprintln!("life: the default model, {face}: {}", model.display());
+
+    let clip = gstmiketalk::paths::franck_clip();
+    if !clip.is_file() {
+        eprintln!(
+            "life: no real clip at {} (scripts/fetch-franck.sh fetches it): nothing to compare with",
+            clip.display()
+        );
+        std::process::exit(1);
+    }
+    let reference = reference(&wrapper, &clip);
+
+    let say_args: Vec<String> = std::env::var("MIKETALK_LIFE_SAY_ARGS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    let say = out.join("say.mp4");
+    eprintln!("life: rendering 60 s with say {}", say_args.join(" "));
+    run(Command::new(&miketalk)
+        .arg("say")
+        .arg(TEXT)
+        .arg("-o")
+        .arg(&say)
+        .args(&say_args));
+
+    let props = std::env::var("MIKETALK_LIFE_SRC_PROPS").unwrap_or_default();
+    let idle = out.join("idle.mp4");
+    eprintln!("life: recording {IDLE_FRAMES} frames of the idle stream (real time)");
+    if let Err(why) = record_idle(&idle, &props) {
+        eprintln!("life: the idle stream could not be recorded: {why}");
+        std::process::exit(1);
+    }
+
+    let mut rows = vec![("real franck (reference)".to_string(), reference.clone())];
+    let mut failed = false;
+    for (name, video) in [
+        (format!("say {}", say_args.join(" ")), &say),
+        (format!("idle miketalksrc {props}"), &idle),
+    ] {
+        let json = video.with_extension("json");
+        let status = Command::new(&wrapper)
+            .arg(video)
+            .arg("--reference")
+            .arg(gstmiketalk::paths::cache_dir().join("franck-life.json"))
+            .arg("-o")
+            .arg(&json)
+            .status()
+            .unwrap_or_else(|e| panic!("running {}: {e}", wrapper.display()));
+        // Exit 1 is a measured failure, listed on stderr; the JSON is written either way.
+        failed |= !status.success();
+        rows.push((name.trim().to_string(), read_json(&json)));
+    }
+    print_table(&rows);
+    if failed {
+        std::process::exit(1);
+    }
+}
+
+/// The cargo target folder: the bench runs as target/<profile>/deps/life-….
+fn target_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the bench's path");
+    exe.ancestors()
+        .nth(3)
+        .expect("target/<profile>/deps/")
+        .to_path_buf()
+}
+
+/// target/release/miketalk, built first if it is missing.
+fn release_binary(root: &Path, target: &Path) -> PathBuf {
+    let binary = target.join("release/miketalk");
+    if !binary.is_file() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "--release", "--bin", "miketalk"])
+            .current_dir(root)
+            .status()
+            .expect("running cargo build");
+        assert!(status.success(), "cargo build --release failed");
+    }
+    binary
+}
+
+/// The real clip's measures, reused while newer than the clip and the script (the clip's
+/// 4800 frames take about half a minute of dlib on two cores).
+fn reference(wrapper: &Path, clip: &Path) -> Value {
+    let cache = gstmiketalk::paths::cache_dir();
+    let json = cache.join("franck-life.json");
+    let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
+    let script = wrapper.with_file_name("life_metrics.py");
+    let fresh = match (modified(&json), modified(clip), modified(&script)) {
+        (Some(j), Some(c), Some(s)) => j > c && j > s,
+        _ => false,
+    };
+    if !fresh {
+        eprintln!("life: measuring {} (about half a minute)", clip.display());
+        run(Command::new(wrapper)
+            .arg(clip)
+            .arg("--landmarks")
+            .arg(cache.join("franck-landmarks.npz"))
+            .arg("-o")
+            .arg(&json));
+    }
+    read_json(&json)
+}
+
+/// Records IDLE_FRAMES frames of the live element with no text into `mp4`: the frames are
+/// counted on the element's video pad, and once the last has passed the pipeline is sent
+/// EOS, which the element answers by ending both streams, so the file is complete.
+fn record_idle(mp4: &Path, props: &str) -> Result<(), String> {
+    gst::init().map_err(|e| e.to_string())?;
+    gstmiketalk::plugin::register_static().map_err(|e| e.to_string())?;
+    let description = format!(
+        "miketalksrc is-live=true name=s {props} \
+         s.video ! queue ! videoconvert ! x264enc speed-preset=ultrafast ! h264parse \
+         ! mp4mux name=m ! filesink location=\"{}\" \
+         s.audio ! queue ! audioconvert ! avenc_aac ! m.",
+        mp4.display()
+    );
+    let pipeline = gst::parse::launch(&description)
+        .map_err(|e| format!("{description}: {e}"))?
+        .downcast::<gst::Pipeline>()
+        .map_err(|_| "not a pipeline".to_string())?;
+    let source = pipeline.by_name("s").ok_or("no miketalksrc")?;
+    let pad = source.static_pad("video").ok_or("no video pad")?;
+    let (done, last) = mpsc::sync_channel::<()>(1);
+    let seen = AtomicU64::new(0);
+    pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
+        let n = seen.fetch_add(1, Ordering::Relaxed) + 1;
+        if n == IDLE_FRAMES {
+            let _ = done.try_send(());
+        }
+        // Exactly IDLE_FRAMES reach the file, whatever is in flight when EOS arrives.
+        if n > IDLE_FRAMES {
+            gst::PadProbeReturn::Drop
+        } else {
+            gst::PadProbeReturn::Ok
+        }
+    });
+    pipeline
+        .set_state(gst::State::Playing)
+        .map_err(|e| format!("can't start the pipeline: {e}"))?;
+    let bus = pipeline.bus().ok_or("no bus")?;
+    let deadline = gst::ClockTime::from_nseconds(IDLE_DEADLINE.as_nanos() as u64);
+    let result = match last.recv_timeout(IDLE_DEADLINE) {
+        Ok(()) => {
+            pipeline.send_event(gst::event::Eos::new());
+            match bus
+                .timed_pop_filtered(deadline, &[gst::MessageType::Eos, gst::MessageType::Error])
+            {
+                Some(m) => match m.view() {
+                    gst::MessageView::Eos(_) => Ok(()),
+                    gst::MessageView::Error(e) => Err(format!("{}", e.error())),
+                    _ => unreachable!("filtered"),
+                },
+                None => Err(format!("no EOS within {IDLE_DEADLINE:?}")),
+            }
+        }
+        Err(_) => Err(match bus.pop_filtered(&[gst::MessageType::Error]) {
+            Some(m) => match m.view() {
+                gst::MessageView::Error(e) => format!("{}", e.error()),
+                _ => unreachable!("filtered"),
+            },
+            None => format!("fewer than {IDLE_FRAMES} frames within {IDLE_DEADLINE:?}"),
+        }),
+    };
+    let _ = pipeline.set_state(gst::State::Null);
+    result
+}
+
+/// Runs a command to success; its standard output.
+fn run(command: &mut Command) -> Vec<u8> {
+    let out = command
+        .output()
+        .unwrap_or_else(|e| panic!("running {command:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{command:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+fn read_json(path: &Path) -> Value {
+    let text =
+        fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+fn print_table(rows: &[(String, Value)]) {
+    let name_width = rows
+        .iter()
+        .map(|(n, _)| n.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(6);
+    let reference = &rows[0].1;
+    let ratio = |v: &Value, key: &str| -> String {
+        let ours = v["head"][key].as_f64();
+        let theirs = reference["head"][key].as_f64();
+        match (ours, theirs) {
+            (Some(o), Some(t)) if t > 0.0 => format!("{o:.3} ({:.2}×)", o / t),
+            (Some(o), _) => format!("{o:.3}"),
+            _ => "-".into(),
+        }
+    };
+    println!(
+        "{:<name_width$}  {:>7}  {:>9}  {:>20}  {:>14}  {:>14}  {:>9}  {:>5}",
+        "source",
+        "seconds",
+        "blinks",
+        "blink ms med (range)",
+        "rot deg/s",
+        "transl IOD/s",
+        "jumps r/t",
+        "fails"
+    );
+    for (name, r) in rows {
+        let pad = name_width - name.chars().count();
+        let blinks = &r["blinks"];
+        let durations: Vec<f64> = blinks["duration_ms"]
+            .as_array()
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        let ms = match (
+            blinks["duration_ms_median"].as_f64(),
+            durations.iter().copied().reduce(f64::min),
+            durations.iter().copied().reduce(f64::max),
+        ) {
+            (Some(m), Some(lo), Some(hi)) => format!("{m:.0} ({lo:.0}–{hi:.0})"),
+            _ => "-".into(),
+        };
+        let jumps = match (
+            r["jumps"]["angular_deg_s"]["beyond_reference_max"].as_u64(),
+            r["jumps"]["translational_iod_s"]["beyond_reference_max"].as_u64(),
+        ) {
+            (Some(a), Some(t)) => format!("{a} / {t}"),
+            _ => "-".into(),
+        };
+        let fails = r["failures"]
+            .as_array()
+            .map_or("-".to_string(), |f| f.len().to_string());
+        println!(
+            "{name}{:pad$}  {:>7.1}  {:>9}  {:>20}  {:>14}  {:>14}  {:>9}  {:>5}",
+            "",
+            r["seconds"].as_f64().unwrap_or(0.0),
+            blinks["per_minute"]
+                .as_f64()
+                .map_or("-".to_string(), |b| format!("{b:.1}/min")),
+            ms,
+            ratio(r, "angular_deg_s"),
+            ratio(r, "translational_iod_s"),
+            jumps,
+            fails,
+        );
+    }
+}
