@@ -254,21 +254,21 @@ fn print_table(rows: &[(String, Value)]) {
         .unwrap_or(0)
         .max(6);
     let reference = &rows[0].1;
-    let ratio = |v: &Value, key: &str| -> String {
+    let ratio = |v: &Value, key: &str, digits: usize| -> String {
         let ours = v["head"][key].as_f64();
         let theirs = reference["head"][key].as_f64();
         match (ours, theirs) {
-            (Some(o), Some(t)) if t > 0.0 => format!("{o:.3} ({:.2}×)", o / t),
-            (Some(o), _) => format!("{o:.3}"),
+            (Some(o), Some(t)) if t > 0.0 => format!("{o:.digits$} ({:.2}×)", o / t),
+            (Some(o), _) => format!("{o:.digits$}"),
             _ => "-".into(),
         }
     };
     println!(
-        "{:<name_width$}  {:>7}  {:>9}  {:>20}  {:>14}  {:>14}  {:>9}  {:>5}",
+        "{:<name_width$}  {:>7}  {:>9}  {:>33}  {:>14}  {:>15}  {:>9}  {:>5}",
         "source",
         "seconds",
         "blinks",
-        "blink ms med (range)",
+        "blink ms: med (range), in 150–400",
         "rot deg/s",
         "transl IOD/s",
         "jumps r/t",
@@ -285,13 +285,16 @@ fn print_table(rows: &[(String, Value)]) {
             blinks["duration_ms_median"].as_f64(),
             durations.iter().copied().reduce(f64::min),
             durations.iter().copied().reduce(f64::max),
+            blinks["duration_in_range_share"].as_f64(),
         ) {
-            (Some(m), Some(lo), Some(hi)) => format!("{m:.0} ({lo:.0}–{hi:.0})"),
+            (Some(m), Some(lo), Some(hi), Some(share)) => {
+                format!("{m:.0} ({lo:.0}–{hi:.0}), {:.0} %", share * 100.0)
+            }
             _ => "-".into(),
         };
         let jumps = match (
-            r["jumps"]["angular_deg_s"]["beyond_reference_max"].as_u64(),
-            r["jumps"]["translational_iod_s"]["beyond_reference_max"].as_u64(),
+            r["jumps"]["angular_deg_s"]["beyond_reference"].as_u64(),
+            r["jumps"]["translational_iod_s"]["beyond_reference"].as_u64(),
         ) {
             (Some(a), Some(t)) => format!("{a} / {t}"),
             _ => "-".into(),
@@ -300,15 +303,15 @@ fn print_table(rows: &[(String, Value)]) {
             .as_array()
             .map_or("-".to_string(), |f| f.len().to_string());
         println!(
-            "{name}{:pad$}  {:>7.1}  {:>9}  {:>20}  {:>14}  {:>14}  {:>9}  {:>5}",
+            "{name}{:pad$}  {:>7.1}  {:>9}  {:>33}  {:>14}  {:>15}  {:>9}  {:>5}",
             "",
             r["seconds"].as_f64().unwrap_or(0.0),
             blinks["per_minute"]
                 .as_f64()
                 .map_or("-".to_string(), |b| format!("{b:.1}/min")),
             ms,
-            ratio(r, "angular_deg_s"),
-            ratio(r, "translational_iod_s"),
+            ratio(r, "angular_deg_s", 3),
+            ratio(r, "translational_iod_s", 4),
             jumps,
             fails,
         );

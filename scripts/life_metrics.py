@@ -24,12 +24,13 @@ Head motion: the rotation and centroid series are smoothed with a Gaussian of SM
 |angular velocity| in deg/s and mean |translational velocity| (2-D) in px/s and IOD/s. On a
 render whose head does not move, these are the tracker's noise floor. Jumps: the raw
 (unsmoothed) frame-to-frame rotation and centroid change, per second; with a reference,
-frames whose change exceeds the reference's largest are counted.
+frames whose change exceeds 1.2x the reference's largest are counted.
 
 With --reference REAL.json (this script's output on the real talker), checks: blink rate
-10-25 a minute, every blink 150-400 ms, angular and translational speed (IOD/s) within
-0.5-1.5x the reference's, no jump beyond the reference's largest; prints one FAIL line per
-failure and exits 1.
+10-25 a minute, their median duration 150-400 ms and at least 60 % of them within it (the
+real talker's own blinks, measured so: 79 %, 64 % in his first minute), angular and
+translational speed (IOD/s) within 0.5-1.5x the reference's, no jump beyond 1.2x the
+reference's largest; prints one FAIL line per failure and exits 1.
 
 Needs what scripts/lip_metrics.py needs; scripts/life-metrics.sh sets up its venv.
 Usage: scripts/life_metrics.py VIDEO [--reference REAL.json] [--landmarks CACHE.npz]
@@ -59,6 +60,13 @@ CLOSE = 0.75
 REOPEN = 0.90
 BLINKS_PER_MINUTE = (10.0, 25.0)
 BLINK_MS = (150.0, 400.0)
+# Of the blinks, the share that must last BLINK_MS: measured this way (whole frames, the
+# slow reopening included), 79 % of the real talker's 61 blinks do (the rest 42-792 ms),
+# and 64 %, 86 % and 80 % in each of his first three minutes.
+IN_RANGE_SHARE = 0.6
+# A jump: a frame-to-frame change beyond this times the reference's largest. The real clip
+# measured from another first frame (the tracker starts elsewhere) reaches 1.04x its own.
+JUMP_MARGIN = 1.2
 SPEED_RATIO = (0.5, 1.5)
 # A dip longer than this is an eye closure (or a look down), not a blink.
 LONG_CLOSURE_MS = 1000.0
@@ -283,6 +291,9 @@ def measure(points, fps, smooth_ms):
             "per_minute": len(found) / minutes if minutes else None,
             "duration_ms": durations,
             "duration_ms_median": float(np.median(durations)) if durations else None,
+            "duration_in_range_share": (float(np.mean([BLINK_MS[0] <= d <= BLINK_MS[1]
+                                                       for d in durations]))
+                                        if durations else None),
             "events": [{"first_frame": f, "frames": n, "min_ear": m} for f, n, m in found],
             "long_closures": [{"first_frame": f, "frames": n, "min_ear": m}
                               for f, n, m in long_],
@@ -316,10 +327,16 @@ def check(report, raw, reference):
     if not low <= rate <= high:
         failures.append(f"blink rate {rate:.1f}/min is outside {low:.0f}-{high:.0f}/min")
     low, high = BLINK_MS
-    outside = [d for d in b["duration_ms"] if not low <= d <= high]
-    if outside:
-        failures.append(f"{len(outside)} of {b['count']} blinks last outside "
-                        f"{low:.0f}-{high:.0f} ms: " + ", ".join(f"{d:.0f}" for d in outside[:10]))
+    median = b["duration_ms_median"]
+    if median is not None and not low <= median <= high:
+        failures.append(f"the blinks' median duration {median:.0f} ms is outside "
+                        f"{low:.0f}-{high:.0f} ms")
+    share = b["duration_in_range_share"]
+    if share is not None and share < IN_RANGE_SHARE:
+        outside = [d for d in b["duration_ms"] if not low <= d <= high]
+        failures.append(f"{share:.0%} of the blinks last {low:.0f}-{high:.0f} ms (at least "
+                        f"{IN_RANGE_SHARE:.0%} must); outside: "
+                        + ", ".join(f"{d:.0f}" for d in outside[:10]))
     low, high = SPEED_RATIO
     for key, unit in (("angular_deg_s", "deg/s"), ("translational_iod_s", "IOD/s")):
         ours, theirs = report["head"][key], reference["head"][key]
@@ -330,14 +347,14 @@ def check(report, raw, reference):
                             f"the reference's {theirs:.4f} (allowed {low}-{high}x)")
     for (key, unit), values in zip((("angular_deg_s", "deg/s"),
                                     ("translational_iod_s", "IOD/s")), raw):
-        limit = reference["jumps"][key]["max"]
+        limit = JUMP_MARGIN * reference["jumps"][key]["max"]
         beyond = int(np.sum(values > limit))
-        report["jumps"][key]["beyond_reference_max"] = beyond
+        report["jumps"][key]["beyond_reference"] = beyond
         report["jumps"][key]["beyond_reference_p999"] = int(
             np.sum(values > reference["jumps"][key]["p999"]))
         if beyond:
-            failures.append(f"{beyond} frames jump by more than the reference's largest "
-                            f"{key.split('_')[0]} change ({limit:.3f} {unit})")
+            failures.append(f"{beyond} frames jump by more than {JUMP_MARGIN}x the reference's "
+                            f"largest {key.split('_')[0]} change ({limit:.3f} {unit})")
     return failures
 
 
@@ -352,7 +369,9 @@ def readable(report):
         f"blinks: {b['count']} ({(b['per_minute'] or 0):.1f}/min), median EAR "
         f"{b['median_ear']:.3f}, {len(b['long_closures'])} closures over 1 s"
         + (f", durations median {b['duration_ms_median']:.0f} ms "
-           f"(min {min(durations):.0f}, max {max(durations):.0f})" if durations else ""),
+           f"(min {min(durations):.0f}, max {max(durations):.0f}, "
+           f"{b['duration_in_range_share']:.0%} in {BLINK_MS[0]:.0f}-{BLINK_MS[1]:.0f})"
+           if durations else ""),
         f"head (smoothed {h['smooth_ms']:g} ms): rotation {h['angular_deg_s']:.3f} deg/s, "
         f"translation {h['translational_px_s']:.3f} px/s = {h['translational_iod_s']:.4f} "
         f"IOD/s; sd {h['rotation_deg_sd']:.3f} deg, {h['translation_px_sd']:.2f} px",
