@@ -147,9 +147,11 @@ def main():
     plot(curves, phones, real, args.text, args.output)
     for label, series, _ in curves:
         print(f"{label}: {len(series)} frames, aperture median {np.nanmedian(series):.3f}, "
-              f"max {np.nanmax(series):.3f}", file=sys.stderr)
+              f"max {np.nanmax(series):.3f}, mean |change| a frame "
+              f"{np.nanmean(np.abs(np.diff(series))):.3f}", file=sys.stderr)
     print(f"real talker: frames {real[2]}-{real[2] + len(real[0])}, median "
-          f"{np.nanmedian(real[0]):.3f}, max {np.nanmax(real[0]):.3f}", file=sys.stderr)
+          f"{np.nanmedian(real[0]):.3f}, max {np.nanmax(real[0]):.3f}, mean |change| a frame "
+          f"{np.nanmean(np.abs(np.diff(real[0]))):.3f}", file=sys.stderr)
     print(f"wrote {args.output}", file=sys.stderr)
 
 
