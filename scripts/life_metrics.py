@@ -411,6 +411,10 @@ def main():
             reference = json.loads(args.reference.read_text())
         except (OSError, ValueError) as e:
             raise SystemExit(f"{args.reference}: not a readable reference JSON ({e})")
+        if not isinstance(reference, dict) or not all(
+                isinstance(reference.get(k), dict) for k in ("head", "jumps")):
+            raise SystemExit(f"{args.reference}: not this script's JSON of a video "
+                             "(no head and jumps measures)")
 
     points, fps, upscale = cached_landmarks(args.video, args)
     if not len(points):
