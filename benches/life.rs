@@ -5,14 +5,15 @@
 //! into target/life/say.mp4, records 1500 frames (60 s at 25 fps) of `miketalksrc
 //! is-live=true` with no text into target/life/idle.mp4, and runs scripts/life-metrics.sh on
 //! both with the real clip's measures as the reference (~/.cache/miketalk/franck-life.json,
-//! kept while the clip and the script are unchanged). Prints one table: blinks a minute,
-//! their durations, head rotation and translation speed beside the real talker's, frames
-//! jumping further than any of the real clip's, and each video's failures against issue
-//! 12's ranges (10–25 blinks a minute of 150–400 ms, head speed 0.5–1.5× the real one's).
+//! kept while the clip and the script are unchanged), and on the clip's own first minute, a
+//! control that must pass. Prints one table: blinks a minute, their durations, head rotation
+//! and translation speed beside the real talker's, frames jumping further than 1.2× the
+//! real clip's largest jump, and each video's failures against issue 12's ranges (10–25
+//! blinks a minute of 150–400 ms, head speed 0.5–1.5× the real one's); exits 1 on any.
 //!
-//! `MIKETALK_LIFE_SAY_ARGS` adds arguments to `say` (split on whitespace, e.g. `--blinks
-//! off`); `MIKETALK_LIFE_SRC_PROPS` adds properties to the idle `miketalksrc` (e.g.
-//! `head-motion=0.5`). Run with `cargo bench --bench life`.
+//! `MIKETALK_LIFE_SAY_ARGS` adds arguments to `say` (split on whitespace, e.g.
+//! `--coarticulation none`); `MIKETALK_LIFE_SRC_PROPS` adds properties to the idle
+//! `miketalksrc` (e.g. `coarticulation=none`). Run with `cargo bench --bench life`.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -92,7 +93,26 @@ fn main() {
     }
 
     let mut rows = vec![("real franck (reference)".to_string(), reference.clone())];
+    // The control: the real talker's own first minute, tracked afresh, passes the checks;
+    // if it does not, the measure is off, not the face.
+    let fps = reference["fps"].as_f64().unwrap_or(25.0);
+    let minute = out.join("franck-minute.json");
+    let control = Command::new(&wrapper)
+        .arg(&clip)
+        .arg("--frames")
+        .arg(format!("0:{}", (60.0 * fps).round() as u64))
+        .arg("--reference")
+        .arg(gstmiketalk::paths::cache_dir().join("franck-life.json"))
+        .arg("-o")
+        .arg(&minute)
+        .status()
+        .unwrap_or_else(|e| panic!("running {}: {e}", wrapper.display()));
+    rows.push(("real franck, first minute".to_string(), read_json(&minute)));
     let mut failed = false;
+    if !control.success() {
+        eprintln!("life: the real talker's own first minute fails the checks: the measure is off");
+        failed = true;
+    }
     for (name, video) in [
         (format!("say {}", say_args.join(" ")), &say),
         (format!("idle miketalksrc {props}"), &idle),
