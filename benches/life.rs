@@ -56,7 +56,10 @@ fn main() {
     let face = if model.file_name().and_then(|n| n.to_str()) == Some(gstmiketalk::model::FRANCK) {
         "the real franck face"
     } else {
-        "the placeholder face (the real one is not built: scripts/setup.sh builds it)"
+        // Measured on a 4-s `say` of the placeholder: 2.8 deg/s and a one-frame "blink".
+        "the placeholder face (the real one is not built: scripts/setup.sh builds it); \
+         dlib's landmarks fit a drawn face poorly, so its still head measures 2.8 deg/s \
+         and its figures say little"
     };
     eprintln!("life: the default model, {face}: {}", model.display());
 
@@ -97,6 +100,7 @@ fn main() {
     // if it does not, the measure is off, not the face.
     let fps = reference["fps"].as_f64().unwrap_or(25.0);
     let minute = out.join("franck-minute.json");
+    let _ = fs::remove_file(&minute);
     let control = Command::new(&wrapper)
         .arg(&clip)
         .arg("--frames")
@@ -107,8 +111,10 @@ fn main() {
         .arg(&minute)
         .status()
         .unwrap_or_else(|e| panic!("running {}: {e}", wrapper.display()));
-    rows.push(("real franck, first minute".to_string(), read_json(&minute)));
     let mut failed = false;
+    if minute.is_file() {
+        rows.push(("real franck, first minute".to_string(), read_json(&minute)));
+    }
     if !control.success() {
         eprintln!("life: the real talker's own first minute fails the checks: the measure is off");
         failed = true;
@@ -118,6 +124,8 @@ fn main() {
         (format!("idle miketalksrc {props}"), &idle),
     ] {
         let json = video.with_extension("json");
+        // Not last run's figures if this run cannot measure the video.
+        let _ = fs::remove_file(&json);
         let status = Command::new(&wrapper)
             .arg(video)
             .arg("--reference")
@@ -126,9 +134,14 @@ fn main() {
             .arg(&json)
             .status()
             .unwrap_or_else(|e| panic!("running {}: {e}", wrapper.display()));
-        // Exit 1 is a measured failure, listed on stderr; the JSON is written either way.
+        // Exit 1 is a measured failure, listed on stderr; the JSON is written either way,
+        // unless the video could not be measured at all (said on stderr too).
         failed |= !status.success();
-        rows.push((name.trim().to_string(), read_json(&json)));
+        if json.is_file() {
+            rows.push((name.trim().to_string(), read_json(&json)));
+        } else {
+            eprintln!("life: {} could not be measured", video.display());
+        }
     }
     print_table(&rows);
     if failed {
