@@ -46,6 +46,8 @@ import dlib
 import face_recognition_models
 import numpy as np
 
+# lip_metrics is imported from beside this script: no __pycache__ left in the checkout.
+sys.dont_write_bytecode = True
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lip_metrics import frames, nan_none, parse_range, probe  # noqa: E402
 

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+# lip_metrics is imported from beside this script: no __pycache__ left in the checkout.
+sys.dont_write_bytecode = True
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lip_metrics import CLOSED_BELOW, aperture_series, read_timeline  # noqa: E402
 
