@@ -388,6 +388,61 @@ fn gst_launch_writes_an_mp4_with_b_frames_and_a_long_lookahead() {
     gst_launch_source_to_mp4(&["bframes=3", "rc-lookahead=60"]);
 }
 
+/// EOS returned by downstream (identity's `eos-after`, no queue between) ends each pad with
+/// an EOS event, as a base source does, and the other pad keeps flowing until it ends too:
+/// the live idle face recorded for a number of frames is a whole MP4, and gst-launch exits.
+#[test]
+fn gst_launch_ends_a_live_recording_when_downstream_returns_eos() {
+    let dir = tempfile::tempdir().unwrap();
+    let mp4 = dir.path().join("idle.mp4");
+    let (model, location) = (
+        format!("model={}", small_model_path()),
+        format!("location={}", mp4.display()),
+    );
+    let description = [
+        "miketalksrc",
+        "is-live=true",
+        &model,
+        "name=s",
+        "s.video",
+        "!",
+        "identity",
+        "eos-after=50",
+        "!",
+        "videoconvert",
+        "!",
+        "x264enc",
+        "tune=zerolatency",
+        "!",
+        "h264parse",
+        "!",
+        "queue",
+        "!",
+        "mp4mux",
+        "name=m",
+        "!",
+        "filesink",
+        &location,
+        "s.audio",
+        "!",
+        "identity",
+        "eos-after=50",
+        "!",
+        "audioconvert",
+        "!",
+        "avenc_aac",
+        "!",
+        "aacparse",
+        "!",
+        "queue",
+        "!",
+        "m.",
+    ];
+    let (_, seconds) = launch_mp4(dir.path(), &description, &mp4);
+    // 50 frames at the model's 25 fps.
+    assert!((1.9..2.2).contains(&seconds), "{seconds} s");
+}
+
 #[test]
 fn gst_inspect_lists_the_plugin_with_both_elements() {
     let dir = tempfile::tempdir().unwrap();

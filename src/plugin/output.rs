@@ -131,6 +131,10 @@ struct Stream {
     failed: Arc<AtomicBool>,
     flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
     element: glib::WeakRef<gst::Element>,
+    /// Downstream of this pad returned EOS (an `identity eos-after`, a sink that has
+    /// enough) and the pad sent its EOS: what comes for it is dropped, so the other pad
+    /// still gets its media.
+    ended: bool,
 }
 
 impl Outputs {
@@ -232,6 +236,7 @@ impl Outputs {
             failed: Arc::clone(&failed),
             flow: Arc::clone(&self.flow),
             element: element.downgrade(),
+            ended: false,
         };
         let streams = [
             stream(&self.video, video_rx, video_caps, Some(video_info)),
@@ -338,6 +343,7 @@ impl Stream {
             self.pad.push_event(event);
         }
         match self.media.recv_timeout(POLL) {
+            Ok(_) if self.ended => {}
             Ok(item) => {
                 let pushed = item
                     .into_buffer(
@@ -346,14 +352,25 @@ impl Stream {
                         self.format.sample_rate,
                     )
                     .and_then(|b| self.pad.push(b));
+                if pushed == Err(gst::FlowError::Eos) {
+                    // As a base source does: EOS returned by downstream ends this pad's
+                    // stream with an EOS event, which a downstream that only returns EOS
+                    // (identity) would never send.
+                    self.ended = true;
+                    self.pad.push_event(gst::event::Eos::new());
+                }
                 let combined = lock(&self.flow).update_pad_flow(&self.pad, pushed);
-                if let Err(err) = combined {
-                    self.pause(err);
+                match combined {
+                    Err(gst::FlowError::Eos) if self.ended => {
+                        let _ = self.pad.pause_task();
+                    }
+                    Err(err) => self.pause(err),
+                    Ok(_) => {}
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => {
-                if !self.failed.load(Ordering::Relaxed) {
+                if !self.failed.load(Ordering::Relaxed) && !self.ended {
                     self.pad.push_event(gst::event::Eos::new());
                 }
                 let _ = self.pad.pause_task();
