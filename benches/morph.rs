@@ -2,13 +2,20 @@
 //! closed-lips and wide-open visemes drawn at 640×480 and 1280×720, flows computed as
 //! `model build` computes them. Also the flow of one viseme pair at 360×288.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group};
+use gstmiketalk::festival::{Festival, Settings};
 use gstmiketalk::flow::{self, Plane};
+use gstmiketalk::lipsync::{self, Coarticulation, Frame, Lipsync};
 use gstmiketalk::model;
 use gstmiketalk::model::placeholder::{self, Recipe};
 use gstmiketalk::morph::Morpher;
+use gstmiketalk::render::Renderer;
+
+#[path = "common/say_text.rs"]
+mod say_text;
+use say_text::TEXT;
 
 fn pair(width: u32, height: u32) -> (image::RgbImage, image::RgbImage) {
     let recipe = Recipe::parse(placeholder::RECIPE, "recipe").unwrap();
@@ -67,4 +74,93 @@ fn flow_pair(c: &mut Criterion) {
 }
 
 criterion_group!(benches, morph, flow_pair);
-criterion_main!(benches);
+
+/// The placeholder model at 360×288, built once and kept under target/ (building it takes
+/// most of a minute).
+fn placeholder_model() -> model::FaceModel {
+    let path = std::path::Path::new("target/morph-bench-placeholder.mtm");
+    if let Ok(m) = model::FaceModel::load(path) {
+        return m;
+    }
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let recipe = Recipe::parse(placeholder::RECIPE, "recipe").expect("the recipe");
+    let manifest = recipe.draw_into(dir.path()).expect("drawing");
+    let m = model::build(&manifest, &|_, _| {}).expect("building the model");
+    m.save(path).expect("saving the model");
+    m
+}
+
+/// Every frame of say's text, coarticulated or not.
+fn say_frames(m: &model::FaceModel, coarticulation: Coarticulation) -> Vec<Frame> {
+    let mut festival = Festival::start(Settings::default()).expect("Festival");
+    let utterances: Vec<_> = festival
+        .speak(TEXT)
+        .map(|u| u.expect("Festival speaks"))
+        .collect();
+    let sync = Lipsync::new(25, m.silence()).coarticulated(coarticulation);
+    lipsync::frames_of(sync, &utterances, &|p| m.visemes_for(p))
+}
+
+/// `MORPH_DUMP=file cargo bench --bench morph`: renders every frame of say's text (the
+/// default coarticulation) into `file`, raw RGB one after the other, timing the frames by
+/// how many visemes they blend; with `MORPH_REF=earlier-file` also compares them with an
+/// earlier dump (max and mean absolute difference, PSNR), to keep a faster morph honest.
+fn dump(path: &str) {
+    let m = placeholder_model();
+    let frames = say_frames(&m, Coarticulation::Dominance);
+    let mut renderer = Renderer::new(&m);
+    let mut all = Vec::new();
+    let mut cost = [(0usize, Duration::ZERO); 4];
+    for f in &frames {
+        let n = f
+            .mix
+            .map_or(2, |mix| mix.weights.iter().filter(|w| **w > 0.0).count());
+        let t = Instant::now();
+        let rgb = renderer.draw(f);
+        cost[n].1 += t.elapsed();
+        cost[n].0 += 1;
+        all.extend_from_slice(rgb);
+    }
+    for (n, (count, time)) in cost.iter().enumerate().skip(1) {
+        if *count > 0 {
+            println!(
+                "{n} visemes: {count} frames, {:.3} ms a frame",
+                time.as_secs_f64() * 1e3 / *count as f64
+            );
+        }
+    }
+    let total: Duration = cost.iter().map(|c| c.1).sum();
+    println!(
+        "{} frames, {:.3} ms a frame",
+        frames.len(),
+        total.as_secs_f64() * 1e3 / frames.len() as f64
+    );
+    std::fs::write(path, &all).expect("writing the frames");
+    if let Ok(reference) = std::env::var("MORPH_REF") {
+        let old = std::fs::read(&reference).expect("reading the earlier frames");
+        assert_eq!(old.len(), all.len(), "the earlier dump has other frames");
+        let (mut max, mut sum, mut sq) = (0u8, 0u64, 0f64);
+        for (a, b) in old.iter().zip(&all) {
+            let d = a.abs_diff(*b);
+            max = max.max(d);
+            sum += u64::from(d);
+            sq += f64::from(d) * f64::from(d);
+        }
+        let n = all.len() as f64;
+        let mse = sq / n;
+        println!(
+            "against {reference}: max |diff| {max}, mean {:.4}, PSNR {:.1} dB",
+            sum as f64 / n,
+            10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
+        );
+    }
+}
+
+fn main() {
+    if let Ok(path) = std::env::var("MORPH_DUMP") {
+        dump(&path);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -5,7 +5,8 @@
 //! I0 moves by α·F01 and I1 by (1−α)·F10. It shows a mouth between three visemes, which
 //! a morph between two cannot.
 
-use super::{ACC, Median, Morpher, Warp, clear, colour, fill_row, splat, splat_weight, to_u8};
+use super::cache::Zs;
+use super::{ACC, Median, Morpher, Splat, Warp, clear, colour, fill_row, splat, to_u8};
 use crate::flow::{Rect, SparseFlow};
 
 /// The most images one frame blends; beyond, the smallest weights are dropped.
@@ -62,13 +63,14 @@ impl Morpher {
         }
         let s = self.settings;
         for (i, image) in images.iter().enumerate() {
-            let terms: Vec<(&SparseFlow, &SparseFlow, f32)> = (0..n)
-                .filter(|&j| j != i)
-                .map(|j| (flow(i, j), flow(j, i), weights[j]))
-                .collect();
+            let mut terms: [Option<Term>; MAX_BLEND - 1] = [None, None];
+            for (t, j) in (0..n).filter(|&j| j != i).enumerate() {
+                let (f, back) = (flow(i, j), flow(j, i));
+                terms[t] = Some((f, self.zs.of(f, back, &s), weights[j]));
+            }
             let acc = &mut self.warps[i].0;
             clear(acc, region, w);
-            warp_towards(image, &terms, region, w, h, &s, acc);
+            warp_towards(image, &terms, region, w, h, s.splat, acc);
         }
         self.combine_many(images, weights, region, out);
         if self.settings.median == Median::Holes {
@@ -120,19 +122,22 @@ impl Morpher {
     }
 }
 
-/// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` (each a flow
-/// from this image, the flow back, and its scale) into `acc`; the splat weight is the
-/// terms' weights averaged by scale.
+/// A flow from the image being warped, its splat weights, and its scale.
+type Term<'f> = (&'f SparseFlow, Zs<'f>, f32);
+
+/// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` into `acc`;
+/// the splat weight is the terms' weights averaged by scale.
 fn warp_towards(
     image: &[u8],
-    terms: &[(&SparseFlow, &SparseFlow, f32)],
+    terms: &[Option<Term>],
     region: Rect,
     w: usize,
     h: usize,
-    settings: &super::Settings,
+    how: Splat,
     acc: &mut [f32],
 ) {
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
+    let terms: Vec<&Term> = terms.iter().flatten().collect();
     let total: f32 = terms.iter().map(|t| t.2).sum::<f32>().max(1e-6);
     for y in region.y0..region.y1 {
         for x in region.x0..region.x1 {
@@ -143,7 +148,7 @@ fn warp_towards(
                 f32::from(image[src + 2]),
             ];
             let (mut u, mut v, mut z) = (0.0f32, 0.0f32, 0.0f32);
-            for (flow, back, scale) in terms {
+            for (flow, zs, scale) in terms.iter().copied() {
                 let r = flow.rect;
                 if x < r.x0 || x >= r.x1 || y < r.y0 || y >= r.y1 {
                     z += scale;
@@ -153,17 +158,7 @@ fn warp_towards(
                 let (fu, fv) = (flow.u[j], flow.v[j]);
                 u += scale * fu;
                 v += scale * fv;
-                z += scale
-                    * match flow.weight.get(j) {
-                        Some(&z) => z,
-                        None if fu == 0.0 && fv == 0.0 => 1.0,
-                        None => splat_weight(
-                            settings,
-                            fu,
-                            fv,
-                            super::round_trip_miss(back, x, y, fu, fv),
-                        ),
-                    };
+                z += scale * zs[j];
             }
             let z = z / total;
             if u == 0.0 && v == 0.0 {
@@ -179,7 +174,7 @@ fn warp_towards(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            splat(acc, w, h, tx, ty, rgb, z, settings.splat);
+            splat(acc, w, h, tx, ty, rgb, z, how);
         }
     }
 }

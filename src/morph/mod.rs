@@ -9,6 +9,7 @@
 //! last frame; dissolved at the frame's α it fades as it should.
 
 mod blend;
+mod cache;
 
 pub use blend::MAX_BLEND;
 
@@ -131,6 +132,8 @@ pub struct Morpher {
     filled: Vec<u8>,
     /// A blend's warps and their rows of filled holes, one per image, made as needed.
     warps: Vec<(Vec<f32>, Vec<f32>)>,
+    /// The splat weights of the flows met so far.
+    zs: cache::Weights,
 }
 
 impl Morpher {
@@ -152,12 +155,13 @@ impl Morpher {
             mask: vec![false; n],
             filled: vec![0; n * 3],
             warps: Vec::new(),
+            zs: cache::Weights::default(),
         }
     }
 
     /// I(α) between `i0` and `i1` (RGB, row-major), given the flows `c0` (I0→I1) and `c1`
-    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`. Flows passed through
-    /// [`prepare`] are faster; others have their weights computed on the way.
+    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`. The flows' splat weights
+    /// are those [`prepare`] left, or computed when a flow is first met and kept.
     pub fn morph(
         &mut self,
         i0: &[u8],
@@ -189,8 +193,18 @@ impl Morpher {
         clear(&mut self.warp0, region, w);
         clear(&mut self.warp1, region, w);
         let s = self.settings;
-        forward_warp(i0, c0, c1, alpha, region, w, &s, &mut self.warp0);
-        forward_warp(i1, c1, c0, 1.0 - alpha, region, w, &s, &mut self.warp1);
+        let (z0, z1) = (self.zs.of(c0, c1, &s), self.zs.of(c1, c0, &s));
+        forward_warp(i0, c0, &z0, alpha, region, w, &mut self.warp0, s.splat);
+        forward_warp(
+            i1,
+            c1,
+            &z1,
+            1.0 - alpha,
+            region,
+            w,
+            &mut self.warp1,
+            s.splat,
+        );
         self.combine(i0, i1, alpha, region, out);
         match self.settings.median {
             Median::None => {}
@@ -457,18 +471,19 @@ fn dissolve_outside(
     }
 }
 
-/// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`. Pixels
-/// outside the flow's rectangle, or with no flow, stay where they are: the fast path.
+/// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`, with the
+/// flow's splat weights `zs`. Pixels outside the flow's rectangle, or with no flow, stay
+/// where they are: the fast path.
 #[allow(clippy::too_many_arguments)]
 fn forward_warp(
     image: &[u8],
     flow: &SparseFlow,
-    back: &SparseFlow,
+    zs: &[f32],
     scale: f32,
     region: Rect,
     w: usize,
-    settings: &Settings,
     acc: &mut [f32],
+    how: Splat,
 ) {
     let h = acc.len() / ACC / w;
     let fr = flow.rect;
@@ -518,11 +533,8 @@ fn forward_warp(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            let z = match flow.weight.get((y - fr.y0) * rw + x - fr.x0) {
-                Some(&z) => z,
-                None => splat_weight(settings, u, v, round_trip_miss(back, x, y, u, v)),
-            };
-            splat(acc, w, h, tx, ty, [r, g, b], z, settings.splat);
+            let z = zs[(y - fr.y0) * rw + x - fr.x0];
+            splat(acc, w, h, tx, ty, [r, g, b], z, how);
         }
     }
 }
