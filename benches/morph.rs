@@ -2,7 +2,7 @@
 //! closed-lips and wide-open visemes drawn at 640×480 and 1280×720, flows computed as
 //! `model build` computes them. Also the flow of one viseme pair at 360×288.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group};
 use gstmiketalk::festival::{Festival, Settings};
@@ -101,12 +101,26 @@ fn say_frames(m: &model::FaceModel, coarticulation: Coarticulation) -> Vec<Frame
     lipsync::frames_of(sync, &utterances, &|p| m.visemes_for(p))
 }
 
+/// CPU time of this thread: with two cores shared, wall time says more of the others.
+fn thread_time() -> Duration {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid timespec for the call to fill.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
+}
+
 /// `MORPH_DUMP=file cargo bench --bench morph`: renders every frame of say's text (the
-/// default coarticulation) into `file`, raw RGB one after the other, timing the frames by
+/// default coarticulation) into `file`, raw RGB one after the other, timing the frames (CPU time) by
 /// how many visemes they blend; with `MORPH_REF=earlier-file` also compares them with an
 /// earlier dump (max and mean absolute difference, PSNR), to keep a faster morph honest.
 fn dump(path: &str) {
     let m = placeholder_model();
+    if std::env::var("MORPH_STATS").is_ok() {
+        stats(&m);
+    }
     let frames = say_frames(&m, Coarticulation::Dominance);
     let mut renderer = Renderer::new(&m);
     let mut all = Vec::new();
@@ -115,9 +129,9 @@ fn dump(path: &str) {
         let n = f
             .mix
             .map_or(2, |mix| mix.weights.iter().filter(|w| **w > 0.0).count());
-        let t = Instant::now();
+        let t = thread_time();
         let rgb = renderer.draw(f);
-        cost[n].1 += t.elapsed();
+        cost[n].1 += thread_time() - t;
         cost[n].0 += 1;
         all.extend_from_slice(rgb);
     }
@@ -163,4 +177,25 @@ fn main() {
     }
     benches();
     Criterion::default().configure_from_args().final_summary();
+}
+#[allow(dead_code)]
+fn stats(m: &model::FaceModel) {
+    let n = m.visemes.len();
+    for i in 0..n {
+        for j in 0..n {
+            let f = m.flow(i, j);
+            let moving =
+                f.u.iter()
+                    .zip(&f.v)
+                    .filter(|(u, v)| **u != 0.0 || **v != 0.0)
+                    .count();
+            eprintln!(
+                "{i}->{j}: rect {}x{} reach {}x{} moving {moving}",
+                f.rect.width(),
+                f.rect.height(),
+                f.reach.width(),
+                f.reach.height()
+            );
+        }
+    }
 }

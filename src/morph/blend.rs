@@ -70,7 +70,7 @@ impl Morpher {
             }
             let acc = &mut self.warps[i].0;
             clear(acc, region, w);
-            warp_towards(image, &terms, region, w, h, s.splat, acc);
+            warp_towards(image, &terms, region, w, h, s.splat, &mut self.row, acc);
         }
         self.combine_many(images, weights, region, out);
         if self.settings.median == Median::Holes {
@@ -126,7 +126,10 @@ impl Morpher {
 type Term<'f> = (&'f SparseFlow, Zs<'f>, f32);
 
 /// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` into `acc`;
-/// the splat weight is the terms' weights averaged by scale.
+/// the splat weight is the terms' weights averaged by scale. Row by row: the terms are
+/// first summed over the row into `row` (u, v, z, each `w` long) on plain slices, then
+/// the row's pixels splatted.
+#[allow(clippy::too_many_arguments)]
 fn warp_towards(
     image: &[u8],
     terms: &[Option<Term>],
@@ -134,33 +137,55 @@ fn warp_towards(
     w: usize,
     h: usize,
     how: Splat,
+    row: &mut [f32],
     acc: &mut [f32],
 ) {
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
-    let terms: Vec<&Term> = terms.iter().flatten().collect();
-    let total: f32 = terms.iter().map(|t| t.2).sum::<f32>().max(1e-6);
+    let total: f32 = terms.iter().flatten().map(|t| t.2).sum::<f32>().max(1e-6);
+    let (x0, x1) = (region.x0, region.x1);
+    let (us, rest) = row.split_at_mut(w);
+    let (vs, zs) = rest.split_at_mut(w);
+    let (us, vs, zs) = (&mut us[x0..x1], &mut vs[x0..x1], &mut zs[x0..x1]);
     for y in region.y0..region.y1 {
-        for x in region.x0..region.x1 {
-            let src = (y * w + x) * 3;
-            let rgb = [
-                f32::from(image[src]),
-                f32::from(image[src + 1]),
-                f32::from(image[src + 2]),
-            ];
-            let (mut u, mut v, mut z) = (0.0f32, 0.0f32, 0.0f32);
-            for (flow, zs, scale) in terms.iter().copied() {
-                let r = flow.rect;
-                if x < r.x0 || x >= r.x1 || y < r.y0 || y >= r.y1 {
-                    z += scale;
-                    continue;
-                }
-                let j = (y - r.y0) * r.width() + (x - r.x0);
-                let (fu, fv) = (flow.u[j], flow.v[j]);
-                u += scale * fu;
-                v += scale * fv;
-                z += scale * zs[j];
+        us.fill(0.0);
+        vs.fill(0.0);
+        zs.fill(0.0);
+        for (flow, weight, scale) in terms.iter().flatten() {
+            let (r, scale) = (flow.rect, *scale);
+            // Within the flow's rectangle (clipped to the region) on this row, and out.
+            let (a, b) = if y < r.y0 || y >= r.y1 {
+                (x0, x0)
+            } else {
+                (r.x0.clamp(x0, x1), r.x1.clamp(x0, x1))
+            };
+            for z in &mut zs[..a - x0] {
+                *z += scale;
             }
-            let z = z / total;
+            for z in &mut zs[b - x0..] {
+                *z += scale;
+            }
+            if a == b {
+                continue;
+            }
+            let j = (y - r.y0) * r.width() + (a - r.x0);
+            let n = b - a;
+            let (fu, fv, fz) = (&flow.u[j..j + n], &flow.v[j..j + n], &weight[j..j + n]);
+            let span = a - x0..b - x0;
+            for (u, f) in us[span.clone()].iter_mut().zip(fu) {
+                *u += scale * f;
+            }
+            for (v, f) in vs[span.clone()].iter_mut().zip(fv) {
+                *v += scale * f;
+            }
+            for (z, f) in zs[span].iter_mut().zip(fz) {
+                *z += scale * f;
+            }
+        }
+        let line = &image[(y * w + x0) * 3..(y * w + x1) * 3];
+        for (k, px) in line.chunks_exact(3).enumerate() {
+            let x = x0 + k;
+            let rgb = [f32::from(px[0]), f32::from(px[1]), f32::from(px[2])];
+            let (u, v) = (us[k], vs[k]);
             if u == 0.0 && v == 0.0 {
                 let a = &mut acc[(y * w + x) * ACC..(y * w + x + 1) * ACC];
                 a[0] += rgb[0];
@@ -174,7 +199,7 @@ fn warp_towards(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            splat(acc, w, h, tx, ty, rgb, z, how);
+            splat(acc, w, h, tx, ty, rgb, zs[k] / total, how);
         }
     }
 }

@@ -134,6 +134,8 @@ pub struct Morpher {
     warps: Vec<(Vec<f32>, Vec<f32>)>,
     /// The splat weights of the flows met so far.
     zs: cache::Weights,
+    /// One row of a blend's summed flow and splat weight (u, v, z), for each warp in turn.
+    row: Vec<f32>,
 }
 
 impl Morpher {
@@ -156,6 +158,7 @@ impl Morpher {
             filled: vec![0; n * 3],
             warps: Vec::new(),
             zs: cache::Weights::default(),
+            row: vec![0.0; width * 3],
         }
     }
 
@@ -542,11 +545,10 @@ fn forward_warp(
 /// Lands colour `rgb` with collision weight `z` at (`tx`, `ty`) in `acc` (`w` wide, `h`
 /// high), on the nearest pixel or spread bilinearly over the four around it.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn splat(acc: &mut [f32], w: usize, h: usize, tx: f32, ty: f32, rgb: [f32; 3], z: f32, how: Splat) {
     let (r, g, b) = (rgb[0] * z, rgb[1] * z, rgb[2] * z);
-    let mut add = |d: usize, wt: f32| {
-        let a = &mut acc[d * ACC..(d + 1) * ACC];
+    let add = |a: &mut [f32], wt: f32| {
         a[0] += wt * r;
         a[1] += wt * g;
         a[2] += wt * b;
@@ -554,16 +556,39 @@ fn splat(acc: &mut [f32], w: usize, h: usize, tx: f32, ty: f32, rgb: [f32; 3], z
         a[4] += wt;
     };
     match how {
-        Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
+        Splat::Nearest => {
+            let d = (ty + 0.5) as usize * w + (tx + 0.5) as usize;
+            add(&mut acc[d * ACC..(d + 1) * ACC], 1.0);
+        }
         Splat::Bilinear => {
             let (x0, y0) = (tx as usize, ty as usize);
             let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
+            let weights = [
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            ];
+            if x0 + 1 < w && y0 + 1 < h {
+                // Inside the image the four pixels are two pairs of neighbours: two
+                // slices, one bounds check each.
+                let (above, below) = acc[(y0 * w + x0) * ACC..].split_at_mut(w * ACC);
+                let (a0, a1) = above[..2 * ACC].split_at_mut(ACC);
+                let (b0, b1) = below[..2 * ACC].split_at_mut(ACC);
+                add(a0, weights[0]);
+                add(a1, weights[1]);
+                add(b0, weights[2]);
+                add(b1, weights[3]);
+                return;
+            }
             let x1 = (x0 + 1).min(w - 1);
             let y1 = (y0 + 1).min(h - 1);
-            add(y0 * w + x0, (1.0 - fx) * (1.0 - fy));
-            add(y0 * w + x1, fx * (1.0 - fy));
-            add(y1 * w + x0, (1.0 - fx) * fy);
-            add(y1 * w + x1, fx * fy);
+            for (d, wt) in [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1]
+                .into_iter()
+                .zip(weights)
+            {
+                add(&mut acc[d * ACC..(d + 1) * ACC], wt);
+            }
         }
     }
 }
