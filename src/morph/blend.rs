@@ -85,37 +85,64 @@ impl Morpher {
         let w = self.width;
         let min = self.settings.min_weight;
         let n = images.len();
+        let (x0, x1) = (region.x0, region.x1);
         for y in region.y0..region.y1 {
             let row = y * w;
-            // Fill each warp's holes on this row first.
-            for (i, image) in images.iter().enumerate() {
-                let (acc, fill) = &mut self.warps[i];
-                let holes = (region.x0..region.x1).any(|x| acc[(row + x) * ACC + 4] <= min);
-                if holes {
+            // Fill each warp's holes on this row first, and note whether it has any.
+            let mut holes = [false; MAX_BLEND];
+            for (k, image) in images.iter().enumerate() {
+                let (acc, fill) = &mut self.warps[k];
+                let line = &acc[(row + x0) * ACC..(row + x1) * ACC];
+                holes[k] = line.chunks_exact(ACC).any(|a| a[4] <= min);
+                if holes[k] {
                     let warp = Warp {
                         acc,
                         source: image,
                         width: w,
                         min,
                     };
-                    fill_row(&warp, region, y, region.x0..region.x1, fill);
+                    fill_row(&warp, region, y, x0..x1, fill);
                 }
             }
-            for x in region.x0..region.x1 {
-                let i = row + x;
+            let lines: Vec<&[f32]> = self.warps[..n]
+                .iter()
+                .map(|(acc, _)| &acc[(row + x0) * ACC..(row + x1) * ACC])
+                .collect();
+            let hole = &mut self.hole[row + x0..row + x1];
+            let dst = &mut out[(row + x0) * 3..(row + x1) * 3];
+            if !holes[..n].iter().any(|&h| h) {
+                // Every warp landed on every pixel of the row: the plain dissolve.
+                for (p, (o, hole)) in dst.chunks_exact_mut(3).zip(hole.iter_mut()).enumerate() {
+                    let mut rgb = [0.0f32; 3];
+                    for (line, weight) in lines.iter().zip(weights) {
+                        let a = &line[p * ACC..p * ACC + ACC];
+                        let s = 1.0 / a[3];
+                        for (v, c) in rgb.iter_mut().zip(&a[..3]) {
+                            *v += weight * (c * s);
+                        }
+                    }
+                    *hole = false;
+                    for (o, v) in o.iter_mut().zip(rgb) {
+                        *o = to_u8(v);
+                    }
+                }
+                continue;
+            }
+            for (p, (o, hole)) in dst.chunks_exact_mut(3).zip(hole.iter_mut()).enumerate() {
+                let x = x0 + p;
                 let mut rgb = [0.0f32; 3];
                 let mut reached = false;
                 for (k, weight) in weights.iter().enumerate().take(n) {
                     let (acc, fill) = &self.warps[k];
-                    reached |= acc[i * ACC + 4] > min;
-                    let c = colour(acc, fill, min, i, x);
+                    reached |= acc[(row + x) * ACC + 4] > min;
+                    let c = colour(acc, fill, min, row + x, x);
                     for (v, c) in rgb.iter_mut().zip(c) {
                         *v += weight * c;
                     }
                 }
-                self.hole[i] = !reached;
-                for (c, v) in rgb.iter().enumerate() {
-                    out[i * 3 + c] = to_u8(*v);
+                *hole = !reached;
+                for (o, v) in o.iter_mut().zip(rgb) {
+                    *o = to_u8(v);
                 }
             }
         }
@@ -221,10 +248,10 @@ fn dissolve_outside(
     let (a, b, c) = (images[0], images[1], images[2]);
     let mut mix = |from: usize, to: usize| {
         let (a, b, c) = (&a[from..to], &b[from..to], &c[from..to]);
-        for (i, o) in out[from..to].iter_mut().enumerate() {
-            let sum = (u16::from(a[i]) * wa)
-                .wrapping_add(u16::from(b[i]) * wb)
-                .wrapping_add(u16::from(c[i]) * wc);
+        for (((o, a), b), c) in out[from..to].iter_mut().zip(a).zip(b).zip(c) {
+            let sum = (u16::from(*a) * wa)
+                .wrapping_add(u16::from(*b) * wb)
+                .wrapping_add(u16::from(*c) * wc);
             *o = ((u32::from(sum) + 128) >> 8).min(255) as u8;
         }
     };
