@@ -113,7 +113,7 @@ fn thread_time() -> Duration {
 }
 
 /// `MORPH_DUMP=file cargo bench --bench morph`: renders every frame of say's text (the
-/// default coarticulation) into `file`, raw RGB one after the other, timing the frames (CPU time) by
+/// default coarticulation, or none with `MORPH_COARTICULATION=none`) into `file`, raw RGB one after the other, timing the frames (CPU time) by
 /// how many visemes they blend; with `MORPH_REF=earlier-file` also compares them with an
 /// earlier dump (max and mean absolute difference, PSNR), to keep a faster morph honest.
 fn dump(path: &str) {
@@ -121,7 +121,11 @@ fn dump(path: &str) {
     if std::env::var("MORPH_STATS").is_ok() {
         stats(&m);
     }
-    let frames = say_frames(&m, Coarticulation::Dominance);
+    let coarticulation = match std::env::var("MORPH_COARTICULATION").as_deref() {
+        Ok("none") => Coarticulation::None,
+        _ => Coarticulation::Dominance,
+    };
+    let frames = say_frames(&m, coarticulation);
     let mut renderer = Renderer::new(&m);
     let mut all = Vec::new();
     let mut cost = [(0usize, Duration::ZERO); 4];

@@ -8,6 +8,7 @@
 use super::cache::Zs;
 use super::{ACC, Median, Morpher, Splat, Warp, clear, colour, fill_row, splat, to_u8};
 use crate::flow::{Rect, SparseFlow};
+use rayon::prelude::*;
 
 /// The most images one frame blends; beyond, the smallest weights are dropped.
 pub const MAX_BLEND: usize = 3;
@@ -62,16 +63,23 @@ impl Morpher {
             self.warps.push((vec![0.0; w * h * ACC], vec![0.0; w * 3]));
         }
         let s = self.settings;
-        for (i, image) in images.iter().enumerate() {
-            let mut terms: [Option<Term>; MAX_BLEND - 1] = [None, None];
+        let mut terms: [[Option<Term>; MAX_BLEND - 1]; MAX_BLEND] = Default::default();
+        for (i, terms) in terms.iter_mut().enumerate().take(n) {
             for (t, j) in (0..n).filter(|&j| j != i).enumerate() {
                 let (f, back) = (flow(i, j), flow(j, i));
                 terms[t] = Some((f, self.zs.of(f, back, &s), weights[j]));
             }
-            let acc = &mut self.warps[i].0;
-            clear(acc, region, w);
-            warp_towards(image, &terms, region, w, h, s.splat, &mut self.row, acc);
         }
+        // The warps are independent: on as many cores as there are. Each warp's row of
+        // filled holes is free until the dissolve, and holds its summed flow meanwhile.
+        self.warps[..n]
+            .par_iter_mut()
+            .zip(images.par_iter())
+            .zip(terms[..n].par_iter())
+            .for_each(|(((acc, row), image), terms)| {
+                clear(acc, region, w);
+                warp_towards(image, terms, region, w, h, s.splat, row, acc);
+            });
         self.combine_many(images, weights, region, out);
         if self.settings.median == Median::Holes {
             self.median(region, out, true);

@@ -134,8 +134,6 @@ pub struct Morpher {
     warps: Vec<(Vec<f32>, Vec<f32>)>,
     /// The splat weights of the flows met so far.
     zs: cache::Weights,
-    /// One row of a blend's summed flow and splat weight (u, v, z), for each warp in turn.
-    row: Vec<f32>,
 }
 
 impl Morpher {
@@ -158,7 +156,6 @@ impl Morpher {
             filled: vec![0; n * 3],
             warps: Vec::new(),
             zs: cache::Weights::default(),
-            row: vec![0.0; width * 3],
         }
     }
 
@@ -193,20 +190,19 @@ impl Morpher {
         if region.is_empty() {
             return;
         }
-        clear(&mut self.warp0, region, w);
-        clear(&mut self.warp1, region, w);
         let s = self.settings;
         let (z0, z1) = (self.zs.of(c0, c1, &s), self.zs.of(c1, c0, &s));
-        forward_warp(i0, c0, &z0, alpha, region, w, &mut self.warp0, s.splat);
-        forward_warp(
-            i1,
-            c1,
-            &z1,
-            1.0 - alpha,
-            region,
-            w,
-            &mut self.warp1,
-            s.splat,
+        let (warp0, warp1) = (&mut self.warp0, &mut self.warp1);
+        // The two warps are independent: on two cores when there are.
+        rayon::join(
+            || {
+                clear(warp0, region, w);
+                forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat);
+            },
+            || {
+                clear(warp1, region, w);
+                forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat);
+            },
         );
         self.combine(i0, i1, alpha, region, out);
         match self.settings.median {
