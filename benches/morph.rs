@@ -1,23 +1,27 @@
-//! The morph, single-threaded, per frame, with realistic flows: the placeholder face's
-//! closed-lips and wide-open visemes drawn at 640×480 and 1280×720, flows computed as
-//! `model build` computes them. Also the flow of one viseme pair at 360×288.
+//! The image synthesis per frame with realistic flows: the placeholder face's visemes drawn
+//! at 360×288 and 640×480, flows computed as `model build` computes them; the pairwise
+//! morph and the blends of two and three. Also the flow of one viseme pair at 360×288.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, criterion_group};
 use gstmiketalk::festival::{Festival, Settings};
-use gstmiketalk::flow::{self, Plane};
+use gstmiketalk::flow::Rect;
+use gstmiketalk::flow::{self, Plane, SparseFlow};
 use gstmiketalk::lipsync::{self, Coarticulation, Frame, Lipsync};
 use gstmiketalk::model;
 use gstmiketalk::model::placeholder::{self, Recipe};
-use gstmiketalk::morph::Morpher;
+use gstmiketalk::morph::{Fill, Median, Morpher, Settings as MorphSettings, Splat};
 use gstmiketalk::render::Renderer;
 
 #[path = "common/say_text.rs"]
 mod say_text;
 use say_text::TEXT;
 
-fn pair(width: u32, height: u32) -> (image::RgbImage, image::RgbImage) {
+/// Three visemes of the placeholder face (closed lips, wide open, rounded) drawn at
+/// `width`×`height`, and the flows between each two, as `model build` computes them and
+/// with their splat weights prepared, as a morpher keeps them.
+fn visemes(width: u32, height: u32) -> (Vec<image::RgbImage>, Vec<SparseFlow>) {
     let recipe = Recipe::parse(placeholder::RECIPE, "recipe").unwrap();
     let mouth = |name: &str| {
         recipe
@@ -27,33 +31,66 @@ fn pair(width: u32, height: u32) -> (image::RgbImage, image::RgbImage) {
             .unwrap()
             .mouth
     };
-    (
-        placeholder::draw(width, height, &mouth("p")),
-        placeholder::draw(width, height, &mouth("aa")),
-    )
+    let images: Vec<_> = ["p", "aa", "oo"]
+        .iter()
+        .map(|n| placeholder::draw(width, height, &mouth(n)))
+        .collect();
+    let settings = flow::Settings::visemes();
+    let lumas: Vec<Plane> = images.iter().map(Plane::luma).collect();
+    let active = model::active_region(&lumas);
+    let mut flows: Vec<SparseFlow> = (0..9)
+        .map(|k| {
+            let (i, j) = (k / 3, k % 3);
+            if i == j {
+                SparseFlow::none(width as usize, height as usize)
+            } else {
+                model::viseme_flow(&lumas[i], &lumas[j], active, &settings)
+            }
+        })
+        .collect();
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        let (mut a, mut b) = (flows[i * 3 + j].clone(), flows[j * 3 + i].clone());
+        gstmiketalk::morph::prepare(&mut a, &mut b, &Default::default());
+        (flows[i * 3 + j], flows[j * 3 + i]) = (a, b);
+    }
+    (images, flows)
 }
 
+/// Per frame, single image synthesis walking through a transition as a video does: the
+/// paper's pairwise morph, the blend of two (the same morph through the coarticulated
+/// path) and the blend of three.
 fn morph(c: &mut Criterion) {
     let mut group = c.benchmark_group("morph");
     group
         .sample_size(50)
         .measurement_time(Duration::from_secs(5));
-    for (w, h) in [(640u32, 480u32), (1280, 720)] {
-        let (a, b) = pair(w, h);
-        let settings = flow::Settings::visemes();
-        let (la, lb) = (Plane::luma(&a), Plane::luma(&b));
-        let active = model::active_region(&[la.clone(), lb.clone()]);
-        let mut c0 = model::viseme_flow(&la, &lb, active, &settings);
-        let mut c1 = model::viseme_flow(&lb, &la, active, &settings);
-        gstmiketalk::morph::prepare(&mut c0, &mut c1, &Default::default());
+    for (w, h) in [(360u32, 288u32), (640, 480)] {
+        let (images, flows) = visemes(w, h);
+        let raw: Vec<&[u8]> = images.iter().map(|i| i.as_raw().as_slice()).collect();
+        let lookup = |i: usize, j: usize| -> &SparseFlow { &flows[i * 3 + j] };
         let mut morpher = Morpher::new(w as usize, h as usize);
         let mut out = vec![0u8; (w * h * 3) as usize];
+        let size = format!("{w}x{h}");
         let mut alpha = 0.0f32;
-        group.bench_function(BenchmarkId::new("frame", format!("{w}x{h}")), |bench| {
+        group.bench_function(BenchmarkId::new("pairwise", &size), |bench| {
             bench.iter(|| {
-                // Walk through the transition, as a video does.
                 alpha = (alpha + 0.0731) % 1.0;
-                morpher.morph(a.as_raw(), b.as_raw(), &c0, &c1, alpha.max(0.01), &mut out);
+                let a = alpha.max(0.01);
+                morpher.morph(raw[0], raw[1], &flows[1], &flows[3], a, &mut out);
+            });
+        });
+        group.bench_function(BenchmarkId::new("blend2", &size), |bench| {
+            bench.iter(|| {
+                alpha = (alpha + 0.0731) % 1.0;
+                let a = alpha.max(0.01);
+                morpher.blend(&raw[..2], &[1.0 - a, a], &lookup, &mut out);
+            });
+        });
+        group.bench_function(BenchmarkId::new("blend3", &size), |bench| {
+            bench.iter(|| {
+                alpha = (alpha + 0.0731) % 1.0;
+                let a = 0.1 + 0.5 * alpha;
+                morpher.blend(&raw, &[1.0 - a - 0.2, a, 0.2], &lookup, &mut out);
             });
         });
     }
@@ -61,8 +98,8 @@ fn morph(c: &mut Criterion) {
 }
 
 fn flow_pair(c: &mut Criterion) {
-    let (a, b) = pair(360, 288);
-    let (la, lb) = (Plane::luma(&a), Plane::luma(&b));
+    let (images, _) = visemes(360, 288);
+    let (la, lb) = (Plane::luma(&images[0]), Plane::luma(&images[1]));
     let mut group = c.benchmark_group("flow");
     group
         .sample_size(10)
@@ -101,26 +138,12 @@ fn say_frames(m: &model::FaceModel, coarticulation: Coarticulation) -> Vec<Frame
     lipsync::frames_of(sync, &utterances, &|p| m.visemes_for(p))
 }
 
-/// CPU time of this thread: with two cores shared, wall time says more of the others.
-fn thread_time() -> Duration {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `t` is a valid timespec for the call to fill.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
-    Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
-}
-
 /// `MORPH_DUMP=file cargo bench --bench morph`: renders every frame of say's text (the
-/// default coarticulation, or none with `MORPH_COARTICULATION=none`) into `file`, raw RGB one after the other, timing the frames (CPU time) by
-/// how many visemes they blend; with `MORPH_REF=earlier-file` also compares them with an
+/// default coarticulation, or none with `MORPH_COARTICULATION=none`) into `file`, raw RGB
+/// one after the other, timing the frames (wall time) by how many visemes they blend; with `MORPH_REF=earlier-file` also compares them with an
 /// earlier dump (max and mean absolute difference, PSNR), to keep a faster morph honest.
 fn dump(path: &str) {
     let m = placeholder_model();
-    if std::env::var("MORPH_STATS").is_ok() {
-        stats(&m);
-    }
     let coarticulation = match std::env::var("MORPH_COARTICULATION").as_deref() {
         Ok("none") => Coarticulation::None,
         _ => Coarticulation::Dominance,
@@ -133,9 +156,9 @@ fn dump(path: &str) {
         let n = f
             .mix
             .map_or(2, |mix| mix.weights.iter().filter(|w| **w > 0.0).count());
-        let t = thread_time();
+        let t = Instant::now();
         let rgb = renderer.draw(f);
-        cost[n].1 += thread_time() - t;
+        cost[n].1 += t.elapsed();
         cost[n].0 += 1;
         all.extend_from_slice(rgb);
     }
@@ -175,6 +198,10 @@ fn dump(path: &str) {
 }
 
 fn main() {
+    if let Ok(path) = std::env::var("MORPH_TEARING") {
+        tear_report(&path);
+        return;
+    }
     if let Ok(path) = std::env::var("MORPH_DUMP") {
         dump(&path);
         return;
@@ -182,24 +209,191 @@ fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
 }
-#[allow(dead_code)]
-fn stats(m: &model::FaceModel) {
-    let n = m.visemes.len();
-    for i in 0..n {
-        for j in 0..n {
-            let f = m.flow(i, j);
-            let moving =
-                f.u.iter()
-                    .zip(&f.v)
-                    .filter(|(u, v)| **u != 0.0 || **v != 0.0)
-                    .count();
-            eprintln!(
-                "{i}->{j}: rect {}x{} reach {}x{} moving {moving}",
-                f.rect.width(),
-                f.rect.height(),
-                f.reach.width(),
-                f.reach.height()
-            );
+
+/// Luma of an RGB image over `r`, and its squared 4-neighbour Laplacian summed there: the
+/// high-frequency energy that torn patches and ragged edges add.
+fn laplacian_energy(rgb: &[u8], w: usize, r: Rect) -> f64 {
+    let luma = |x: usize, y: usize| {
+        let p = &rgb[(y * w + x) * 3..];
+        0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
+    };
+    let mut sum = 0.0;
+    for y in r.y0 + 1..r.y1 - 1 {
+        for x in r.x0 + 1..r.x1 - 1 {
+            let l = 4.0 * luma(x, y)
+                - luma(x - 1, y)
+                - luma(x + 1, y)
+                - luma(x, y - 1)
+                - luma(x, y + 1);
+            sum += l * l;
         }
     }
+    sum
+}
+
+/// One transition frame's tearing: its high-frequency energy over the mouth against the
+/// endpoints' interpolated at α (1 is as sharp as the visemes themselves, more is what the
+/// morph tore).
+struct Tear {
+    score: f64,
+    pair: (usize, usize),
+    alpha: f32,
+}
+
+/// `MORPH_TEARING=picture.png cargo bench --bench morph`: every frame (α = 1/12 … 11/12)
+/// of every viseme pair of the default face morphed with `settings`; the tearing of each.
+fn tearing(m: &model::FaceModel, settings: MorphSettings, mouth: Rect) -> Vec<Tear> {
+    let (w, h) = (m.width as usize, m.height as usize);
+    let n = m.visemes.len();
+    let mut morpher = Morpher::with_settings(w, h, settings);
+    let mut out = vec![0u8; w * h * 3];
+    let energy: Vec<f64> = m
+        .visemes
+        .iter()
+        .map(|v| laplacian_energy(v.image.as_raw(), w, mouth))
+        .collect();
+    let mut tears = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            for k in 1..12 {
+                let alpha = k as f32 / 12.0;
+                let (a, b) = (&m.visemes[i].image, &m.visemes[j].image);
+                morpher.morph(
+                    a.as_raw(),
+                    b.as_raw(),
+                    m.flow(i, j),
+                    m.flow(j, i),
+                    alpha,
+                    &mut out,
+                );
+                let e = laplacian_energy(&out, w, mouth);
+                let between = (1.0 - f64::from(alpha)) * energy[i] + f64::from(alpha) * energy[j];
+                tears.push(Tear {
+                    score: e / between.max(1.0),
+                    pair: (i, j),
+                    alpha,
+                });
+            }
+        }
+    }
+    tears
+}
+
+/// `settings` with what `MORPH_TRY` changes (comma-separated `depth=…`, `consistency=…`,
+/// `min_weight=…`, `median=none|holes|region`, `fill=rows|pushpull`, `splat=nearest|
+/// bilinear`), to try settings on the tearing without a rebuild.
+fn tried(mut settings: MorphSettings) -> MorphSettings {
+    let Ok(spec) = std::env::var("MORPH_TRY") else {
+        return settings;
+    };
+    for item in spec.split(',').filter(|i| !i.is_empty()) {
+        let (key, value) = item.split_once('=').expect("MORPH_TRY items are key=value");
+        let number = || value.parse::<f32>().expect("a number");
+        match (key, value) {
+            ("depth", _) => settings.depth = number(),
+            ("consistency", _) => settings.consistency = number(),
+            ("min_weight", _) => settings.min_weight = number(),
+            ("median", "none") => settings.median = Median::None,
+            ("median", "holes") => settings.median = Median::Holes,
+            ("median", "region") => settings.median = Median::Region,
+            ("fill", "rows") => settings.fill = Fill::Rows,
+            ("fill", "pushpull") => settings.fill = Fill::PushPull,
+            ("splat", "nearest") => settings.splat = Splat::Nearest,
+            ("splat", "bilinear") => settings.splat = Splat::Bilinear,
+            _ => panic!("MORPH_TRY: {item} is not a setting"),
+        }
+    }
+    settings
+}
+
+/// The tearing of the default face's transitions before (the scanline hole filling of the
+/// paper) and after (the current settings), the worst pairs of each, and a picture of the
+/// worst frames of the worst pairs, before above after, into `path` (not to be committed:
+/// clip pixels).
+fn tear_report(path: &str) {
+    let m = model::FaceModel::load(&model::default_path()).expect("the default face loads");
+    let (w, h) = (m.width as usize, m.height as usize);
+    let n = m.visemes.len();
+    let mut mouth = Rect {
+        x0: w,
+        y0: h,
+        x1: 0,
+        y1: 0,
+    };
+    for i in 0..n {
+        for j in 0..n {
+            mouth = mouth.union(&m.flow(i, j).reach);
+        }
+    }
+    let mouth = mouth.dilate(2, w, h);
+    let before = MorphSettings {
+        fill: Fill::Rows,
+        ..MorphSettings::default()
+    };
+    let after = tried(MorphSettings::default());
+    let name = |(i, j): (usize, usize)| format!("{}→{}", m.visemes[i].name, m.visemes[j].name);
+    let mut worst_pairs = Vec::new();
+    for (label, settings) in [("before", before), ("after", after)] {
+        let tears = tearing(&m, settings, mouth);
+        let mean = tears.iter().map(|t| t.score).sum::<f64>() / tears.len() as f64;
+        let over = tears.iter().filter(|t| t.score > 1.25).count();
+        // Each pair's worst frame, the worst pairs first.
+        let mut pairs: Vec<&Tear> = Vec::new();
+        for t in &tears {
+            match pairs.iter_mut().find(|p| p.pair == t.pair) {
+                Some(p) if p.score < t.score => *p = t,
+                Some(_) => {}
+                None => pairs.push(t),
+            }
+        }
+        pairs.sort_by(|a, b| b.score.total_cmp(&a.score));
+        println!(
+            "tearing {label}: {} frames of {} pairs, mean {mean:.3}, {over} frames over 1.25; worst: {}",
+            tears.len(),
+            pairs.len(),
+            pairs[..5]
+                .iter()
+                .map(|t| format!("{} at α {:.2}: {:.2}", name(t.pair), t.alpha, t.score))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        if label == "before" {
+            worst_pairs = pairs[..4].iter().map(|t| (t.pair, t.alpha)).collect();
+        }
+    }
+    // The picture: the mouth of each worst frame, before (top row) and after (bottom), at
+    // twice the size.
+    let (cw, ch) = (mouth.width(), mouth.height());
+    let mut sheet = image::RgbImage::new((cw * 2 * worst_pairs.len()) as u32, (ch * 4) as u32);
+    for (row, settings) in [before, after].into_iter().enumerate() {
+        let mut morpher = Morpher::with_settings(w, h, settings);
+        let mut out = vec![0u8; w * h * 3];
+        for (col, &((i, j), alpha)) in worst_pairs.iter().enumerate() {
+            let (a, b) = (&m.visemes[i].image, &m.visemes[j].image);
+            morpher.morph(
+                a.as_raw(),
+                b.as_raw(),
+                m.flow(i, j),
+                m.flow(j, i),
+                alpha,
+                &mut out,
+            );
+            for y in 0..ch * 2 {
+                for x in 0..cw * 2 {
+                    let s = ((mouth.y0 + y / 2) * w + mouth.x0 + x / 2) * 3;
+                    let px = image::Rgb([out[s], out[s + 1], out[s + 2]]);
+                    sheet.put_pixel((col * cw * 2 + x) as u32, (row * ch * 2 + y) as u32, px);
+                }
+            }
+        }
+    }
+    sheet.save(path).expect("writing the picture");
+    println!(
+        "{path}: {}, before (top) and after",
+        worst_pairs
+            .iter()
+            .map(|(p, a)| format!("{} at α {a:.2}", name(*p)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
 }

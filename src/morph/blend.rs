@@ -6,7 +6,9 @@
 //! a morph between two cannot.
 
 use super::cache::Zs;
-use super::{ACC, Median, Morpher, Splat, Warp, clear, colour, fill_row, splat, to_u8};
+use super::{
+    ACC, Fill, Median, Morpher, Splat, Warp, clear, colour, combine_filled, fill_row, splat, to_u8,
+};
 use crate::flow::{Rect, SparseFlow};
 use rayon::prelude::*;
 
@@ -72,15 +74,28 @@ impl Morpher {
         }
         // The warps are independent: on as many cores as there are. Each warp's row of
         // filled holes is free until the dissolve, and holds its summed flow meanwhile.
+        let pushpull = s.fill == Fill::PushPull;
+        self.make_filled(n, region);
         self.warps[..n]
             .par_iter_mut()
+            .zip(self.filled_warps[..n].par_iter_mut())
             .zip(images.par_iter())
             .zip(terms[..n].par_iter())
-            .for_each(|(((acc, row), image), terms)| {
+            .for_each(|((((acc, row), (pyramid, filled)), image), terms)| {
                 clear(acc, region, w);
                 warp_towards(image, terms, region, w, h, s.splat, row, acc);
+                if pushpull {
+                    pyramid.fill(acc, image, region, w, h, filled);
+                }
             });
-        self.combine_many(images, weights, region, out);
+        if pushpull {
+            let accs: Vec<&Vec<f32>> = self.warps[..n].iter().map(|(a, _)| a).collect();
+            let filled: Vec<&[f32]> = self.filled_warps[..n].iter().map(|f| &f.1[..]).collect();
+            let min = s.min_weight;
+            combine_filled(&accs, &filled, weights, region, w, min, &mut self.hole, out);
+        } else {
+            self.combine_many(images, weights, region, out);
+        }
         if self.settings.median == Median::Holes {
             self.median(region, out, true);
         } else if self.settings.median == Median::Region {

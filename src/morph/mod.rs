@@ -10,6 +10,7 @@
 
 mod blend;
 mod cache;
+mod fill;
 
 pub use blend::MAX_BLEND;
 
@@ -35,10 +36,21 @@ pub enum Median {
     Region,
 }
 
+/// How a warp's holes are filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fill {
+    /// The paper's: along scanlines, between the ends of each run (Chen & Williams).
+    Rows,
+    /// Push–pull: every pixel by its coverage, the rest from a pyramid of what landed
+    /// around it, in two dimensions.
+    PushPull,
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Settings {
     pub splat: Splat,
     pub median: Median,
+    pub fill: Fill,
     /// Total splat weight below which a destination pixel counts as not reached.
     pub min_weight: f32,
     /// How pixels that land on one spot combine: each weighs exp(depth·|flow|), so with
@@ -63,6 +75,7 @@ impl Default for Settings {
         Settings {
             splat: Splat::Bilinear,
             median: Median::Holes,
+            fill: Fill::PushPull,
             min_weight: 0.25,
             depth: 0.3,
             consistency: 1.0,
@@ -134,6 +147,9 @@ pub struct Morpher {
     warps: Vec<(Vec<f32>, Vec<f32>)>,
     /// The splat weights of the flows met so far.
     zs: cache::Weights,
+    /// Per warp, with push–pull filling: its pyramid and its filled colours over the
+    /// region (RGB, row-major over the region).
+    filled_warps: Vec<(fill::Pyramid, Vec<f32>)>,
 }
 
 impl Morpher {
@@ -156,6 +172,7 @@ impl Morpher {
             filled: vec![0; n * 3],
             warps: Vec::new(),
             zs: cache::Weights::default(),
+            filled_warps: Vec::new(),
         }
     }
 
@@ -192,23 +209,62 @@ impl Morpher {
         }
         let s = self.settings;
         let (z0, z1) = (self.zs.of(c0, c1, &s), self.zs.of(c1, c0, &s));
+        let pushpull = s.fill == Fill::PushPull;
+        self.make_filled(2, region);
         let (warp0, warp1) = (&mut self.warp0, &mut self.warp1);
+        let [f0, f1] = &mut self.filled_warps[..2] else {
+            unreachable!("two made")
+        };
         // The two warps are independent: on two cores when there are.
         rayon::join(
             || {
                 clear(warp0, region, w);
                 forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat);
+                if pushpull {
+                    f0.0.fill(warp0, i0, region, w, h, &mut f0.1);
+                }
             },
             || {
                 clear(warp1, region, w);
                 forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat);
+                if pushpull {
+                    f1.0.fill(warp1, i1, region, w, h, &mut f1.1);
+                }
             },
         );
-        self.combine(i0, i1, alpha, region, out);
+        if pushpull {
+            let (a0, a1) = (&self.warp0, &self.warp1);
+            let filled = [&self.filled_warps[0].1[..], &self.filled_warps[1].1[..]];
+            combine_filled(
+                &[a0, a1],
+                &filled,
+                &[1.0 - alpha, alpha],
+                region,
+                w,
+                self.settings.min_weight,
+                &mut self.hole,
+                out,
+            );
+        } else {
+            self.combine(i0, i1, alpha, region, out);
+        }
         match self.settings.median {
             Median::None => {}
             Median::Holes => self.median(region, out, true),
             Median::Region => self.median(region, out, false),
+        }
+    }
+
+    /// At least `n` warps' filled colours, each large enough for `region`.
+    fn make_filled(&mut self, n: usize, region: Rect) {
+        while self.filled_warps.len() < n {
+            self.filled_warps.push(Default::default());
+        }
+        let area = region.width() * region.height() * 3;
+        for (_, f) in &mut self.filled_warps[..n] {
+            if f.len() < area {
+                f.resize(area, 0.0);
+            }
         }
     }
 
@@ -325,6 +381,41 @@ impl Morpher {
                     out[i + c] = win[n / 2];
                 }
             }
+        }
+    }
+}
+
+/// The filled warps (`filled`, over the region) dissolved with `weights`; `hole` marks
+/// what no warp (`accs`) reached, for the median filter.
+#[allow(clippy::too_many_arguments)]
+fn combine_filled(
+    accs: &[&Vec<f32>],
+    filled: &[&[f32]],
+    weights: &[f32],
+    region: Rect,
+    w: usize,
+    min: f32,
+    hole: &mut [bool],
+    out: &mut [u8],
+) {
+    let rw = region.width();
+    for y in region.y0..region.y1 {
+        let row = y * w;
+        let local = (y - region.y0) * rw * 3;
+        let dst = &mut out[(row + region.x0) * 3..(row + region.x1) * 3];
+        for (p, o) in dst.chunks_exact_mut(3).enumerate() {
+            let mut rgb = [0.0f32; 3];
+            for (f, weight) in filled.iter().zip(weights) {
+                let c = &f[local + p * 3..local + p * 3 + 3];
+                for (v, c) in rgb.iter_mut().zip(c) {
+                    *v += weight * c;
+                }
+            }
+            for (o, v) in o.iter_mut().zip(rgb) {
+                *o = to_u8(v);
+            }
+            let i = row + region.x0 + p;
+            hole[i] = accs.iter().all(|a| a[i * ACC + 4] <= min);
         }
     }
 }
