@@ -5,6 +5,7 @@
 //! Beside them, the anchor: the same morph driven by OpenCV's DIS flow (preset medium,
 //! through scripts/dis_flow.py in a Python with opencv-python-headless: `DIS_PYTHON`, or
 //! ~/.cache/miketalk/venv-dis/bin/python; without one the anchor is left out, said so).
+//! `MORPH_TRY=consistency=0.5,…` tries other morph settings (see `morph::Settings::with`).
 //! Run with `cargo bench --bench franck_triplets`; it prints one line per gap and a summary
 //! line per gap in the README's form.
 
@@ -16,7 +17,7 @@ use std::time::Instant;
 use common::{franck_clip, moving_mask, psnr_masked, ssim_masked};
 use gstmiketalk::flow::{self, Flow, Plane, SparseFlow};
 use gstmiketalk::model::extract::FrameList;
-use gstmiketalk::morph::Morpher;
+use gstmiketalk::morph::{self, Morpher};
 use image::RgbImage;
 use rayon::prelude::*;
 
@@ -53,7 +54,14 @@ fn score(
     let c1 = SparseFlow::from_dense(&back, 0.05);
     let (w, h) = a.dimensions();
     let mut out = RgbImage::new(w, h);
-    Morpher::new(w as usize, h as usize).morph(a.as_raw(), b.as_raw(), &c0, &c1, 0.5, &mut out);
+    Morpher::with_settings(w as usize, h as usize, settings_tried()).morph(
+        a.as_raw(),
+        b.as_raw(),
+        &c0,
+        &c1,
+        0.5,
+        &mut out,
+    );
     let plain = dissolve(a, b);
     let (mut dis_psnr, mut dis_ssim) = (f64::NAN, f64::NAN);
     if let Some((forward, backward)) = dis {
@@ -63,7 +71,7 @@ fn score(
             SparseFlow::from_dense(&backward, 0.05),
         );
         let mut anchor = RgbImage::new(w, h);
-        Morpher::new(w as usize, h as usize).morph(
+        Morpher::with_settings(w as usize, h as usize, settings_tried()).morph(
             a.as_raw(),
             b.as_raw(),
             &d0,
@@ -85,6 +93,17 @@ fn score(
         dis_psnr,
         dis_ssim,
     ])
+}
+
+/// The morph's settings, with what `MORPH_TRY` changes (see `morph::Settings::with`).
+fn settings_tried() -> morph::Settings {
+    let settings = morph::Settings::default();
+    match std::env::var("MORPH_TRY") {
+        Ok(spec) => settings
+            .with(&spec)
+            .unwrap_or_else(|e| panic!("MORPH_TRY: {e}")),
+        Err(_) => settings,
+    }
 }
 
 /// Our flows between `a` and `b` both ways; with `TRIPLETS_FLOW_CACHE=folder` kept there

@@ -11,7 +11,7 @@ use gstmiketalk::flow::{self, Plane, SparseFlow};
 use gstmiketalk::lipsync::{self, Coarticulation, Frame, Lipsync};
 use gstmiketalk::model;
 use gstmiketalk::model::placeholder::{self, Recipe};
-use gstmiketalk::morph::{Fill, Median, Morpher, Settings as MorphSettings, Splat};
+use gstmiketalk::morph::{Fill, Morpher, Settings as MorphSettings};
 use gstmiketalk::render::Renderer;
 
 #[path = "common/say_text.rs"]
@@ -279,31 +279,15 @@ fn tearing(m: &model::FaceModel, settings: MorphSettings, mouth: Rect) -> Vec<Te
     tears
 }
 
-/// `settings` with what `MORPH_TRY` changes (comma-separated `depth=…`, `consistency=…`,
-/// `min_weight=…`, `median=none|holes|region`, `fill=rows|pushpull`, `splat=nearest|
-/// bilinear`), to try settings on the tearing without a rebuild.
-fn tried(mut settings: MorphSettings) -> MorphSettings {
-    let Ok(spec) = std::env::var("MORPH_TRY") else {
-        return settings;
-    };
-    for item in spec.split(',').filter(|i| !i.is_empty()) {
-        let (key, value) = item.split_once('=').expect("MORPH_TRY items are key=value");
-        let number = || value.parse::<f32>().expect("a number");
-        match (key, value) {
-            ("depth", _) => settings.depth = number(),
-            ("consistency", _) => settings.consistency = number(),
-            ("min_weight", _) => settings.min_weight = number(),
-            ("median", "none") => settings.median = Median::None,
-            ("median", "holes") => settings.median = Median::Holes,
-            ("median", "region") => settings.median = Median::Region,
-            ("fill", "rows") => settings.fill = Fill::Rows,
-            ("fill", "pushpull") => settings.fill = Fill::PushPull,
-            ("splat", "nearest") => settings.splat = Splat::Nearest,
-            ("splat", "bilinear") => settings.splat = Splat::Bilinear,
-            _ => panic!("MORPH_TRY: {item} is not a setting"),
-        }
+/// `settings` with what `MORPH_TRY` changes (see `Settings::with`), to try settings on
+/// the tearing without a rebuild.
+fn tried(settings: MorphSettings) -> MorphSettings {
+    match std::env::var("MORPH_TRY") {
+        Ok(spec) => settings
+            .with(&spec)
+            .unwrap_or_else(|e| panic!("MORPH_TRY: {e}")),
+        Err(_) => settings,
     }
-    settings
 }
 
 /// The tearing of the default face's transitions before (the scanline hole filling of the
@@ -326,8 +310,10 @@ fn tear_report(path: &str) {
         }
     }
     let mouth = mouth.dilate(2, w, h);
+    // The morph as it was: scanline filling, consistency weighed at 1.
     let before = MorphSettings {
         fill: Fill::Rows,
+        consistency: 1.0,
         ..MorphSettings::default()
     };
     let after = tried(MorphSettings::default());

@@ -154,3 +154,77 @@ impl Pyramid {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A warp accumulator where `landed(x, y)` pixels received `colour(x, y)` in full.
+    fn warp(
+        w: usize,
+        h: usize,
+        landed: impl Fn(usize, usize) -> bool,
+        colour: impl Fn(usize, usize) -> f32,
+    ) -> Vec<f32> {
+        let mut acc = vec![0.0; w * h * ACC];
+        for y in 0..h {
+            for x in 0..w {
+                if landed(x, y) {
+                    let c = colour(x, y);
+                    acc[(y * w + x) * ACC..(y * w + x) * ACC + 5]
+                        .copy_from_slice(&[c, c, c, 1.0, 1.0]);
+                }
+            }
+        }
+        acc
+    }
+
+    #[test]
+    fn a_hole_is_filled_from_above_and_below_too() {
+        // A dark band above a bright one, a hole across both in the middle rows: the fill
+        // must rise from dark to bright down the hole, which a row-by-row fill (whose ends
+        // on each row are the same colour as the whole row) cannot do.
+        let (w, h) = (20, 20);
+        let colour = |_: usize, y: usize| if y < 10 { 40.0 } else { 220.0 };
+        let hole = |x: usize, y: usize| (2..18).contains(&x) && (6..14).contains(&y);
+        let acc = warp(w, h, |x, y| !hole(x, y), colour);
+        let source: Vec<u8> = (0..w * h)
+            .flat_map(|i| [colour(0, i / w) as u8; 3])
+            .collect();
+        let region = Rect {
+            x0: 0,
+            y0: 0,
+            x1: w,
+            y1: h,
+        };
+        let mut out = vec![0.0; w * h * 3];
+        Pyramid::default().fill(&acc, &source, region, w, h, &mut out);
+        let at = |x: usize, y: usize| out[(y * w + x) * 3];
+        for y in 0..h {
+            assert!(at(1, y) == colour(1, y), "landed pixels keep their colour");
+        }
+        let column: Vec<f32> = (6..14).map(|y| at(10, y)).collect();
+        assert!(column.windows(2).all(|p| p[0] <= p[1]), "{column:?}");
+        assert!(column[0] < 130.0 && column[7] > 130.0, "{column:?}");
+    }
+
+    #[test]
+    fn thinly_covered_pixels_lean_on_their_neighbours() {
+        // One stray dark splat of coverage 0.1 among bright, fully covered pixels: it must
+        // not show at full strength.
+        let (w, h) = (9, 9);
+        let mut acc = warp(w, h, |x, y| (x, y) != (4, 4), |_, _| 200.0);
+        acc[(4 * w + 4) * ACC..(4 * w + 4) * ACC + 5].copy_from_slice(&[0.0, 0.0, 0.0, 0.1, 0.1]);
+        let source = vec![200u8; w * h * 3];
+        let region = Rect {
+            x0: 1,
+            y0: 1,
+            x1: 8,
+            y1: 8,
+        };
+        let mut out = vec![0.0; 7 * 7 * 3];
+        Pyramid::default().fill(&acc, &source, region, w, h, &mut out);
+        let centre = out[(3 * 7 + 3) * 3];
+        assert!(centre > 170.0, "{centre}");
+    }
+}

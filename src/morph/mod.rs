@@ -67,10 +67,14 @@ impl Default for Settings {
     /// Measured on 20 real triplets (PSNR dB / SSIM over moving pixels): bilinear splats
     /// 25.60 / 0.8438 against nearest 25.43 / 0.8373; median filter over the holes only
     /// 25.60 / 0.8438, over the whole region 25.43 / 0.8389 (it blurs), none 25.60 /
-    /// 0.8436. Depth and consistency weights change the real triplets by < 0.001 SSIM,
-    /// but on the placeholder a depth of 1 scatters mis-matched pixels over the chin
-    /// where 0.3 with consistency 1 keeps them in place. (Measured when one warp alone
-    /// was taken where only it lands; with each warp completed first: 25.49 / 0.8440.)
+    /// 0.8436. On the whole clip's triplets (`cargo bench --bench franck_triplets`, gap 8)
+    /// push–pull filling gives 26.68 / 0.8610 against the scanlines' 26.64 / 0.8596.
+    /// Consistency weighs by e^(−k·miss): at k = 1 pixels with no match (teeth appearing)
+    /// weighed e^−5 against the lips' 1, so the few lip splats that landed among them
+    /// won outright and the teeth's edge showed as a dotted, torn line (`MORPH_TEARING`
+    /// in the morph bench); at 0.25 it does not, and the triplets are unchanged
+    /// (26.68 / 0.8610). A depth of 0.3 keeps what moves more in front; on the
+    /// placeholder a depth of 1 scattered mis-matched pixels over the chin.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
@@ -78,8 +82,36 @@ impl Default for Settings {
             fill: Fill::PushPull,
             min_weight: 0.25,
             depth: 0.3,
-            consistency: 1.0,
+            consistency: 0.25,
         }
+    }
+}
+
+impl Settings {
+    /// These settings with what `spec` changes: comma-separated `key=value` items, keys
+    /// `depth`, `consistency`, `min_weight` (numbers), `median` (none, holes, region),
+    /// `fill` (rows, pushpull), `splat` (nearest, bilinear). For benches that try
+    /// settings without a rebuild.
+    pub fn with(mut self, spec: &str) -> Result<Settings, String> {
+        for item in spec.split(',').filter(|i| !i.trim().is_empty()) {
+            let bad = || format!("{item:?} is not a morph setting (key=value)");
+            let (key, value) = item.trim().split_once('=').ok_or_else(bad)?;
+            let number = || value.parse::<f32>().map_err(|_| bad());
+            match (key, value) {
+                ("depth", _) => self.depth = number()?,
+                ("consistency", _) => self.consistency = number()?,
+                ("min_weight", _) => self.min_weight = number()?,
+                ("median", "none") => self.median = Median::None,
+                ("median", "holes") => self.median = Median::Holes,
+                ("median", "region") => self.median = Median::Region,
+                ("fill", "rows") => self.fill = Fill::Rows,
+                ("fill", "pushpull") => self.fill = Fill::PushPull,
+                ("splat", "nearest") => self.splat = Splat::Nearest,
+                ("splat", "bilinear") => self.splat = Splat::Bilinear,
+                _ => return Err(bad()),
+            }
+        }
+        Ok(self)
     }
 }
 
@@ -838,5 +870,47 @@ mod tests {
         // Filled values lie between their neighbours: the row stays monotone.
         let row: Vec<u8> = (0..w).map(|x| out[(w + x) * 3]).collect();
         assert!(row[1..28].windows(2).all(|p| p[0] <= p[1]), "{row:?}");
+    }
+
+    #[test]
+    fn kept_weights_morph_as_prepared_ones_do() {
+        // Unprepared flows get their weights computed once and kept; the frames must be
+        // those of prepared flows, frame after frame.
+        let (w, h) = (24, 16);
+        let (a, b) = (gradient_image(w, h, 3), gradient_image(w, h, 4));
+        let mut f = Flow::zero(w, h);
+        for y in 4..12 {
+            for x in 6..14 {
+                f.u[y * w + x] = 2.5;
+                f.v[y * w + x] = -0.75;
+            }
+        }
+        let c0 = SparseFlow::from_dense(&f, 0.01);
+        let mut back = f.clone();
+        back.u.iter_mut().for_each(|u| *u = -*u);
+        back.v.iter_mut().for_each(|v| *v = -*v);
+        let c1 = SparseFlow::from_dense(&back, 0.01);
+        let (mut p0, mut p1) = (c0.clone(), c1.clone());
+        prepare(&mut p0, &mut p1, &Settings::default());
+        let (mut kept, mut prepared) = (Morpher::new(w, h), Morpher::new(w, h));
+        let (mut x, mut y) = (vec![0; w * h * 3], vec![0; w * h * 3]);
+        for alpha in [0.3, 0.6, 0.3] {
+            kept.morph(&a, &b, &c0, &c1, alpha, &mut x);
+            prepared.morph(&a, &b, &p0, &p1, alpha, &mut y);
+            assert_eq!(x, y, "at α = {alpha}");
+        }
+    }
+
+    #[test]
+    fn settings_are_changed_by_name_and_bad_ones_said() {
+        let s = Settings::default()
+            .with("consistency=1, fill=rows,median=none")
+            .unwrap();
+        assert_eq!(
+            (s.consistency, s.fill, s.median),
+            (1.0, Fill::Rows, Median::None)
+        );
+        let e = Settings::default().with("fill=sideways").unwrap_err();
+        assert_eq!(e, "\"fill=sideways\" is not a morph setting (key=value)");
     }
 }
