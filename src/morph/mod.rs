@@ -67,19 +67,19 @@ impl Default for Settings {
     /// Measured on 20 real triplets (PSNR dB / SSIM over moving pixels): bilinear splats
     /// 25.60 / 0.8438 against nearest 25.43 / 0.8373; median filter over the holes only
     /// 25.60 / 0.8438, over the whole region 25.43 / 0.8389 (it blurs), none 25.60 /
-    /// 0.8436. On the whole clip's triplets (`cargo bench --bench franck_triplets`, gap 8)
-    /// push–pull filling gives 26.68 / 0.8610 against the scanlines' 26.64 / 0.8596.
-    /// Consistency weighs by e^(−k·miss): at k = 1 pixels with no match (teeth appearing)
-    /// weighed e^−5 against the lips' 1, so the few lip splats that landed among them
-    /// won outright and the teeth's edge showed as a dotted, torn line (`MORPH_TEARING`
-    /// in the morph bench); at 0.25 it does not, and the triplets are unchanged
-    /// (26.68 / 0.8610). A depth of 0.3 keeps what moves more in front; on the
-    /// placeholder a depth of 1 scattered mis-matched pixels over the chin.
+    /// 0.8436. Consistency weighs by e^(−k·miss): at k = 1 pixels with no match (teeth
+    /// appearing) weighed e^−5 against the lips' 1, so the few lip splats that landed
+    /// among them won outright and the teeth's edge showed as a dotted, torn line
+    /// (`MORPH_TEARING` in the morph bench); at 0.25 it does not, and the whole clip's
+    /// triplets (`cargo bench --bench franck_triplets`, gap 8) stay at 26.65 / 0.8597.
+    /// Push–pull filling gives 26.68 / 0.8610 there but costs 0.25 ms of a 0.58 ms frame
+    /// at 360×288, so scanlines stay the default. A depth of 0.3 keeps what moves more in
+    /// front; on the placeholder a depth of 1 scattered mis-matched pixels over the chin.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
             median: Median::Holes,
-            fill: Fill::PushPull,
+            fill: Fill::Rows,
             min_weight: 0.25,
             depth: 0.3,
             consistency: 0.25,
