@@ -141,13 +141,13 @@ fn dis_python() -> Option<std::path::PathBuf> {
     path.exists().then_some(path)
 }
 
+/// DIS's flows (there and back) by (gap, start).
+type DisFlows = std::collections::HashMap<(usize, usize), (Flow, Flow)>;
+
 /// DIS's flows for each pair (frames t and t + g, keyed `g_t`): written as PNGs into a
 /// folder under target/, flowed by scripts/dis_flow.py (unless an earlier run left them
 /// all), read back.
-fn dis_flows(
-    frames: &[RgbImage],
-    pairs: &[(usize, usize)],
-) -> Result<std::collections::HashMap<(usize, usize), (Flow, Flow)>, String> {
+fn dis_flows(frames: &[RgbImage], pairs: &[(usize, usize)]) -> Result<DisFlows, String> {
     let python = dis_python().ok_or(
         "no Python with OpenCV (set DIS_PYTHON, or: python3 -m venv ~/.cache/miketalk/venv-dis \
          && ~/.cache/miketalk/venv-dis/bin/pip install opencv-python-headless numpy)",

@@ -39,9 +39,12 @@ impl Stamp {
     }
 }
 
+/// A flow and its flow back, by address.
+type Key = (usize, usize);
+
 #[derive(Default)]
 pub(super) struct Weights {
-    known: HashMap<(usize, usize), (Stamp, Arc<Vec<f32>>)>,
+    known: HashMap<Key, (Stamp, Arc<Vec<f32>>)>,
 }
 
 impl Weights {
