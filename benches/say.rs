@@ -49,9 +49,10 @@ fn main() {
         ));
     }
     println!(
-        "say/mp4: {:.2}x the speed of the 4:4:4 template without coarticulation (without coarticulation itself: {:.2}x)",
+        "say/mp4: {:.2}x the speed of the 4:4:4 template without coarticulation (without coarticulation itself: {:.2}x); coarticulation at {:.2}x the speed without",
         now / before,
-        pairwise / before
+        pairwise / before,
+        now / pairwise
     );
 }
 
