@@ -5,8 +5,12 @@
 //! I0 moves by α·F01 and I1 by (1−α)·F10. It shows a mouth between three visemes, which
 //! a morph between two cannot.
 
-use super::{ACC, Median, Morpher, Warp, clear, colour, fill_row, splat, splat_weight, to_u8};
+use super::cache::Zs;
+use super::{
+    ACC, Fill, Median, Morpher, Splat, Warp, clear, colour, combine_filled, fill_row, splat, to_u8,
+};
 use crate::flow::{Rect, SparseFlow};
+use rayon::prelude::*;
 
 /// The most images one frame blends; beyond, the smallest weights are dropped.
 pub const MAX_BLEND: usize = 3;
@@ -61,16 +65,37 @@ impl Morpher {
             self.warps.push((vec![0.0; w * h * ACC], vec![0.0; w * 3]));
         }
         let s = self.settings;
-        for (i, image) in images.iter().enumerate() {
-            let terms: Vec<(&SparseFlow, &SparseFlow, f32)> = (0..n)
-                .filter(|&j| j != i)
-                .map(|j| (flow(i, j), flow(j, i), weights[j]))
-                .collect();
-            let acc = &mut self.warps[i].0;
-            clear(acc, region, w);
-            warp_towards(image, &terms, region, w, h, &s, acc);
+        let mut terms: [[Option<Term>; MAX_BLEND - 1]; MAX_BLEND] = Default::default();
+        for (i, terms) in terms.iter_mut().enumerate().take(n) {
+            for (t, j) in (0..n).filter(|&j| j != i).enumerate() {
+                let (f, back) = (flow(i, j), flow(j, i));
+                terms[t] = Some((f, self.zs.of(f, back, &s), weights[j]));
+            }
         }
-        self.combine_many(images, weights, region, out);
+        // The warps are independent: on as many cores as there are. Each warp's row of
+        // filled holes is free until the dissolve, and holds its summed flow meanwhile.
+        let pushpull = s.fill == Fill::PushPull;
+        self.make_filled(n, region);
+        self.warps[..n]
+            .par_iter_mut()
+            .zip(self.filled_warps[..n].par_iter_mut())
+            .zip(images.par_iter())
+            .zip(terms[..n].par_iter())
+            .for_each(|((((acc, row), (pyramid, filled)), image), terms)| {
+                clear(acc, region, w);
+                warp_towards(image, terms, region, w, h, s.splat, row, acc);
+                if pushpull {
+                    pyramid.fill(acc, image, region, w, h, filled);
+                }
+            });
+        if pushpull {
+            let accs: Vec<&Vec<f32>> = self.warps[..n].iter().map(|(a, _)| a).collect();
+            let filled: Vec<&[f32]> = self.filled_warps[..n].iter().map(|f| &f.1[..]).collect();
+            let min = s.min_weight;
+            combine_filled(&accs, &filled, weights, region, w, min, &mut self.hole, out);
+        } else {
+            self.combine_many(images, weights, region, out);
+        }
         if self.settings.median == Median::Holes {
             self.median(region, out, true);
         } else if self.settings.median == Median::Region {
@@ -83,89 +108,134 @@ impl Morpher {
         let w = self.width;
         let min = self.settings.min_weight;
         let n = images.len();
+        let (x0, x1) = (region.x0, region.x1);
         for y in region.y0..region.y1 {
             let row = y * w;
-            // Fill each warp's holes on this row first.
-            for (i, image) in images.iter().enumerate() {
-                let (acc, fill) = &mut self.warps[i];
-                let holes = (region.x0..region.x1).any(|x| acc[(row + x) * ACC + 4] <= min);
-                if holes {
+            // Fill each warp's holes on this row first, and note whether it has any.
+            let mut holes = [false; MAX_BLEND];
+            for (k, image) in images.iter().enumerate() {
+                let (acc, fill) = &mut self.warps[k];
+                let line = &acc[(row + x0) * ACC..(row + x1) * ACC];
+                holes[k] = line.chunks_exact(ACC).any(|a| a[4] <= min);
+                if holes[k] {
                     let warp = Warp {
                         acc,
                         source: image,
                         width: w,
                         min,
                     };
-                    fill_row(&warp, region, y, region.x0..region.x1, fill);
+                    fill_row(&warp, region, y, x0..x1, fill);
                 }
             }
-            for x in region.x0..region.x1 {
-                let i = row + x;
+            let lines: Vec<&[f32]> = self.warps[..n]
+                .iter()
+                .map(|(acc, _)| &acc[(row + x0) * ACC..(row + x1) * ACC])
+                .collect();
+            let hole = &mut self.hole[row + x0..row + x1];
+            let dst = &mut out[(row + x0) * 3..(row + x1) * 3];
+            if !holes[..n].iter().any(|&h| h) {
+                // Every warp landed on every pixel of the row: the plain dissolve.
+                for (p, (o, hole)) in dst.chunks_exact_mut(3).zip(hole.iter_mut()).enumerate() {
+                    let mut rgb = [0.0f32; 3];
+                    for (line, weight) in lines.iter().zip(weights) {
+                        let a = &line[p * ACC..p * ACC + ACC];
+                        let s = 1.0 / a[3];
+                        for (v, c) in rgb.iter_mut().zip(&a[..3]) {
+                            *v += weight * (c * s);
+                        }
+                    }
+                    *hole = false;
+                    for (o, v) in o.iter_mut().zip(rgb) {
+                        *o = to_u8(v);
+                    }
+                }
+                continue;
+            }
+            for (p, (o, hole)) in dst.chunks_exact_mut(3).zip(hole.iter_mut()).enumerate() {
+                let x = x0 + p;
                 let mut rgb = [0.0f32; 3];
                 let mut reached = false;
                 for (k, weight) in weights.iter().enumerate().take(n) {
                     let (acc, fill) = &self.warps[k];
-                    reached |= acc[i * ACC + 4] > min;
-                    let c = colour(acc, fill, min, i, x);
+                    reached |= acc[(row + x) * ACC + 4] > min;
+                    let c = colour(acc, fill, min, row + x, x);
                     for (v, c) in rgb.iter_mut().zip(c) {
                         *v += weight * c;
                     }
                 }
-                self.hole[i] = !reached;
-                for (c, v) in rgb.iter().enumerate() {
-                    out[i * 3 + c] = to_u8(*v);
+                *hole = !reached;
+                for (o, v) in o.iter_mut().zip(rgb) {
+                    *o = to_u8(v);
                 }
             }
         }
     }
 }
 
-/// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` (each a flow
-/// from this image, the flow back, and its scale) into `acc`; the splat weight is the
-/// terms' weights averaged by scale.
+/// A flow from the image being warped, its splat weights, and its scale.
+type Term<'f> = (&'f SparseFlow, Zs<'f>, f32);
+
+/// Pushes each pixel of `image` inside `region` by Σ scale·flow over `terms` into `acc`;
+/// the splat weight is the terms' weights averaged by scale. Row by row: the terms are
+/// first summed over the row into `row` (u, v, z, each `w` long) on plain slices, then
+/// the row's pixels splatted.
+#[allow(clippy::too_many_arguments)]
 fn warp_towards(
     image: &[u8],
-    terms: &[(&SparseFlow, &SparseFlow, f32)],
+    terms: &[Option<Term>],
     region: Rect,
     w: usize,
     h: usize,
-    settings: &super::Settings,
+    how: Splat,
+    row: &mut [f32],
     acc: &mut [f32],
 ) {
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
-    let total: f32 = terms.iter().map(|t| t.2).sum::<f32>().max(1e-6);
+    let total: f32 = terms.iter().flatten().map(|t| t.2).sum::<f32>().max(1e-6);
+    let (x0, x1) = (region.x0, region.x1);
+    let (us, rest) = row.split_at_mut(w);
+    let (vs, zs) = rest.split_at_mut(w);
+    let (us, vs, zs) = (&mut us[x0..x1], &mut vs[x0..x1], &mut zs[x0..x1]);
     for y in region.y0..region.y1 {
-        for x in region.x0..region.x1 {
-            let src = (y * w + x) * 3;
-            let rgb = [
-                f32::from(image[src]),
-                f32::from(image[src + 1]),
-                f32::from(image[src + 2]),
-            ];
-            let (mut u, mut v, mut z) = (0.0f32, 0.0f32, 0.0f32);
-            for (flow, back, scale) in terms {
-                let r = flow.rect;
-                if x < r.x0 || x >= r.x1 || y < r.y0 || y >= r.y1 {
-                    z += scale;
-                    continue;
-                }
-                let j = (y - r.y0) * r.width() + (x - r.x0);
-                let (fu, fv) = (flow.u[j], flow.v[j]);
-                u += scale * fu;
-                v += scale * fv;
-                z += scale
-                    * match flow.weight.get(j) {
-                        Some(&z) => z,
-                        None if fu == 0.0 && fv == 0.0 => 1.0,
-                        None => splat_weight(
-                            settings,
-                            fu,
-                            fv,
-                            super::round_trip_miss(back, x, y, fu, fv),
-                        ),
-                    };
+        us.fill(0.0);
+        vs.fill(0.0);
+        zs.fill(0.0);
+        for (flow, weight, scale) in terms.iter().flatten() {
+            let (r, scale) = (flow.rect, *scale);
+            // Within the flow's rectangle (clipped to the region) on this row, and out.
+            let (a, b) = if y < r.y0 || y >= r.y1 {
+                (x0, x0)
+            } else {
+                (r.x0.clamp(x0, x1), r.x1.clamp(x0, x1))
+            };
+            for z in &mut zs[..a - x0] {
+                *z += scale;
             }
-            let z = z / total;
+            for z in &mut zs[b - x0..] {
+                *z += scale;
+            }
+            if a == b {
+                continue;
+            }
+            let j = (y - r.y0) * r.width() + (a - r.x0);
+            let n = b - a;
+            let (fu, fv, fz) = (&flow.u[j..j + n], &flow.v[j..j + n], &weight[j..j + n]);
+            let span = a - x0..b - x0;
+            for (u, f) in us[span.clone()].iter_mut().zip(fu) {
+                *u += scale * f;
+            }
+            for (v, f) in vs[span.clone()].iter_mut().zip(fv) {
+                *v += scale * f;
+            }
+            for (z, f) in zs[span].iter_mut().zip(fz) {
+                *z += scale * f;
+            }
+        }
+        let line = &image[(y * w + x0) * 3..(y * w + x1) * 3];
+        for (k, px) in line.chunks_exact(3).enumerate() {
+            let x = x0 + k;
+            let rgb = [f32::from(px[0]), f32::from(px[1]), f32::from(px[2])];
+            let (u, v) = (us[k], vs[k]);
             if u == 0.0 && v == 0.0 {
                 let a = &mut acc[(y * w + x) * ACC..(y * w + x + 1) * ACC];
                 a[0] += rgb[0];
@@ -179,7 +249,7 @@ fn warp_towards(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            splat(acc, w, h, tx, ty, rgb, z, settings.splat);
+            splat(acc, w, h, tx, ty, rgb, zs[k] / total, how);
         }
     }
 }
@@ -201,10 +271,10 @@ fn dissolve_outside(
     let (a, b, c) = (images[0], images[1], images[2]);
     let mut mix = |from: usize, to: usize| {
         let (a, b, c) = (&a[from..to], &b[from..to], &c[from..to]);
-        for (i, o) in out[from..to].iter_mut().enumerate() {
-            let sum = (u16::from(a[i]) * wa)
-                .wrapping_add(u16::from(b[i]) * wb)
-                .wrapping_add(u16::from(c[i]) * wc);
+        for (((o, a), b), c) in out[from..to].iter_mut().zip(a).zip(b).zip(c) {
+            let sum = (u16::from(*a) * wa)
+                .wrapping_add(u16::from(*b) * wb)
+                .wrapping_add(u16::from(*c) * wc);
             *o = ((u32::from(sum) + 128) >> 8).min(255) as u8;
         }
     };

@@ -9,6 +9,8 @@
 //! last frame; dissolved at the frame's α it fades as it should.
 
 mod blend;
+mod cache;
+mod fill;
 
 pub use blend::MAX_BLEND;
 
@@ -34,10 +36,21 @@ pub enum Median {
     Region,
 }
 
+/// How a warp's holes are filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fill {
+    /// The paper's: along scanlines, between the ends of each run (Chen & Williams).
+    Rows,
+    /// Push–pull: every pixel by its coverage, the rest from a pyramid of what landed
+    /// around it, in two dimensions.
+    PushPull,
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Settings {
     pub splat: Splat,
     pub median: Median,
+    pub fill: Fill,
     /// Total splat weight below which a destination pixel counts as not reached.
     pub min_weight: f32,
     /// How pixels that land on one spot combine: each weighs exp(depth·|flow|), so with
@@ -54,18 +67,51 @@ impl Default for Settings {
     /// Measured on 20 real triplets (PSNR dB / SSIM over moving pixels): bilinear splats
     /// 25.60 / 0.8438 against nearest 25.43 / 0.8373; median filter over the holes only
     /// 25.60 / 0.8438, over the whole region 25.43 / 0.8389 (it blurs), none 25.60 /
-    /// 0.8436. Depth and consistency weights change the real triplets by < 0.001 SSIM,
-    /// but on the placeholder a depth of 1 scatters mis-matched pixels over the chin
-    /// where 0.3 with consistency 1 keeps them in place. (Measured when one warp alone
-    /// was taken where only it lands; with each warp completed first: 25.49 / 0.8440.)
+    /// 0.8436. Consistency weighs by e^(−k·miss): at k = 1 pixels with no match (teeth
+    /// appearing) weighed e^−5 against the lips' 1, so the few lip splats that landed
+    /// among them won outright and the teeth's edge showed as a dotted, torn line
+    /// (`MORPH_TEARING` in the morph bench); at 0.25 it does not, and the whole clip's
+    /// triplets (`cargo bench --bench franck_triplets`, gap 8) stay at 26.65 / 0.8597.
+    /// Push–pull filling gives 26.68 / 0.8610 there but costs 0.25 ms of a 0.58 ms frame
+    /// at 360×288, so scanlines stay the default. A depth of 0.3 keeps what moves more in
+    /// front; on the placeholder a depth of 1 scattered mis-matched pixels over the chin.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
             median: Median::Holes,
+            fill: Fill::Rows,
             min_weight: 0.25,
             depth: 0.3,
-            consistency: 1.0,
+            consistency: 0.25,
         }
+    }
+}
+
+impl Settings {
+    /// These settings with what `spec` changes: comma-separated `key=value` items, keys
+    /// `depth`, `consistency`, `min_weight` (numbers), `median` (none, holes, region),
+    /// `fill` (rows, pushpull), `splat` (nearest, bilinear). For benches that try
+    /// settings without a rebuild.
+    pub fn with(mut self, spec: &str) -> Result<Settings, String> {
+        for item in spec.split(',').filter(|i| !i.trim().is_empty()) {
+            let bad = || format!("{item:?} is not a morph setting (key=value)");
+            let (key, value) = item.trim().split_once('=').ok_or_else(bad)?;
+            let number = || value.parse::<f32>().map_err(|_| bad());
+            match (key, value) {
+                ("depth", _) => self.depth = number()?,
+                ("consistency", _) => self.consistency = number()?,
+                ("min_weight", _) => self.min_weight = number()?,
+                ("median", "none") => self.median = Median::None,
+                ("median", "holes") => self.median = Median::Holes,
+                ("median", "region") => self.median = Median::Region,
+                ("fill", "rows") => self.fill = Fill::Rows,
+                ("fill", "pushpull") => self.fill = Fill::PushPull,
+                ("splat", "nearest") => self.splat = Splat::Nearest,
+                ("splat", "bilinear") => self.splat = Splat::Bilinear,
+                _ => return Err(bad()),
+            }
+        }
+        Ok(self)
     }
 }
 
@@ -131,6 +177,11 @@ pub struct Morpher {
     filled: Vec<u8>,
     /// A blend's warps and their rows of filled holes, one per image, made as needed.
     warps: Vec<(Vec<f32>, Vec<f32>)>,
+    /// The splat weights of the flows met so far.
+    zs: cache::Weights,
+    /// Per warp, with push–pull filling: its pyramid and its filled colours over the
+    /// region (RGB, row-major over the region).
+    filled_warps: Vec<(fill::Pyramid, Vec<f32>)>,
 }
 
 impl Morpher {
@@ -152,12 +203,14 @@ impl Morpher {
             mask: vec![false; n],
             filled: vec![0; n * 3],
             warps: Vec::new(),
+            zs: cache::Weights::default(),
+            filled_warps: Vec::new(),
         }
     }
 
     /// I(α) between `i0` and `i1` (RGB, row-major), given the flows `c0` (I0→I1) and `c1`
-    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`. Flows passed through
-    /// [`prepare`] are faster; others have their weights computed on the way.
+    /// (I1→I0); α = 0 gives `i0` exactly and α = 1 gives `i1`. The flows' splat weights
+    /// are those [`prepare`] left, or computed when a flow is first met and kept.
     pub fn morph(
         &mut self,
         i0: &[u8],
@@ -186,16 +239,64 @@ impl Morpher {
         if region.is_empty() {
             return;
         }
-        clear(&mut self.warp0, region, w);
-        clear(&mut self.warp1, region, w);
         let s = self.settings;
-        forward_warp(i0, c0, c1, alpha, region, w, &s, &mut self.warp0);
-        forward_warp(i1, c1, c0, 1.0 - alpha, region, w, &s, &mut self.warp1);
-        self.combine(i0, i1, alpha, region, out);
+        let (z0, z1) = (self.zs.of(c0, c1, &s), self.zs.of(c1, c0, &s));
+        let pushpull = s.fill == Fill::PushPull;
+        self.make_filled(2, region);
+        let (warp0, warp1) = (&mut self.warp0, &mut self.warp1);
+        let [f0, f1] = &mut self.filled_warps[..2] else {
+            unreachable!("two made")
+        };
+        // The two warps are independent: on two cores when there are.
+        rayon::join(
+            || {
+                clear(warp0, region, w);
+                forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat);
+                if pushpull {
+                    f0.0.fill(warp0, i0, region, w, h, &mut f0.1);
+                }
+            },
+            || {
+                clear(warp1, region, w);
+                forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat);
+                if pushpull {
+                    f1.0.fill(warp1, i1, region, w, h, &mut f1.1);
+                }
+            },
+        );
+        if pushpull {
+            let (a0, a1) = (&self.warp0, &self.warp1);
+            let filled = [&self.filled_warps[0].1[..], &self.filled_warps[1].1[..]];
+            combine_filled(
+                &[a0, a1],
+                &filled,
+                &[1.0 - alpha, alpha],
+                region,
+                w,
+                self.settings.min_weight,
+                &mut self.hole,
+                out,
+            );
+        } else {
+            self.combine(i0, i1, alpha, region, out);
+        }
         match self.settings.median {
             Median::None => {}
             Median::Holes => self.median(region, out, true),
             Median::Region => self.median(region, out, false),
+        }
+    }
+
+    /// At least `n` warps' filled colours, each large enough for `region`.
+    fn make_filled(&mut self, n: usize, region: Rect) {
+        while self.filled_warps.len() < n {
+            self.filled_warps.push(Default::default());
+        }
+        let area = region.width() * region.height() * 3;
+        for (_, f) in &mut self.filled_warps[..n] {
+            if f.len() < area {
+                f.resize(area, 0.0);
+            }
         }
     }
 
@@ -312,6 +413,41 @@ impl Morpher {
                     out[i + c] = win[n / 2];
                 }
             }
+        }
+    }
+}
+
+/// The filled warps (`filled`, over the region) dissolved with `weights`; `hole` marks
+/// what no warp (`accs`) reached, for the median filter.
+#[allow(clippy::too_many_arguments)]
+fn combine_filled(
+    accs: &[&Vec<f32>],
+    filled: &[&[f32]],
+    weights: &[f32],
+    region: Rect,
+    w: usize,
+    min: f32,
+    hole: &mut [bool],
+    out: &mut [u8],
+) {
+    let rw = region.width();
+    for y in region.y0..region.y1 {
+        let row = y * w;
+        let local = (y - region.y0) * rw * 3;
+        let dst = &mut out[(row + region.x0) * 3..(row + region.x1) * 3];
+        for (p, o) in dst.chunks_exact_mut(3).enumerate() {
+            let mut rgb = [0.0f32; 3];
+            for (f, weight) in filled.iter().zip(weights) {
+                let c = &f[local + p * 3..local + p * 3 + 3];
+                for (v, c) in rgb.iter_mut().zip(c) {
+                    *v += weight * c;
+                }
+            }
+            for (o, v) in o.iter_mut().zip(rgb) {
+                *o = to_u8(v);
+            }
+            let i = row + region.x0 + p;
+            hole[i] = accs.iter().all(|a| a[i * ACC + 4] <= min);
         }
     }
 }
@@ -457,18 +593,19 @@ fn dissolve_outside(
     }
 }
 
-/// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`. Pixels
-/// outside the flow's rectangle, or with no flow, stay where they are: the fast path.
+/// Pushes each pixel of `image` inside `region` along `scale`·flow into `acc`, with the
+/// flow's splat weights `zs`. Pixels outside the flow's rectangle, or with no flow, stay
+/// where they are: the fast path.
 #[allow(clippy::too_many_arguments)]
 fn forward_warp(
     image: &[u8],
     flow: &SparseFlow,
-    back: &SparseFlow,
+    zs: &[f32],
     scale: f32,
     region: Rect,
     w: usize,
-    settings: &Settings,
     acc: &mut [f32],
+    how: Splat,
 ) {
     let h = acc.len() / ACC / w;
     let fr = flow.rect;
@@ -518,11 +655,8 @@ fn forward_warp(
             if !(0.0..=maxx).contains(&tx) || !(0.0..=maxy).contains(&ty) {
                 continue;
             }
-            let z = match flow.weight.get((y - fr.y0) * rw + x - fr.x0) {
-                Some(&z) => z,
-                None => splat_weight(settings, u, v, round_trip_miss(back, x, y, u, v)),
-            };
-            splat(acc, w, h, tx, ty, [r, g, b], z, settings.splat);
+            let z = zs[(y - fr.y0) * rw + x - fr.x0];
+            splat(acc, w, h, tx, ty, [r, g, b], z, how);
         }
     }
 }
@@ -530,11 +664,10 @@ fn forward_warp(
 /// Lands colour `rgb` with collision weight `z` at (`tx`, `ty`) in `acc` (`w` wide, `h`
 /// high), on the nearest pixel or spread bilinearly over the four around it.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn splat(acc: &mut [f32], w: usize, h: usize, tx: f32, ty: f32, rgb: [f32; 3], z: f32, how: Splat) {
     let (r, g, b) = (rgb[0] * z, rgb[1] * z, rgb[2] * z);
-    let mut add = |d: usize, wt: f32| {
-        let a = &mut acc[d * ACC..(d + 1) * ACC];
+    let add = |a: &mut [f32], wt: f32| {
         a[0] += wt * r;
         a[1] += wt * g;
         a[2] += wt * b;
@@ -542,16 +675,39 @@ fn splat(acc: &mut [f32], w: usize, h: usize, tx: f32, ty: f32, rgb: [f32; 3], z
         a[4] += wt;
     };
     match how {
-        Splat::Nearest => add((ty + 0.5) as usize * w + (tx + 0.5) as usize, 1.0),
+        Splat::Nearest => {
+            let d = (ty + 0.5) as usize * w + (tx + 0.5) as usize;
+            add(&mut acc[d * ACC..(d + 1) * ACC], 1.0);
+        }
         Splat::Bilinear => {
             let (x0, y0) = (tx as usize, ty as usize);
             let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
+            let weights = [
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            ];
+            if x0 + 1 < w && y0 + 1 < h {
+                // Inside the image the four pixels are two pairs of neighbours: two
+                // slices, one bounds check each.
+                let (above, below) = acc[(y0 * w + x0) * ACC..].split_at_mut(w * ACC);
+                let (a0, a1) = above[..2 * ACC].split_at_mut(ACC);
+                let (b0, b1) = below[..2 * ACC].split_at_mut(ACC);
+                add(a0, weights[0]);
+                add(a1, weights[1]);
+                add(b0, weights[2]);
+                add(b1, weights[3]);
+                return;
+            }
             let x1 = (x0 + 1).min(w - 1);
             let y1 = (y0 + 1).min(h - 1);
-            add(y0 * w + x0, (1.0 - fx) * (1.0 - fy));
-            add(y0 * w + x1, fx * (1.0 - fy));
-            add(y1 * w + x0, (1.0 - fx) * fy);
-            add(y1 * w + x1, fx * fy);
+            for (d, wt) in [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1]
+                .into_iter()
+                .zip(weights)
+            {
+                add(&mut acc[d * ACC..(d + 1) * ACC], wt);
+            }
         }
     }
 }
@@ -714,5 +870,47 @@ mod tests {
         // Filled values lie between their neighbours: the row stays monotone.
         let row: Vec<u8> = (0..w).map(|x| out[(w + x) * 3]).collect();
         assert!(row[1..28].windows(2).all(|p| p[0] <= p[1]), "{row:?}");
+    }
+
+    #[test]
+    fn kept_weights_morph_as_prepared_ones_do() {
+        // Unprepared flows get their weights computed once and kept; the frames must be
+        // those of prepared flows, frame after frame.
+        let (w, h) = (24, 16);
+        let (a, b) = (gradient_image(w, h, 3), gradient_image(w, h, 4));
+        let mut f = Flow::zero(w, h);
+        for y in 4..12 {
+            for x in 6..14 {
+                f.u[y * w + x] = 2.5;
+                f.v[y * w + x] = -0.75;
+            }
+        }
+        let c0 = SparseFlow::from_dense(&f, 0.01);
+        let mut back = f.clone();
+        back.u.iter_mut().for_each(|u| *u = -*u);
+        back.v.iter_mut().for_each(|v| *v = -*v);
+        let c1 = SparseFlow::from_dense(&back, 0.01);
+        let (mut p0, mut p1) = (c0.clone(), c1.clone());
+        prepare(&mut p0, &mut p1, &Settings::default());
+        let (mut kept, mut prepared) = (Morpher::new(w, h), Morpher::new(w, h));
+        let (mut x, mut y) = (vec![0; w * h * 3], vec![0; w * h * 3]);
+        for alpha in [0.3, 0.6, 0.3] {
+            kept.morph(&a, &b, &c0, &c1, alpha, &mut x);
+            prepared.morph(&a, &b, &p0, &p1, alpha, &mut y);
+            assert_eq!(x, y, "at α = {alpha}");
+        }
+    }
+
+    #[test]
+    fn settings_are_changed_by_name_and_bad_ones_said() {
+        let s = Settings::default()
+            .with("consistency=1, fill=rows,median=none")
+            .unwrap();
+        assert_eq!(
+            (s.consistency, s.fill, s.median),
+            (1.0, Fill::Rows, Median::None)
+        );
+        let e = Settings::default().with("fill=sideways").unwrap_err();
+        assert_eq!(e, "\"fill=sideways\" is not a morph setting (key=value)");
     }
 }
