@@ -7,6 +7,7 @@ pub mod daemon;
 pub mod festival;
 pub mod flow;
 pub mod leftovers;
+pub mod life;
 pub mod lipsync;
 pub mod live;
 pub mod model;

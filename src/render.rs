@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::festival::{self, Festival};
+use crate::life::{Life, Living};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
 use crate::morph::Morpher;
@@ -23,25 +24,51 @@ pub struct Rendered {
     pub cut: bool,
 }
 
-/// Renders the frames of one model, reusing its morph buffers.
+/// Renders the frames of one model at a frame rate, reusing its morph buffers: the mouth
+/// (the morph), then the eyes and the head (the face's life).
 pub struct Renderer<'m> {
     model: &'m FaceModel,
     morpher: Morpher,
     frame: Vec<u8>,
+    living: Living,
 }
 
 impl<'m> Renderer<'m> {
-    pub fn new(model: &'m FaceModel) -> Renderer<'m> {
+    pub fn new(model: &'m FaceModel, fps: u32, life: Life) -> Renderer<'m> {
         let (w, h) = (model.width as usize, model.height as usize);
         Renderer {
             model,
             morpher: Morpher::new(w, h),
             frame: vec![0; w * h * 3],
+            living: Living::new(model, fps, life),
         }
+    }
+
+    pub fn model(&self) -> &'m FaceModel {
+        self.model
     }
 
     /// The picture of `frame`, RGB.
     pub fn draw(&mut self, frame: &Frame) -> &[u8] {
+        self.draw_mouth(frame);
+        if !self.living.is_still() {
+            let rest = self.model.silence();
+            let speaking = match &frame.mix {
+                Some(mix) => mix
+                    .visemes
+                    .iter()
+                    .zip(&mix.weights)
+                    .any(|(&v, &w)| w > 0.0 && v != rest),
+                None => frame.from != rest || frame.to != rest,
+            };
+            self.living
+                .apply(self.model, frame.index, speaking, &mut self.frame);
+        }
+        &self.frame
+    }
+
+    /// The morph of `frame`'s visemes into the frame buffer.
+    fn draw_mouth(&mut self, frame: &Frame) {
         let m = self.model;
         if let Some(mix) = &frame.mix {
             let n = mix.weights.iter().take_while(|w| **w > 0.0).count().max(1);
@@ -52,7 +79,7 @@ impl<'m> Renderer<'m> {
             let flow = |i: usize, j: usize| m.flow(mix.visemes[i], mix.visemes[j]);
             self.morpher
                 .blend(&images, &mix.weights[..n], &flow, &mut self.frame);
-            return &self.frame;
+            return;
         }
         let (a, b) = (&m.visemes[frame.from].image, &m.visemes[frame.to].image);
         self.morpher.morph(
@@ -63,24 +90,23 @@ impl<'m> Renderer<'m> {
             frame.alpha,
             &mut self.frame,
         );
-        &self.frame
     }
 }
 
-/// Speaks `text` with `model`, its mouth moved by `sync` (a new stream, which sets the
-/// frame rate), handing media to `deliver` (which says whether it was taken) in
+/// Speaks `text` with the face `renderer` draws, its mouth moved by `sync` (a new stream
+/// at the renderer's frame rate), handing media to `deliver` (which says whether it was taken) in
 /// presentation order: audio in chunks, each frame once the audio before it is handed
 /// over. `progress` is told the bytes of text done after each sentence.
 pub fn render(
     festival: &mut Festival,
     text: &str,
-    model: &FaceModel,
+    mut renderer: Renderer,
     mut sync: Lipsync,
     deliver: &dyn Fn(Media) -> bool,
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, festival::Error> {
-    let mut renderer = Renderer::new(model);
+    let model = renderer.model();
     let fps = sync.fps();
     let map = |p| model.visemes_for(p);
     let mut audio: VecDeque<(u64, Vec<i16>)> = VecDeque::new();

@@ -120,6 +120,51 @@ impl Coarticulation {
     }
 }
 
+/// On or off (`--blinks`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Switch {
+    #[default]
+    On,
+    Off,
+}
+
+/// How the face lives besides its mouth: blinks and head motion (`say` and `serve`).
+#[derive(Debug, Clone, Args)]
+pub struct LifeArgs {
+    /// Whether the eyes blink, at a person's random intervals (with a model that has eye
+    /// frames; the placeholder and franck do).
+    #[arg(long, value_enum, default_value_t)]
+    pub blinks: Switch,
+    /// How much the head moves: 0 still, 1 as much as the real talker of the franck clip.
+    #[arg(long, default_value_t = 1.0, value_name = "0..1", value_parser = head_motion)]
+    pub head_motion: f32,
+    /// The seed of the blinks and the head's motion: the same seed, the same face.
+    #[arg(long, default_value_t = crate::life::DEFAULT_SEED)]
+    pub seed: u64,
+}
+
+impl LifeArgs {
+    /// Sets the source's `blinks`, `head-motion` and `seed`.
+    pub fn set_on(&self, source: &gstreamer::Element) {
+        use gstreamer::prelude::*;
+        source.set_property("blinks", self.blinks == Switch::On);
+        source.set_property("head-motion", f64::from(self.head_motion));
+        source.set_property("seed", self.seed);
+    }
+}
+
+/// A `--head-motion` from 0 to 1.
+pub fn head_motion(text: &str) -> Result<f32, String> {
+    let v: f32 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if !(0.0..=1.0).contains(&v) {
+        return Err(format!("{v} is outside 0..1"));
+    }
+    Ok(v)
+}
+
 #[derive(Debug, Args)]
 pub struct VoiceArgs {
     /// The Festival voice (see `miketalk voices`).

@@ -43,6 +43,24 @@ pub enum ModelCommand {
         #[arg(long, value_name = "WxH", value_parser = parse_size)]
         size: Option<Size>,
     },
+    /// Measure a talker's head motion in a video: register each frame onto the frame
+    /// list's reference as `extract` does, print each frame's pose (TSV) and, on stderr,
+    /// its spread and speed.
+    Motion {
+        #[arg(long, value_name = "FILE")]
+        video: PathBuf,
+        #[arg(long, value_name = "FRAMES.toml")]
+        frames: PathBuf,
+        /// The first frame measured.
+        #[arg(long, default_value_t = 0)]
+        from: usize,
+        /// The frame after the last measured (default: the video's end).
+        #[arg(long)]
+        to: Option<usize>,
+        /// The video's frame rate, for the speeds.
+        #[arg(long, default_value_t = 24.0)]
+        fps: f64,
+    },
     /// Build a model: load the visemes of MANIFEST and compute the flows of every ordered
     /// pair, in parallel.
     Build {
@@ -115,6 +133,13 @@ pub fn run(cmd: ModelCommand) -> Result<(), Failure> {
             crop,
             size,
         } => extract(&video, &frames, &output, crop, size),
+        ModelCommand::Motion {
+            video,
+            frames,
+            from,
+            to,
+            fps,
+        } => motion(&video, &frames, from..to.unwrap_or(usize::MAX), fps),
         ModelCommand::Info { model } => info(model.as_deref()),
         ModelCommand::Sheet {
             model,
@@ -129,6 +154,69 @@ pub fn run(cmd: ModelCommand) -> Result<(), Failure> {
             save_png(&sheet, &output)
         }
     }
+}
+
+/// The head's poses over `range` of `video`, and their spread and speed.
+fn motion(
+    video: &Path,
+    frames: &Path,
+    range: std::ops::Range<usize>,
+    fps: f64,
+) -> Result<(), Failure> {
+    if !(fps > 0.0 && fps <= 1000.0) {
+        return Err(Failure::input(format!("--fps {fps} is not a frame rate")));
+    }
+    let list = FrameList::load(frames)?;
+    let bar = progress_bar("registering frames");
+    let poses = model::extract::head_poses(&list, video, range, &bar)?;
+    println!("frame\tdx\tdy\trotation_deg");
+    for p in &poses {
+        println!("{}\t{:.3}\t{:.3}\t{:.4}", p.frame, p.dx, p.dy, p.degrees);
+    }
+    if poses.len() < 2 {
+        return Err(Failure::input(
+            "fewer than two frames to measure".to_owned(),
+        ));
+    }
+    let n = poses.len() as f64;
+    let std = |f: &dyn Fn(&model::extract::HeadPose) -> f64| {
+        let mean = poses.iter().map(f).sum::<f64>() / n;
+        (poses.iter().map(|p| (f(p) - mean).powi(2)).sum::<f64>() / n).sqrt()
+    };
+    let steps: Vec<(f64, f64)> = poses
+        .windows(2)
+        .map(|w| {
+            let shift = (w[1].dx - w[0].dx).hypot(w[1].dy - w[0].dy);
+            (shift, (w[1].degrees - w[0].degrees).abs())
+        })
+        .collect();
+    let mean = |i: usize| {
+        steps
+            .iter()
+            .map(|s| if i == 0 { s.0 } else { s.1 })
+            .sum::<f64>()
+            / steps.len() as f64
+    };
+    let p99 = |i: usize| {
+        let mut v: Vec<f64> = steps
+            .iter()
+            .map(|s| if i == 0 { s.0 } else { s.1 })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v[(v.len() - 1) * 99 / 100]
+    };
+    eprintln!(
+        "{} frames: position std x {:.2} px, y {:.2} px, rotation std {:.3}°; speed {:.2} px/s, {:.3}°/s (frame to frame, mean); 99th percentile step {:.2} px, {:.3}°",
+        poses.len(),
+        std(&|p| p.dx),
+        std(&|p| p.dy),
+        std(&|p| p.degrees),
+        mean(0) * fps,
+        mean(1) * fps,
+        p99(0),
+        p99(1)
+    );
+    Ok(())
 }
 
 fn extract(

@@ -35,6 +35,8 @@ pub struct SayArgs {
     /// do; none reaches each in full, as the paper's morph does.
     #[arg(long, value_enum, default_value_t)]
     pub coarticulation: super::Coarticulation,
+    #[command(flatten)]
+    pub life: super::LifeArgs,
 }
 
 /// Where the stream goes: a pipeline template with its values, or a description.
@@ -191,6 +193,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     source.set_property("text", &text);
     source.set_property("fps", format.fps);
     source.set_property_from_str("coarticulation", args.coarticulation.nick());
+    args.life.set_on(source.upcast_ref());
     source.provide(std::sync::Arc::new(model), festival);
     let bar = text_progress("rendering", text.len() as u64, output.is_some());
     let started = Instant::now();

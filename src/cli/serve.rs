@@ -24,7 +24,7 @@ const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
     options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
-    voice, fps, coarticulation, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
+    voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
     the token from it. See systemd/miketalk.toml."
 )]
 pub struct ServeArgs {
@@ -57,6 +57,8 @@ pub struct ServeArgs {
     /// do; none reaches each in full, as the paper's morph does.
     #[arg(long, value_enum, default_value_t)]
     pub coarticulation: super::Coarticulation,
+    #[command(flatten)]
+    pub life: super::LifeArgs,
     /// The latency the live sources report, in milliseconds: how long the pipeline has to
     /// encode and send each frame after its time comes on the pipeline's clock.
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
@@ -100,6 +102,12 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let settings = daemon::Settings {
         fps: args.fps,
         coarticulation: args.coarticulation.nick(),
+        life: crate::life::Life {
+            blinks: args.life.blinks == super::Switch::On,
+            head_motion: args.life.head_motion,
+            seed: args.life.seed,
+            first_frame: 0,
+        },
         lead: Duration::from_millis(args.lead_ms),
         queue: args.queue as usize,
     };
@@ -237,6 +245,9 @@ pub struct ConfigFile {
     voice: Option<String>,
     fps: Option<u32>,
     coarticulation: Option<super::Coarticulation>,
+    blinks: Option<super::Switch>,
+    head_motion: Option<f32>,
+    seed: Option<u64>,
     lead_ms: Option<u64>,
     queue: Option<u64>,
     on_stop: Option<OnStop>,
@@ -290,6 +301,9 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.voice => args.voice.voice, "voice";
         file.fps => args.fps, "fps";
         file.coarticulation => args.coarticulation, "coarticulation";
+        file.blinks => args.life.blinks, "blinks";
+        file.head_motion => args.life.head_motion, "head_motion";
+        file.seed => args.life.seed, "seed";
         file.lead_ms => args.lead_ms, "lead_ms";
         file.queue => args.queue, "queue";
         file.on_stop => args.on_stop, "on_stop";
@@ -312,6 +326,12 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
                 range.end()
             )));
         }
+    }
+    if !(0.0..=1.0).contains(&args.life.head_motion) {
+        return Err(Failure::input(format!(
+            "{name}: head_motion = {} is outside 0..1",
+            args.life.head_motion
+        )));
     }
     Ok(())
 }

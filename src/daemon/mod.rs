@@ -150,6 +150,8 @@ pub struct Settings {
     pub fps: u32,
     /// The `coarticulation` of the source: "dominance" or "none".
     pub coarticulation: &'static str,
+    /// Blinks, head motion and their seed (`first_frame` is unused: the stream starts at 0).
+    pub life: crate::life::Life,
     /// The sources' latency: how long the pipeline has to encode and send a frame.
     pub lead: std::time::Duration,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
@@ -161,6 +163,7 @@ impl Default for Settings {
         Settings {
             fps: 25,
             coarticulation: "dominance",
+            life: crate::life::Life::default(),
             lead: std::time::Duration::from_millis(300),
             queue: 16,
         }
@@ -188,6 +191,9 @@ impl Daemon {
         let source = pipeline.source();
         source.set_property("fps", settings.fps);
         source.set_property_from_str("coarticulation", settings.coarticulation);
+        source.set_property("blinks", settings.life.blinks);
+        source.set_property("head-motion", f64::from(settings.life.head_motion));
+        source.set_property("seed", settings.life.seed);
         source.set_property("queue-size", settings.queue as u32);
         source.provide(model, festival);
         source.attach(Arc::clone(&shared));

@@ -21,6 +21,8 @@ pub struct Pace {
     pub fps: u32,
     pub sample_rate: u32,
     pub coarticulation: Coarticulation,
+    /// Blinks and head motion, the same as `say`'s for the same seed.
+    pub life: crate::life::Life,
 }
 
 /// What the stream tells its owner, at the running time of the frame it happens on.
@@ -73,7 +75,7 @@ impl<'a> Live<'a> {
             pace,
             shared,
             clock,
-            renderer: Renderer::new(model),
+            renderer: Renderer::new(model, pace.fps, pace.life),
             playing: None,
             rest: Rest::Still,
             shown: Frame {

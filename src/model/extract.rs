@@ -18,6 +18,20 @@
 //! phonemes = ["p", "b", "m"]
 //! reason = "lips pressed together before 'map'"
 //! ```
+//!
+//! Optionally, before the first `[[viseme]]`, the head that head motion moves, and
+//! anywhere an `[eyes]` table: the frames of a blink, aligned like the visemes and
+//! blended over the reference through the ellipse in `region` (the open eyes are the
+//! reference frame's):
+//!
+//! ```toml
+//! head = { x = 95, y = 20, width = 195, height = 264 }
+//! [eyes]
+//! region = { x = 145, y = 112, width = 128, height = 60 }
+//! half = 4483
+//! closed = 4479
+//! reason = "…"
+//! ```
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -57,8 +71,34 @@ pub struct FrameList {
     /// The model's image size (default: the crop's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size: Option<Size>,
+    /// The head, which head motion moves inside the ellipse inscribed in it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub head: Option<Region>,
     #[serde(rename = "viseme")]
     pub visemes: Vec<FrameViseme>,
+    /// The frames of a blink.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eyes: Option<FrameEyes>,
+}
+
+/// A blink's frames: the eyes half-closed and closed (open is the reference frame's).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameEyes {
+    /// The eyes and brows: the ellipse inscribed in it is blended.
+    pub region: Region,
+    /// Width of the ellipse's soft edge, in pixels.
+    #[serde(default = "default_eye_feather")]
+    pub feather: f32,
+    pub half: usize,
+    pub closed: usize,
+    /// Why these frames.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub reason: String,
+}
+
+fn default_eye_feather() -> f32 {
+    6.0
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -100,15 +140,25 @@ fn default_feather() -> f32 {
 }
 
 impl Region {
-    fn fits(&self, width: u32, height: u32) -> bool {
+    pub(crate) fn fits(&self, width: u32, height: u32) -> bool {
         self.width > 0
             && self.height > 0
             && u64::from(self.x) + u64::from(self.width) <= u64::from(width)
             && u64::from(self.y) + u64::from(self.height) <= u64::from(height)
     }
 
-    fn describe(&self) -> String {
+    pub(crate) fn describe(&self) -> String {
         format!("{}×{} at ({}, {})", self.width, self.height, self.x, self.y)
+    }
+
+    /// The region as pixel bounds.
+    pub fn rect(&self) -> crate::flow::Rect {
+        crate::flow::Rect {
+            x0: self.x as usize,
+            y0: self.y as usize,
+            x1: (self.x + self.width) as usize,
+            y1: (self.y + self.height) as usize,
+        }
     }
 }
 
@@ -153,15 +203,55 @@ impl FrameList {
         Ok(())
     }
 
-    /// The manifest of the images [`extract`] writes.
+    /// The manifest of the images [`extract`] writes, its regions in the video's pixels.
     pub fn manifest(&self) -> Manifest {
-        Manifest::with_png_images(
+        let mut manifest = Manifest::with_png_images(
             &self.name,
             &self.description,
             self.visemes
                 .iter()
                 .map(|v| (v.name.as_str(), v.phonemes.as_slice())),
-        )
+        );
+        manifest.head = self.head;
+        manifest.eyes = self.eyes.as_ref().map(|e| super::manifest::EyesEntry {
+            region: e.region,
+            feather: e.feather,
+            open: EYE_IMAGES[0].into(),
+            half: EYE_IMAGES[1].into(),
+            closed: EYE_IMAGES[2].into(),
+        });
+        manifest
+    }
+
+    /// The manifest with its regions in the pixels of the images, for frames `width` ×
+    /// `height`.
+    fn output_manifest(&self, width: u32, height: u32) -> Manifest {
+        let (crop, size) = (self.crop(width, height), self.output_size(width, height));
+        let map = |r: Region| {
+            let (sx, sy) = (
+                f64::from(size.width) / f64::from(crop.width),
+                f64::from(size.height) / f64::from(crop.height),
+            );
+            let x0 = (f64::from(r.x.saturating_sub(crop.x)) * sx).floor() as u32;
+            let y0 = (f64::from(r.y.saturating_sub(crop.y)) * sy).floor() as u32;
+            let x1 =
+                (f64::from((r.x + r.width).min(crop.x + crop.width) - crop.x) * sx).ceil() as u32;
+            let y1 =
+                (f64::from((r.y + r.height).min(crop.y + crop.height) - crop.y) * sy).ceil() as u32;
+            Region {
+                x: x0,
+                y: y0,
+                width: x1.min(size.width).saturating_sub(x0),
+                height: y1.min(size.height).saturating_sub(y0),
+            }
+        };
+        let mut manifest = self.manifest();
+        manifest.head = manifest.head.map(map);
+        if let Some(eyes) = &mut manifest.eyes {
+            eyes.region = map(eyes.region);
+            eyes.feather = (eyes.feather * size.width as f32 / crop.width as f32).clamp(1.0, 64.0);
+        }
+        manifest
     }
 
     /// Checks the regions against the video's frame size.
@@ -169,6 +259,12 @@ impl FrameList {
         let mut named = vec![("face", self.face), ("mouth", self.mouth)];
         if let Some(crop) = self.crop {
             named.push(("crop", crop));
+        }
+        if let Some(head) = self.head {
+            named.push(("head", head));
+        }
+        if let Some(eyes) = &self.eyes {
+            named.push(("eye", eyes.region));
         }
         for (what, region) in named {
             if !region.fits(width, height) {
@@ -231,6 +327,9 @@ pub struct FrameReport {
     pub seam: f32,
 }
 
+/// The eye frames' images, open, half and closed, as [`extract`] names them.
+pub const EYE_IMAGES: [&str; 3] = ["eyes-open.png", "eyes-half.png", "eyes-closed.png"];
+
 /// Told (frames done, frames in all).
 pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 
@@ -249,6 +348,9 @@ pub fn extract(
     std::fs::create_dir_all(dir).map_err(|e| werr(dir, e.to_string()))?;
     let mut wanted = vec![list.reference];
     wanted.extend(list.visemes.iter().map(|v| v.frame));
+    if let Some(eyes) = &list.eyes {
+        wanted.extend([eyes.half, eyes.closed]);
+    }
     let frames = crate::video::read_frames(video, &wanted)?;
     let base = &frames[0];
     let (w, h) = base.dimensions();
@@ -289,7 +391,7 @@ pub fn extract(
     let done = AtomicUsize::new(0);
     let total = list.visemes.len();
     progress(0, total);
-    let prepared: Vec<(RgbImage, FrameReport)> = list
+    let mut prepared: Vec<(RgbImage, FrameReport)> = list
         .visemes
         .par_iter()
         .zip(&frames[1..])
@@ -333,6 +435,49 @@ pub fn extract(
             Ok((image, report))
         })
         .collect::<Result<_, _>>()?;
+    if let Some(eyes) = &list.eyes {
+        let n = list.visemes.len() + 1;
+        let frames = &frames[n..];
+        prepared.push((
+            base.clone(),
+            FrameReport {
+                viseme: "eyes-open".into(),
+                frame: list.reference,
+                shift: (0.0, 0.0),
+                transform: Affine::IDENTITY,
+                rms_before: 0.0,
+                rms_after: 0.0,
+                residual: 0.0,
+                seam: 0.0,
+            },
+        ));
+        let eye_mask = mouth_mask(w as usize, h as usize, &eyes.region, eyes.feather);
+        for (name, (number, frame)) in EYE_IMAGES[1..]
+            .iter()
+            .zip([eyes.half, eyes.closed].into_iter().zip(frames))
+        {
+            let fit = register::register(&reference, &Plane::luma(frame), &weight, list.motion);
+            let mut aligned = warp_rgb(frame, &fit.transform);
+            let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
+            match_colour(&mut aligned, base, &eye_mask);
+            let ring: Vec<bool> = eye_mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect();
+            let seam = seam_rms(&aligned, base, &ring);
+            let moved = fit.transform.apply(face_centre.0, face_centre.1);
+            prepared.push((
+                composite(base, &aligned, &eye_mask),
+                FrameReport {
+                    viseme: name.trim_end_matches(".png").into(),
+                    frame: number,
+                    shift: (moved.0 - face_centre.0, moved.1 - face_centre.1),
+                    transform: fit.transform,
+                    rms_before: fit.rms_before,
+                    rms_after: fit.rms_after,
+                    residual,
+                    seam,
+                },
+            ));
+        }
+    }
 
     let (crop, size) = (list.crop(w, h), list.output_size(w, h));
     let mut reports = Vec::with_capacity(prepared.len());
@@ -354,11 +499,83 @@ pub fn extract(
         reports.push(report);
     }
     let manifest = dir.join("manifest.toml");
-    let text = toml::to_string(&list.manifest()).map_err(|e| werr(&manifest, e.to_string()))?;
+    let text =
+        toml::to_string(&list.output_manifest(w, h)).map_err(|e| werr(&manifest, e.to_string()))?;
     std::fs::write(&manifest, text).map_err(|e| werr(&manifest, e.to_string()))?;
     let table = dir.join("registration.tsv");
     std::fs::write(&table, report_table(&reports)).map_err(|e| werr(&table, e.to_string()))?;
     Ok((manifest, reports))
+}
+
+/// The head's pose in one frame: where the registration puts the face region's centre
+/// (pixels, frame − reference) and the rotation, degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadPose {
+    pub frame: usize,
+    pub dx: f64,
+    pub dy: f64,
+    pub degrees: f64,
+}
+
+/// The head's pose in every frame of `frames` of `video`: each frame registered onto the
+/// list's reference frame as `extract` registers the visemes (the face region less the
+/// mouth). What a real talker's head does, which head motion imitates.
+pub fn head_poses(
+    list: &FrameList,
+    video: &Path,
+    frames: std::ops::Range<usize>,
+    progress: Progress,
+) -> Result<Vec<HeadPose>, Error> {
+    let base = crate::video::read_frames(video, &[list.reference])?.remove(0);
+    let (w, h) = base.dimensions();
+    list.check_regions(w, h)?;
+    let reference = Plane::luma(&base);
+    let weight = registration_weight(
+        w as usize,
+        h as usize,
+        &list.face,
+        &list.mouth,
+        list.feather,
+    );
+    let centre = (
+        f64::from(list.face.x) + f64::from(list.face.width) / 2.0,
+        f64::from(list.face.y) + f64::from(list.face.height) / 2.0,
+    );
+    let total = frames.len();
+    let mut poses = Vec::with_capacity(total.min(1 << 16));
+    let mut batch: Vec<(usize, Plane)> = Vec::new();
+    let run = |batch: &mut Vec<(usize, Plane)>, poses: &mut Vec<HeadPose>| {
+        let fitted: Vec<HeadPose> = batch
+            .par_iter()
+            .map(|(frame, luma)| {
+                let t = register::register(&reference, luma, &weight, list.motion).transform;
+                let moved = t.apply(centre.0, centre.1);
+                HeadPose {
+                    frame: *frame,
+                    dx: moved.0 - centre.0,
+                    dy: moved.1 - centre.1,
+                    degrees: t.rotation_degrees(),
+                }
+            })
+            .collect();
+        poses.extend(fitted);
+        batch.clear();
+        progress(poses.len(), total);
+    };
+    for frame in crate::video::Frames::open(video)? {
+        let (index, image) = frame?;
+        if index >= frames.end {
+            break;
+        }
+        if index >= frames.start {
+            batch.push((index, Plane::luma(&image)));
+        }
+        if batch.len() >= 64 {
+            run(&mut batch, &mut poses);
+        }
+    }
+    run(&mut batch, &mut poses);
+    Ok(poses)
 }
 
 /// The reports as a table with a header line, tab-separated.
@@ -406,6 +623,18 @@ pub fn mouth_mask(width: usize, height: usize, region: &Region, feather: f32) ->
         }
     }
     mask
+}
+
+/// 1 inside the ellipse inscribed in a `width`×`height` image, 0 at its edge, soft over
+/// `feather` pixels: the eyes' and the head's masks.
+pub fn ellipse_mask(width: usize, height: usize, feather: f32) -> Plane {
+    let all = Region {
+        x: 0,
+        y: 0,
+        width: width as u32,
+        height: height as u32,
+    };
+    mouth_mask(width, height, &all, feather)
 }
 
 /// The face region, less the mouth's ellipse grown by a feather's width (and at least 2

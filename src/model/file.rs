@@ -5,17 +5,20 @@
 //! "MIKETALK" · version u32 · width u32 · height u32 · manifest length u32 · manifest (TOML)
 //! per viseme: RGB bytes (width × height × 3)
 //! per ordered pair (from, to), from ≠ to: x0 y0 x1 y1 (u16 each) · u plane · v plane (i16)
+//! if the manifest has [eyes]: open, half, closed (RGB over the eye region) · the flows
+//!   open→half, half→open, half→closed, closed→half over the region, as above
 //! CRC-32 (u32) of all the bytes before it
 //! ```
-//! All integers little-endian.
+//! All integers little-endian. Version 2 added the eyes and the head region (in the
+//! manifest).
 
 use std::path::Path;
 
-use super::{Error, FaceModel, Manifest, Viseme};
+use super::{Error, Eyes, FaceModel, Manifest, Viseme};
 use crate::flow::{Rect, SparseFlow};
 
 pub const MAGIC: &[u8; 8] = b"MIKETALK";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// Flow quantization: steps per pixel.
 const STEPS: f32 = 32.0;
 /// The largest side a model's images may have.
@@ -34,6 +37,14 @@ pub fn save(model: &FaceModel, path: &Path) -> Result<u64, Error> {
                 phonemes: v.phonemes.iter().map(|p| p.label().to_owned()).collect(),
             })
             .collect(),
+        head: model.head.map(region),
+        eyes: model.eyes.as_ref().map(|e| super::manifest::EyesEntry {
+            region: region(e.region),
+            feather: e.feather,
+            open: String::new(),
+            half: String::new(),
+            closed: String::new(),
+        }),
     };
     let text = toml::to_string(&manifest)
         .map_err(|e| Error::Write(path.display().to_string(), e.to_string()))?;
@@ -52,16 +63,15 @@ pub fn save(model: &FaceModel, path: &Path) -> Result<u64, Error> {
             if from == to {
                 continue;
             }
-            let f = model.flow(from, to);
-            for c in [f.rect.x0, f.rect.y0, f.rect.x1, f.rect.y1] {
-                out.extend_from_slice(&(c as u16).to_le_bytes());
-            }
-            for plane in [&f.u, &f.v] {
-                for &x in plane.iter() {
-                    let q = (x * STEPS).round().clamp(i16::MIN as f32, i16::MAX as f32) as i16;
-                    out.extend_from_slice(&q.to_le_bytes());
-                }
-            }
+            write_flow(model.flow(from, to), &mut out);
+        }
+    }
+    if let Some(eyes) = &model.eyes {
+        for image in &eyes.images {
+            out.extend_from_slice(image);
+        }
+        for f in &eyes.flows {
+            write_flow(f, &mut out);
         }
     }
     let crc = crc32fast::hash(&out);
@@ -90,6 +100,51 @@ pub fn save(model: &FaceModel, path: &Path) -> Result<u64, Error> {
     }
     tmp.persist(path).map_err(|e| write(e.error))?;
     Ok(out.len() as u64)
+}
+
+fn region(r: Rect) -> super::extract::Region {
+    super::extract::Region {
+        x: r.x0 as u32,
+        y: r.y0 as u32,
+        width: r.width() as u32,
+        height: r.height() as u32,
+    }
+}
+
+fn write_flow(f: &SparseFlow, out: &mut Vec<u8>) {
+    for c in [f.rect.x0, f.rect.y0, f.rect.x1, f.rect.y1] {
+        out.extend_from_slice(&(c as u16).to_le_bytes());
+    }
+    for plane in [&f.u, &f.v] {
+        for &x in plane.iter() {
+            let q = (x * STEPS).round().clamp(i16::MIN as f32, i16::MAX as f32) as i16;
+            out.extend_from_slice(&q.to_le_bytes());
+        }
+    }
+}
+
+/// A flow of a `w`×`h` image as [`write_flow`] wrote it; `what` names it in errors.
+fn read_flow(r: &mut Reader, w: usize, h: usize, what: &str) -> Result<SparseFlow, String> {
+    let rect = Rect {
+        x0: r.u16()?,
+        y0: r.u16()?,
+        x1: r.u16()?,
+        y1: r.u16()?,
+    };
+    if rect.x1 > w || rect.y1 > h || rect.x0 > rect.x1 || rect.y0 > rect.y1 {
+        return Err(format!("flow {what} lies outside the image"));
+    }
+    let area = rect.width() * rect.height();
+    let mut planes = [Vec::with_capacity(area), Vec::with_capacity(area)];
+    for plane in &mut planes {
+        let raw = r.take(area * 2)?;
+        plane.extend(
+            raw.chunks_exact(2)
+                .map(|b| f32::from(i16::from_le_bytes([b[0], b[1]])) / STEPS),
+        );
+    }
+    let [u, v] = planes;
+    Ok(SparseFlow::new(w, h, rect, u, v))
 }
 
 /// Reads the bytes of a model file in order, every read checked.
@@ -190,16 +245,19 @@ pub fn load(path: &Path) -> Result<FaceModel, Error> {
         .read_to_end(&mut text)
         .map_err(read_error)?;
     let text = std::str::from_utf8(&text).map_err(|_| corrupt("manifest is not UTF-8".into()))?;
-    let visemes = toml::from_str::<Manifest>(text)
-        .map_err(|e| corrupt(format!("bad manifest: {}", e.message())))?
-        .visemes
-        .len() as u64;
+    let manifest = toml::from_str::<Manifest>(text)
+        .map_err(|e| corrupt(format!("bad manifest: {}", e.message())))?;
+    let visemes = manifest.visemes.len() as u64;
+    let eye_area = manifest.eyes.as_ref().map_or(0, |e| {
+        u64::from(e.region.width) * u64::from(e.region.height)
+    });
+    let eye_flows = if manifest.eyes.is_some() { 4 } else { 0 };
     let (image, pairs) = (
         u64::from(w) * u64::from(h),
         visemes * visemes.saturating_sub(1),
     );
-    let least = before_images + visemes * image * 3 + pairs * 8 + 4;
-    let most = least + pairs * image * 4;
+    let least = before_images + visemes * image * 3 + pairs * 8 + 4 + eye_area * 9 + eye_flows * 8;
+    let most = least + pairs * image * 4 + eye_flows * eye_area * 4;
     if len < least {
         return Err(declares(true, least));
     }
@@ -295,28 +353,40 @@ fn parse(r: &mut Reader) -> Result<FaceModel, String> {
                 flows.push(SparseFlow::none(wu, hu));
                 continue;
             }
-            let rect = Rect {
-                x0: r.u16()?,
-                y0: r.u16()?,
-                x1: r.u16()?,
-                y1: r.u16()?,
-            };
-            if rect.x1 > wu || rect.y1 > hu || rect.x0 > rect.x1 || rect.y0 > rect.y1 {
-                return Err(format!("flow {from}→{to} lies outside the image"));
-            }
-            let area = rect.width() * rect.height();
-            let mut planes = [Vec::with_capacity(area), Vec::with_capacity(area)];
-            for plane in &mut planes {
-                let raw = r.take(area * 2)?;
-                plane.extend(
-                    raw.chunks_exact(2)
-                        .map(|b| f32::from(i16::from_le_bytes([b[0], b[1]])) / STEPS),
-                );
-            }
-            let [u, v] = planes;
-            flows.push(SparseFlow::new(wu, hu, rect, u, v));
+            flows.push(read_flow(r, wu, hu, &format!("{from}→{to}"))?);
         }
     }
+    let eyes = match &manifest.eyes {
+        Some(entry) => {
+            if !entry.region.fits(w, h) {
+                return Err("the eye region lies outside the image".into());
+            }
+            let rect = entry.region.rect();
+            let (rw, rh) = (rect.width(), rect.height());
+            let mut images: [Vec<u8>; 3] = Default::default();
+            for image in &mut images {
+                *image = r.take(rw * rh * 3)?.to_vec();
+            }
+            let mut flows = Vec::with_capacity(4);
+            for (a, b) in Eyes::PAIRS {
+                flows.push(read_flow(r, rw, rh, &format!("of the eyes {a}→{b}"))?);
+            }
+            let flows: [SparseFlow; 4] = flows.try_into().expect("four flows");
+            Some(Eyes {
+                region: rect,
+                feather: entry.feather,
+                images,
+                flows,
+            })
+        }
+        None => None,
+    };
+    let head = match manifest.head {
+        Some(region) if !region.fits(w, h) => {
+            return Err("the head region lies outside the image".into());
+        }
+        head => head.map(|r| r.rect()),
+    };
     if r.pos != r.bytes.len() {
         return Err(format!(
             "{} bytes follow the last flow",
@@ -328,5 +398,7 @@ fn parse(r: &mut Reader) -> Result<FaceModel, String> {
         manifest.description,
         visemes,
         flows,
+        eyes,
+        head,
     ))
 }

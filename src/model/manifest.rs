@@ -7,12 +7,21 @@
 //! name = "p"
 //! image = "p.png"
 //! phonemes = ["p", "b", "m"]
+//!
+//! # Optional: eye frames for blinks, and the head that head motion moves.
+//! head = { x = 80, y = 10, width = 200, height = 262 }
+//! [eyes]
+//! region = { x = 110, y = 90, width = 140, height = 50 }   # the ellipse in it is blended
+//! open = "sil.png"
+//! half = "eyes-half.png"
+//! closed = "eyes-closed.png"
 //! ```
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::extract::Region;
 use crate::phoneme::{Class, Phoneme};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -21,8 +30,42 @@ pub struct Manifest {
     pub name: String,
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub description: String,
+    /// The head's region, which head motion moves (the ellipse inscribed in it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub head: Option<Region>,
     #[serde(rename = "viseme")]
     pub visemes: Vec<VisemeEntry>,
+    /// The eye frames blinks are made of.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eyes: Option<EyesEntry>,
+}
+
+/// A model's eye frames: open, half-closed and closed, whole images of the model's size
+/// of which the ellipse inscribed in `region` is used.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EyesEntry {
+    pub region: Region,
+    /// Width of the ellipse's soft edge, pixels.
+    #[serde(default = "default_eye_feather")]
+    pub feather: f32,
+    /// The images, relative to the manifest (none in a model file, which holds them).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub open: String,
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub half: String,
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub closed: String,
+}
+
+fn default_eye_feather() -> f32 {
+    6.0
+}
+
+impl EyesEntry {
+    pub fn images(&self) -> [&str; 3] {
+        [&self.open, &self.half, &self.closed]
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -63,6 +106,8 @@ impl Manifest {
                     phonemes: phonemes.to_vec(),
                 })
                 .collect(),
+            head: None,
+            eyes: None,
         }
     }
 
@@ -138,6 +183,28 @@ impl Manifest {
                 return bad(format!("no viseme stands for phoneme {}", p.label()));
             }
         }
+        if let Some(eyes) = &self.eyes {
+            if eyes.region.width < 4 || eyes.region.height < 4 {
+                return bad(format!(
+                    "the eye region of model {:?} is {}×{}: it needs at least 4×4 pixels",
+                    self.name, eyes.region.width, eyes.region.height
+                ));
+            }
+            if !(1.0..=64.0).contains(&eyes.feather) {
+                return bad(format!(
+                    "the eyes' feather is {} px; it must be from 1 to 64",
+                    eyes.feather
+                ));
+            }
+        }
+        if let Some(head) = &self.head
+            && (head.width < 8 || head.height < 8)
+        {
+            return bad(format!(
+                "the head region of model {:?} is {}×{}: it needs at least 8×8 pixels",
+                self.name, head.width, head.height
+            ));
+        }
         Ok(())
     }
 }
@@ -176,6 +243,8 @@ mod tests {
                     phonemes: ps.iter().map(|p| (*p).into()).collect(),
                 })
                 .collect(),
+            head: None,
+            eyes: None,
         }
     }
 

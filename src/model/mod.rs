@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 
-use crate::flow::SparseFlow;
+use crate::flow::{Rect, SparseFlow};
 use crate::phoneme::Phoneme;
 pub use build::{BuildProgress, active_region, build, viseme_flow};
 pub use file::{FORMAT_VERSION, MAGIC};
@@ -71,7 +71,27 @@ impl Viseme {
     }
 }
 
-/// A talking face: visemes of one size and the flows of every ordered pair.
+/// The eyes of a model, for blinks (paper §7): three frames of the eye region (open,
+/// half-closed, closed), cut to the region, and the flows between neighbours, blended over
+/// the frame through the ellipse inscribed in the region.
+#[derive(Debug, Clone)]
+pub struct Eyes {
+    pub region: Rect,
+    /// Width of the ellipse's soft edge, pixels.
+    pub feather: f32,
+    /// Open, half-closed, closed: RGB over the region.
+    pub images: [Vec<u8>; 3],
+    /// Open→half, half→open, half→closed, closed→half, over the region.
+    pub flows: [SparseFlow; 4],
+}
+
+impl Eyes {
+    /// The (from, to) images of each of [`Eyes::flows`].
+    pub const PAIRS: [(usize, usize); 4] = [(0, 1), (1, 0), (1, 2), (2, 1)];
+}
+
+/// A talking face: visemes of one size and the flows of every ordered pair, with the eyes
+/// that blink and the region of the head that moves, when the model has them.
 #[derive(Debug, Clone)]
 pub struct FaceModel {
     pub name: String,
@@ -81,6 +101,9 @@ pub struct FaceModel {
     pub visemes: Vec<Viseme>,
     /// Row-major n×n, `flows[from * n + to]`; the diagonal is empty.
     flows: Vec<SparseFlow>,
+    pub eyes: Option<Eyes>,
+    /// The head, which head motion moves inside the ellipse inscribed in it.
+    pub head: Option<Rect>,
 }
 
 impl FaceModel {
@@ -89,6 +112,8 @@ impl FaceModel {
         description: String,
         visemes: Vec<Viseme>,
         flows: Vec<SparseFlow>,
+        eyes: Option<Eyes>,
+        head: Option<Rect>,
     ) -> FaceModel {
         let (width, height) = visemes.first().map_or((0, 0), |v| v.image.dimensions());
         FaceModel {
@@ -98,6 +123,8 @@ impl FaceModel {
             height,
             visemes,
             flows,
+            eyes,
+            head,
         }
     }
 

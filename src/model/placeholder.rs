@@ -9,7 +9,8 @@ use image::RgbImage;
 use serde::Deserialize;
 
 use super::Error;
-use super::manifest::Manifest;
+use super::extract::Region;
+use super::manifest::{EyesEntry, Manifest};
 
 /// The recipe shipped in `models/placeholder/recipe.toml`, built into the binary.
 pub const RECIPE: &str = include_str!("../../models/placeholder/recipe.toml");
@@ -88,15 +89,34 @@ impl Recipe {
         Recipe::parse(&text, &name)
     }
 
-    /// The manifest of the drawn model: one `NAME.png` per viseme.
+    /// The manifest of the drawn model: one `NAME.png` per viseme, the eyes half and
+    /// fully closed over the rest face, and the head.
     pub fn manifest(&self) -> Manifest {
-        Manifest::with_png_images(
+        let mut manifest = Manifest::with_png_images(
             &self.name,
             &self.description,
             self.visemes
                 .iter()
                 .map(|v| (v.name.as_str(), v.phonemes.as_slice())),
-        )
+        );
+        let (eyes, head) = regions(self.width, self.height);
+        manifest.head = Some(head);
+        manifest.eyes = Some(EyesEntry {
+            region: eyes,
+            feather: (self.height as f32 / 48.0).clamp(1.0, 64.0),
+            open: format!("{}.png", self.rest().name),
+            half: "eyes-half.png".into(),
+            closed: "eyes-closed.png".into(),
+        });
+        manifest
+    }
+
+    /// The viseme of silence, whose face the eye frames share (validated to exist).
+    fn rest(&self) -> &RecipeViseme {
+        self.visemes
+            .iter()
+            .find(|v| v.phonemes.iter().any(|p| p == "sil"))
+            .unwrap_or(&self.visemes[0])
     }
 
     /// Draws every viseme and writes the images and `manifest.toml` into `dir`; returns
@@ -107,6 +127,13 @@ impl Recipe {
         for v in &self.visemes {
             let path = dir.join(format!("{}.png", v.name));
             draw(self.width, self.height, &v.mouth)
+                .save(&path)
+                .map_err(|e| werr(&path, e.to_string()))?;
+        }
+        let rest = self.rest().mouth;
+        for (file, lid) in [("eyes-half.png", 0.5), ("eyes-closed.png", 1.0)] {
+            let path = dir.join(file);
+            draw_with_lids(self.width, self.height, &rest, lid)
                 .save(&path)
                 .map_err(|e| werr(&path, e.to_string()))?;
         }
@@ -151,7 +178,8 @@ fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
 
 /// The face without its mouth, at a point of the (unwarped) face: background, hair, skin,
 /// eyes, brows and nose, each textured. Coordinates are in units of the image height.
-fn face(x: f32, y: f32, px: f32, cx: f32) -> [f32; 3] {
+/// `lid` closes the eyes: 0 open, 1 shut.
+fn face(x: f32, y: f32, px: f32, cx: f32, lid: f32) -> [f32; 3] {
     let grain = noise(x * px, y * px, 3.0, 1) * 0.6 + noise(x * px, y * px, 9.0, 2) * 0.4;
     let background = mix([40.0, 72.0, 150.0], [25.0, 45.0, 110.0], y);
     let background = background.map(|c| c + 6.0 * grain);
@@ -192,6 +220,15 @@ fn face(x: f32, y: f32, px: f32, cx: f32) -> [f32; 3] {
         let (ux, uy) = ((x - ex) / 0.055, (y - ey) / 0.028);
         let iris = ((x - ex).powi(2) + (y - ey).powi(2)).sqrt();
         if ux * ux + uy * uy < 1.0 {
+            // The upper lid comes down over the eye to a line of lashes.
+            let lid_edge = -1.0 + 2.05 * lid;
+            if lid > 0.0 && uy < lid_edge {
+                return if uy > lid_edge - 0.3 {
+                    [70.0, 45.0, 38.0]
+                } else {
+                    skin.map(|c| c * 0.9)
+                };
+            }
             if iris < 0.01 {
                 return [15.0, 10.0, 10.0];
             }
@@ -220,6 +257,33 @@ fn face(x: f32, y: f32, px: f32, cx: f32) -> [f32; 3] {
 
 /// Draws one viseme: the face with its jaw lowered by `m.open` and the mouth `m` on it.
 pub fn draw(width: u32, height: u32, m: &Mouth) -> RgbImage {
+    draw_with_lids(width, height, m, 0.0)
+}
+
+/// The eye region (where the lids move, with the brows) and the head of the face drawn at
+/// `width`×`height`.
+pub fn regions(width: u32, height: u32) -> (Region, Region) {
+    let (w, h) = (width as f32, height as f32);
+    let cx = 0.5 * w;
+    let region = |x0: f32, y0: f32, x1: f32, y1: f32| {
+        let (x0, y0) = (x0.max(1.0).floor(), y0.max(1.0).floor());
+        let (x1, y1) = ((x1.min(w - 1.0)).ceil(), (y1.min(h - 1.0)).ceil());
+        Region {
+            x: x0 as u32,
+            y: y0 as u32,
+            width: (x1 - x0) as u32,
+            height: (y1 - y0) as u32,
+        }
+    };
+    // Eyes at ±0.14 of the height from the centre, 0.4 down, 0.055 × 0.028 in radius;
+    // the head is the ellipse of radii 0.35 × 0.45 about (cx, 0.49).
+    let eyes = region(cx - 0.25 * h, 0.33 * h, cx + 0.25 * h, 0.47 * h);
+    let head = region(cx - 0.4 * h, 0.02 * h, cx + 0.4 * h, 0.97 * h);
+    (eyes, head)
+}
+
+/// [`draw`] with the eyes' lids `lid` closed (0 open, 1 shut).
+pub fn draw_with_lids(width: u32, height: u32, m: &Mouth, lid: f32) -> RgbImage {
     let (w, h) = (width as f32, height as f32);
     let px = h; // pixels per face unit
     // The face is centred; its size follows the height.
@@ -239,7 +303,7 @@ pub fn draw(width: u32, height: u32, m: &Mouth) -> RgbImage {
                 let below =
                     step(my - 0.03 * h, my + 0.03 * h, fy) * (1.0 - step(0.93 * h, 1.0 * h, fy));
                 let shift = jaw * side * below;
-                let base = face(fx / h, (fy - shift) / h, px, cx);
+                let base = face(fx / h, (fy - shift) / h, px, cx, lid);
                 let c = mouth(fx - mx, fy - my, m, h, base);
                 for k in 0..3 {
                     acc[k] += c[k];

@@ -58,30 +58,49 @@ impl From<Coarticulation> for crate::lipsync::Coarticulation {
 
 const DEFAULT_FPS: u32 = 25;
 
-/// The settings both elements have: the voice, the face, the frame rate and how the mouth
-/// moves, as the properties `voice`, `model`, `fps` and `coarticulation`.
+/// The settings both elements have: the voice, the face, the frame rate, how the mouth
+/// moves and how the face lives, as the properties `voice`, `model`, `fps`,
+/// `coarticulation`, `blinks`, `head-motion` and `seed`.
 #[derive(Debug, Clone)]
 struct FaceSettings {
     voice: String,
     model: Option<std::path::PathBuf>,
     fps: u32,
     coarticulation: Coarticulation,
+    blinks: bool,
+    head_motion: f64,
+    seed: u64,
 }
 
 impl Default for FaceSettings {
     fn default() -> Self {
+        let life = crate::life::Life::default();
         FaceSettings {
             voice: festival::DEFAULT_VOICE.to_owned(),
             model: None,
             fps: DEFAULT_FPS,
             coarticulation: Coarticulation::default(),
+            blinks: life.blinks,
+            head_motion: f64::from(life.head_motion),
+            seed: life.seed,
         }
     }
 }
 
 impl FaceSettings {
-    /// Their four properties.
+    /// How the face lives, its first frame being frame `first_frame` of the stream.
+    fn life(&self, first_frame: u64) -> crate::life::Life {
+        crate::life::Life {
+            blinks: self.blinks,
+            head_motion: self.head_motion as f32,
+            seed: self.seed,
+            first_frame,
+        }
+    }
+
+    /// Their properties.
     fn properties() -> Vec<glib::ParamSpec> {
+        let life = crate::life::Life::default();
         vec![
             glib::ParamSpecString::builder("voice")
                 .nick("Voice")
@@ -107,6 +126,26 @@ impl FaceSettings {
                 .blurb("How the mouth goes from viseme to viseme")
                 .mutable_ready()
                 .build(),
+            glib::ParamSpecBoolean::builder("blinks")
+                .nick("Blinks")
+                .blurb("Whether the eyes blink (with a model that has eye frames)")
+                .default_value(life.blinks)
+                .mutable_ready()
+                .build(),
+            glib::ParamSpecDouble::builder("head-motion")
+                .nick("Head motion")
+                .blurb("How much the head moves: 0 still, 1 as much as the real talker")
+                .minimum(0.0)
+                .maximum(1.0)
+                .default_value(f64::from(life.head_motion))
+                .mutable_ready()
+                .build(),
+            glib::ParamSpecUInt64::builder("seed")
+                .nick("Seed")
+                .blurb("The seed of the blinks' and the head's random motion")
+                .default_value(life.seed)
+                .mutable_ready()
+                .build(),
         ]
     }
 
@@ -122,6 +161,9 @@ impl FaceSettings {
             "model" => self.model = string().map(std::path::PathBuf::from),
             "fps" => self.fps = value.get().expect("type checked upstream"),
             "coarticulation" => self.coarticulation = value.get().expect("type checked upstream"),
+            "blinks" => self.blinks = value.get().expect("type checked upstream"),
+            "head-motion" => self.head_motion = value.get().expect("type checked upstream"),
+            "seed" => self.seed = value.get().expect("type checked upstream"),
             _ => return false,
         }
         true
@@ -138,6 +180,9 @@ impl FaceSettings {
                 .to_value(),
             "fps" => self.fps.to_value(),
             "coarticulation" => self.coarticulation.to_value(),
+            "blinks" => self.blinks.to_value(),
+            "head-motion" => self.head_motion.to_value(),
+            "seed" => self.seed.to_value(),
             _ => return None,
         })
     }

@@ -38,6 +38,8 @@ struct State {
     festival: Festival,
     format: Format,
     coarticulation: Coarticulation,
+    /// Blinks and head motion, on one schedule across the utterances.
+    life: crate::life::Life,
     /// None once the output has ended (EOS).
     feed: Option<Feed>,
     /// Text without timestamps, waiting for the end of its sentence.
@@ -185,6 +187,7 @@ impl ElementImpl for Miketalk {
                             festival: face.festival,
                             format: face.format,
                             coarticulation: lock(&self.settings).coarticulation,
+                            life: lock(&self.settings).life(0),
                             feed: Some(feed),
                             pending: Vec::new(),
                             next_frame: 0,
@@ -352,10 +355,14 @@ impl Miketalk {
                 },
             })
         };
+        let life = crate::life::Life {
+            first_frame: start,
+            ..state.life
+        };
         let rendered = render::render(
             &mut state.festival,
             text,
-            &state.model,
+            render::Renderer::new(&state.model, state.format.fps, life),
             Lipsync::new(state.format.fps, state.model.silence())
                 .coarticulated(state.coarticulation.into()),
             &shifted,

@@ -88,6 +88,7 @@ enum State {
 struct Prepared {
     text: Option<String>,
     coarticulation: Coarticulation,
+    life: crate::life::Life,
     model: Arc<FaceModel>,
     festival: Festival,
     format: Format,
@@ -422,6 +423,7 @@ impl MiketalkSrc {
         Ok(Prepared {
             text,
             coarticulation: settings.face.coarticulation,
+            life: settings.face.life(0),
             model: face.model,
             festival: face.festival,
             format: face.format,
@@ -452,6 +454,7 @@ impl MiketalkSrc {
                 fps: p.format.fps,
                 sample_rate: p.format.sample_rate,
                 coarticulation: settings.face.coarticulation.into(),
+                life: p.life,
             };
             let weak = obj.downgrade();
             let notice = move |n: Notice| {
@@ -588,7 +591,7 @@ fn render_once(element: glib::WeakRef<super::MiketalkSrc>, mut p: Prepared, feed
     let result = render::render(
         &mut p.festival,
         &text,
-        &p.model,
+        render::Renderer::new(&p.model, p.format.fps, p.life),
         Lipsync::new(p.format.fps, p.model.silence()).coarticulated(p.coarticulation.into()),
         &|item| feed.deliver(item),
         feed.stop_flag(),
