@@ -184,7 +184,12 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
                 None
             });
     }
-    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    // Still eyes and head: the rest frames are then the rest image itself.
+    let settings = gstmiketalk::daemon::Settings {
+        life: gstmiketalk::life::Life::STILL,
+        ..Default::default()
+    };
+    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, settings);
     std::thread::sleep(Duration::from_millis(300));
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));

@@ -284,6 +284,11 @@ fn lips_close_on_every_bilabial() {
         model_path.to_str().unwrap(),
         "--fps",
         "25",
+        // Frames are compared with the visemes pixel by pixel: eyes and head held still.
+        "--blinks",
+        "off",
+        "--head-motion",
+        "0",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let mut festival = Festival::start(Settings::default()).unwrap();

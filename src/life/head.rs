@@ -164,7 +164,10 @@ const STILL_PX: f32 = 0.05;
 pub struct HeadWarp {
     rect: Rect,
     width: usize,
-    mask: Vec<f32>,
+    /// The mask over the region in 1/1024: 1024 moves with the head, 0 stays.
+    mask_q: Vec<u16>,
+    /// Per row of the region, the columns where the mask is not 0 (first, last + 1).
+    spans: Vec<(usize, usize)>,
     centre: (f32, f32),
     /// The largest displacement allowed, pixels.
     limit: f32,
@@ -180,10 +183,20 @@ impl HeadWarp {
         let (rw, rh) = (rect.width(), rect.height());
         let feather = 0.3 * rw.min(rh) as f32 / 2.0;
         let mask = crate::model::extract::ellipse_mask(rw, rh, feather).data;
+        let mask_q: Vec<u16> = mask.iter().map(|&m| (m * 1024.0).round() as u16).collect();
+        let spans = mask_q
+            .chunks_exact(rw)
+            .map(|row| {
+                let first = row.iter().position(|&m| m > 0).unwrap_or(0);
+                let last = row.iter().rposition(|&m| m > 0).map_or(first, |l| l + 1);
+                (first, last)
+            })
+            .collect();
         HeadWarp {
             rect,
             width,
-            mask,
+            mask_q,
+            spans,
             centre: (
                 (rect.x0 + rect.x1) as f32 / 2.0,
                 (rect.y0 + rect.y1) as f32 / 2.0,
@@ -224,38 +237,47 @@ impl HeadWarp {
                 .copy_from_slice(&frame[row + r.x0 * 3..row + r.x1 * 3]);
         }
         let (cx, cy) = self.centre;
-        let (x0, y0, x1, y1) = (
-            r.x0 as f32,
-            r.y0 as f32,
-            (r.x1 - 1) as f32,
-            (r.y1 - 1) as f32,
-        );
-        for y in r.y0..r.y1 {
-            let mask = &self.mask[(y - r.y0) * rw..(y - r.y0 + 1) * rw];
+        // Fixed point: positions in 1/256 px, the mask in 1/1024, products in i32 (the
+        // motion is under 64 px, the region under 4096). A sample and its right and lower
+        // neighbours stay in the region.
+        let (lo_x, lo_y) = ((r.x0 as i32) << 8, (r.y0 as i32) << 8);
+        let (hi_x, hi_y) = (((r.x1 as i32 - 1) << 8) - 1, ((r.y1 as i32 - 1) << 8) - 1);
+        let stride = w * 3;
+        let c1 = cos - 1.0;
+        // Per pixel along a row, in 1/65536 px.
+        let (c1q, sinq) = ((c1 * 65536.0) as i32, (sin * 65536.0) as i32);
+        let source = &self.source;
+        for (y, &(first, last)) in (r.y0..r.y1).zip(&self.spans) {
+            let mask = &self.mask_q[(y - r.y0) * rw + first..(y - r.y0) * rw + last];
             let py = y as f32 - cy;
+            let x_first = r.x0 + first;
+            let px = x_first as f32 - cx;
+            // The motion of a point, less the point (rotation about the centre, then the
+            // shift), is affine along the row: started at the span's first pixel in
+            // 1/65536 px and stepped. Each pixel is fetched from there backwards.
+            let mut ux = ((dx - sin * py + c1 * px) * 65536.0) as i32;
+            let mut uy = ((dy + c1 * py + sin * px) * 65536.0) as i32;
+            let out = &mut frame[y * stride..(y + 1) * stride];
+            let y8 = (y as i32) << 8;
             for (i, &m) in mask.iter().enumerate() {
-                if m <= 0.0 {
-                    continue;
-                }
-                let x = r.x0 + i;
-                let px = x as f32 - cx;
-                // Where the head's motion takes this point, less the point: rotation about
-                // the centre, then the shift; fetched from there backwards.
-                let ux = cos * px - sin * py - px + dx;
-                let uy = sin * px + cos * py - py + dy;
-                let sx = (x as f32 - m * ux).clamp(x0, x1);
-                let sy = (y as f32 - m * uy).clamp(y0, y1);
-                let (fx, fy) = (sx.floor(), sy.floor());
-                let (ax, ay) = (sx - fx, sy - fy);
-                let (ix, iy) = (fx as usize, fy as usize);
-                let (jx, jy) = ((ix + 1).min(r.x1 - 1), (iy + 1).min(r.y1 - 1));
-                let at =
-                    |xx: usize, yy: usize, c: usize| f32::from(self.source[(yy * w + xx) * 3 + c]);
-                let out = (y * w + x) * 3;
+                let x = x_first + i;
+                let m = i32::from(m);
+                let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(lo_x, hi_x);
+                let sy = (y8 - ((m * (uy >> 8)) >> 10)).clamp(lo_y, hi_y);
+                ux += c1q;
+                uy += sinq;
+                let (ix, iy) = ((sx >> 8) as usize, (sy >> 8) as usize);
+                let (ax, ay) = ((sx & 255) as u32, (sy & 255) as u32);
+                let top = iy * stride + ix * 3;
+                let (t, b) = (
+                    &source[top..top + 6],
+                    &source[top + stride..top + stride + 6],
+                );
+                let o = &mut out[x * 3..x * 3 + 3];
                 for c in 0..3 {
-                    let top = at(ix, iy, c) + ax * (at(jx, iy, c) - at(ix, iy, c));
-                    let bottom = at(ix, jy, c) + ax * (at(jx, jy, c) - at(ix, jy, c));
-                    frame[out + c] = (top + ay * (bottom - top) + 0.5) as u8;
+                    let t = u32::from(t[c]) * (256 - ax) + u32::from(t[c + 3]) * ax;
+                    let b = u32::from(b[c]) * (256 - ax) + u32::from(b[c + 3]) * ax;
+                    o[c] = ((t * (256 - ay) + b * ay + (1 << 15)) >> 16) as u8;
                 }
             }
         }
