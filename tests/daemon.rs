@@ -669,6 +669,8 @@ fn a_token_that_is_not_a_non_empty_string_is_refused_at_start() {
         ("token = \"two words\"\n", "without spaces"),
         ("fps = 0\n", "fps = 0 is outside 1..=120"),
         ("colour = \"blue\"\n", "unknown field `colour`"),
+        ("head_motion = 1.5\n", "head_motion = 1.5 is outside 0..1"),
+        ("blinks = \"maybe\"\n", "unknown variant `maybe`"),
     ] {
         let (_dir, config) = config_with(text);
         let out = Command::new(env!("CARGO_BIN_EXE_miketalk"))

@@ -441,6 +441,9 @@ fn gst_inspect_lists_the_element_honestly() {
         "is-live",
         "latency",
         "queue-size",
+        "blinks",
+        "head-motion",
+        "seed",
     ] {
         assert!(
             out.lines()

@@ -256,9 +256,13 @@ fn extract(
     }
     let mean = reports.iter().map(|r| r.residual).sum::<f32>() / reports.len().max(1) as f32;
     let worst = reports.iter().map(|r| r.residual).fold(0.0, f32::max);
+    let eyes = match reports.len() - list.visemes.len() {
+        0 => String::new(),
+        n => format!(" and {n} eye frames"),
+    };
     eprintln!(
-        "{} visemes in {:.1} s; registration residual {mean:.2} px mean, {worst:.2} px worst",
-        reports.len(),
+        "{} visemes{eyes} in {:.1} s; registration residual {mean:.2} px mean, {worst:.2} px worst",
+        list.visemes.len(),
         started.elapsed().as_secs_f64()
     );
     println!("{}", manifest.display());

@@ -334,8 +334,9 @@ pub const EYE_IMAGES: [&str; 3] = ["eyes-open.png", "eyes-half.png", "eyes-close
 pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 
 /// Decodes `video`, prepares the frame of each viseme in `list` and writes the images and
-/// their `manifest.toml` into `dir`, with `registration.tsv` (one line per viseme).
-/// Returns the manifest's path and the reports.
+/// their `manifest.toml` into `dir`, with `registration.tsv` (one line per viseme), and
+/// the eye frames with `eyes.tsv` when the list has them. Returns the manifest's path and
+/// the reports, the visemes' then the eye frames'.
 pub fn extract(
     list: &FrameList,
     video: &Path,
@@ -502,8 +503,14 @@ pub fn extract(
     let text =
         toml::to_string(&list.output_manifest(w, h)).map_err(|e| werr(&manifest, e.to_string()))?;
     std::fs::write(&manifest, text).map_err(|e| werr(&manifest, e.to_string()))?;
+    // One line per viseme in registration.tsv, the eye frames' in eyes.tsv.
+    let (of_visemes, of_eyes) = reports.split_at(list.visemes.len());
     let table = dir.join("registration.tsv");
-    std::fs::write(&table, report_table(&reports)).map_err(|e| werr(&table, e.to_string()))?;
+    std::fs::write(&table, report_table(of_visemes)).map_err(|e| werr(&table, e.to_string()))?;
+    if !of_eyes.is_empty() {
+        let table = dir.join("eyes.tsv");
+        std::fs::write(&table, report_table(of_eyes)).map_err(|e| werr(&table, e.to_string()))?;
+    }
     Ok((manifest, reports))
 }
 
