@@ -39,7 +39,7 @@ if model_current; then
   echo "build-franck: $MODEL is up to date"
 else
   visemes="$CACHE/franck-visemes"
-  echo "build-franck: extracting the 16 visemes into $visemes"
+  echo "build-franck: extracting the 16 visemes and the eye frames into $visemes"
   "$BIN" model extract --video "$CLIP" --frames "$ROOT/models/franck/frames.toml" \
     -o "$visemes" >/dev/null
   mkdir -p "$MODELS"
