@@ -296,3 +296,60 @@ fn both_elements_have_the_life_properties() {
         assert_eq!(e.property::<u64>("seed"), 5);
     }
 }
+
+#[test]
+fn the_idle_live_stream_blinks_as_say_would_for_the_seed() {
+    use gstreamer as gst;
+    use gstreamer::prelude::*;
+    use gstreamer_app as gst_app;
+    gst::init().unwrap();
+    gstmiketalk::plugin::register_static().unwrap();
+    let (model, path) = common::small_model();
+    // The seed whose first blink comes soonest, so the stream is short.
+    let (seed, first) = (0..200u64)
+        .map(|s| (s, blink::blinks(s).next().unwrap()))
+        .min_by_key(|(_, b)| b.start_us)
+        .unwrap();
+    let last = first.end_us() * u64::from(FPS) / 1_000_000 + 2;
+    let pipeline = gst::parse::launch(&format!(
+        "miketalksrc is-live=true model=\"{}\" seed={seed} head-motion=0 name=s \
+         s.video ! video/x-raw,format=RGB ! appsink name=v sync=false \
+         s.audio ! fakesink sync=false",
+        path.display()
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    let sink = pipeline
+        .by_name("v")
+        .unwrap()
+        .downcast::<gst_app::AppSink>()
+        .unwrap();
+    pipeline.set_state(gst::State::Playing).unwrap();
+    let life = Life {
+        seed,
+        head_motion: 0.0,
+        ..Life::default()
+    };
+    let mut renderer = Renderer::new(model, FPS, life);
+    let still = model.visemes[model.silence()].image.as_raw();
+    let mut blinked = 0;
+    loop {
+        let sample = sink
+            .try_pull_sample(gst::ClockTime::from_seconds(10))
+            .expect("a frame within 10 s");
+        let buffer = sample.buffer().unwrap();
+        let k = buffer.pts().unwrap().nseconds() * u64::from(FPS) / 1_000_000_000;
+        let shown = buffer.map_readable().unwrap();
+        assert!(
+            shown.as_slice() == renderer.draw(&rest(model, k)),
+            "frame {k} differs from say's"
+        );
+        blinked += usize::from(shown.as_slice() != still.as_slice());
+        if k >= last {
+            break;
+        }
+    }
+    pipeline.set_state(gst::State::Null).unwrap();
+    assert!(blinked >= 3, "{blinked} frames of the first blink");
+}
