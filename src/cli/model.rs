@@ -335,5 +335,14 @@ fn info(path: Option<&Path>) -> Result<(), Failure> {
         let labels: Vec<&str> = v.phonemes.iter().map(|p| p.label()).collect();
         writeln!(out, "  {:<6} {}", v.name, labels.join(" "))?;
     }
+    let at = |r: crate::flow::Rect| format!("{}×{} at ({}, {})", r.width(), r.height(), r.x0, r.y0);
+    match &m.eyes {
+        Some(eyes) => writeln!(out, "eyes: open, half, closed over {}", at(eyes.region))?,
+        None => writeln!(out, "eyes: none (no blinks)")?,
+    }
+    match m.head {
+        Some(head) => writeln!(out, "head: {}", at(head))?,
+        None => writeln!(out, "head: none (no head motion)")?,
+    }
     Ok(())
 }

@@ -207,12 +207,22 @@ pub fn load_or_default(path: Option<&Path>, progress: BuildProgress) -> Result<F
         );
     }
     if path.is_file() {
-        return FaceModel::load(&path);
+        match FaceModel::load(&path) {
+            // The placeholder is miketalk's own: one of an older format is drawn again.
+            Err(Error::Version(..)) if path.file_name() != Some(FRANCK.as_ref()) => {
+                tracing::warn!(
+                    "{} is of an older format: building the placeholder face again",
+                    path.display()
+                );
+            }
+            loaded => return loaded,
+        }
+    } else {
+        tracing::warn!(
+            "no model is built yet: building the placeholder face into {}",
+            path.display()
+        );
     }
-    tracing::warn!(
-        "no model is built yet: building the placeholder face into {}",
-        path.display()
-    );
     let recipe =
         placeholder::Recipe::parse(placeholder::RECIPE, "the built-in placeholder recipe")?;
     let scratch = tempfile::tempdir()
