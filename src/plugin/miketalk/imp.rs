@@ -182,12 +182,18 @@ impl ElementImpl for Miketalk {
                 let face = face.expect("prepared above");
                 match self.outputs.start(&*self.obj(), face.format) {
                     Ok(feed) => {
+                        // One lock of the settings: a guard in the literal would live to
+                        // its end, and a second one would wait on it for ever.
+                        let (coarticulation, life) = {
+                            let settings = lock(&self.settings);
+                            (settings.coarticulation, settings.life(0))
+                        };
                         *lock(&self.state) = Some(State {
                             model: face.model,
                             festival: face.festival,
                             format: face.format,
-                            coarticulation: lock(&self.settings).coarticulation,
-                            life: lock(&self.settings).life(0),
+                            coarticulation,
+                            life,
                             feed: Some(feed),
                             pending: Vec::new(),
                             next_frame: 0,
