@@ -184,7 +184,12 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
                 None
             });
     }
-    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    // Still eyes and head: the rest frames are then the rest image itself.
+    let settings = gstmiketalk::daemon::Settings {
+        life: gstmiketalk::life::Life::STILL,
+        ..Default::default()
+    };
+    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, settings);
     std::thread::sleep(Duration::from_millis(300));
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));
@@ -667,6 +672,8 @@ fn a_token_that_is_not_a_non_empty_string_is_refused_at_start() {
         ("token = \"two words\"\n", "without spaces"),
         ("fps = 0\n", "fps = 0 is outside 1..=120"),
         ("colour = \"blue\"\n", "unknown field `colour`"),
+        ("head_motion = 1.5\n", "head_motion = 1.5 is outside 0..1"),
+        ("blinks = \"maybe\"\n", "unknown variant `maybe`"),
     ] {
         let (_dir, config) = config_with(text);
         let out = Command::new(env!("CARGO_BIN_EXE_miketalk"))

@@ -38,6 +38,8 @@ struct State {
     festival: Festival,
     format: Format,
     coarticulation: Coarticulation,
+    /// Blinks and head motion, on one schedule across the utterances.
+    life: crate::life::Life,
     /// None once the output has ended (EOS).
     feed: Option<Feed>,
     /// Text without timestamps, waiting for the end of its sentence.
@@ -180,11 +182,18 @@ impl ElementImpl for Miketalk {
                 let face = face.expect("prepared above");
                 match self.outputs.start(&*self.obj(), face.format) {
                     Ok(feed) => {
+                        // One lock of the settings: a guard in the literal would live to
+                        // its end, and a second one would wait on it for ever.
+                        let (coarticulation, life) = {
+                            let settings = lock(&self.settings);
+                            (settings.coarticulation, settings.life(0))
+                        };
                         *lock(&self.state) = Some(State {
                             model: face.model,
                             festival: face.festival,
                             format: face.format,
-                            coarticulation: lock(&self.settings).coarticulation,
+                            coarticulation,
+                            life,
                             feed: Some(feed),
                             pending: Vec::new(),
                             next_frame: 0,
@@ -352,10 +361,14 @@ impl Miketalk {
                 },
             })
         };
+        let life = crate::life::Life {
+            first_frame: start,
+            ..state.life
+        };
         let rendered = render::render(
             &mut state.festival,
             text,
-            &state.model,
+            render::Renderer::new(&state.model, state.format.fps, life),
             Lipsync::new(state.format.fps, state.model.silence())
                 .coarticulated(state.coarticulation.into()),
             &shifted,
