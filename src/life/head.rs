@@ -24,10 +24,12 @@ const REST_SHIFT: [f64; 2] = [0.0115, 0.0076];
 const REST_DEGREES: f64 = 1.0;
 /// What speaking adds, as faster waves on top of the drift.
 const SPEECH_SHIFT: [f64; 2] = [0.0128, 0.0085];
-const SPEECH_DEGREES: f64 = 1.12;
-/// The drift's frequencies and the speech waves', Hz: with these a sinusoid's mean speed
-/// (5.7 σ f) gives about 9 px/s and 3°/s while speaking, the talker's average.
-const REST_HZ: (f64, f64) = (0.05, 0.35);
+const SPEECH_DEGREES: f64 = 0.65;
+/// The drift's frequencies and the speech waves', Hz. Measured by dlib's landmarks (`cargo
+/// bench --bench life`) against the real talker's 2.15°/s and 0.19 IOD/s: a drift of
+/// 0.05–0.35 Hz and speech waves of 1.12° gave 1.05°/s and 0.07 IOD/s at rest (0.49× and
+/// 0.37×), 3.24°/s while speaking (1.51×).
+const REST_HZ: (f64, f64) = (0.1, 0.6);
 const SPEECH_HZ: (f64, f64) = (0.2, 0.7);
 /// Sinusoids summed per axis: enough to look aperiodic over minutes.
 const WAVES: usize = 4;
