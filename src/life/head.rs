@@ -4,6 +4,8 @@
 
 use std::f64::consts::TAU;
 
+use rayon::prelude::*;
+
 use super::Rng;
 use crate::flow::Rect;
 
@@ -248,41 +250,48 @@ impl HeadWarp {
         let c1 = cos - 1.0;
         // Per pixel along a row, in 1/65536 px.
         let (c1q, sinq) = ((c1 * 65536.0) as i32, (sin * 65536.0) as i32);
-        let source = &self.source;
-        for (y, &(first, last)) in (r.y0..r.y1).zip(&self.spans) {
-            let mask = &self.mask_q[(y - r.y0) * rw + first..(y - r.y0) * rw + last];
-            let py = y as f32 - cy;
-            let x_first = r.x0 + first;
-            let px = x_first as f32 - cx;
-            // The motion of a point, less the point (rotation about the centre, then the
-            // shift), is affine along the row: started at the span's first pixel in
-            // 1/65536 px and stepped. Each pixel is fetched from there backwards.
-            let mut ux = ((dx - sin * py + c1 * px) * 65536.0) as i32;
-            let mut uy = ((dy + c1 * py + sin * px) * 65536.0) as i32;
-            let out = &mut frame[y * stride..(y + 1) * stride];
-            let y8 = (y as i32) << 8;
-            for (i, &m) in mask.iter().enumerate() {
-                let x = x_first + i;
-                let m = i32::from(m);
-                let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(lo_x, hi_x);
-                let sy = (y8 - ((m * (uy >> 8)) >> 10)).clamp(lo_y, hi_y);
-                ux += c1q;
-                uy += sinq;
-                let (ix, iy) = ((sx >> 8) as usize, (sy >> 8) as usize);
-                let (ax, ay) = ((sx & 255) as u32, (sy & 255) as u32);
-                let top = iy * stride + ix * 3;
-                let (t, b) = (
-                    &source[top..top + 6],
-                    &source[top + stride..top + stride + 6],
-                );
-                let o = &mut out[x * 3..x * 3 + 3];
-                for c in 0..3 {
-                    let t = u32::from(t[c]) * (256 - ax) + u32::from(t[c + 3]) * ax;
-                    let b = u32::from(b[c]) * (256 - ax) + u32::from(b[c + 3]) * ax;
-                    o[c] = ((t * (256 - ay) + b * ay + (1 << 15)) >> 16) as u8;
+        let (source, mask_q) = (&self.source, &self.mask_q);
+        // Rows on both cores, as the morph's warps are: each row is written from the
+        // copy alone.
+        frame[r.y0 * stride..r.y1 * stride]
+            .par_chunks_mut(stride)
+            .with_min_len(8)
+            .zip(self.spans.par_iter())
+            .enumerate()
+            .for_each(|(j, (out, &(first, last)))| {
+                let y = r.y0 + j;
+                let mask = &mask_q[j * rw + first..j * rw + last];
+                let py = y as f32 - cy;
+                let x_first = r.x0 + first;
+                let px = x_first as f32 - cx;
+                // The motion of a point, less the point (rotation about the centre, then
+                // the shift), is affine along the row: started at the span's first pixel
+                // in 1/65536 px and stepped. Each pixel is fetched from there backwards.
+                let mut ux = ((dx - sin * py + c1 * px) * 65536.0) as i32;
+                let mut uy = ((dy + c1 * py + sin * px) * 65536.0) as i32;
+                let y8 = (y as i32) << 8;
+                for (i, &m) in mask.iter().enumerate() {
+                    let x = x_first + i;
+                    let m = i32::from(m);
+                    let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(lo_x, hi_x);
+                    let sy = (y8 - ((m * (uy >> 8)) >> 10)).clamp(lo_y, hi_y);
+                    ux += c1q;
+                    uy += sinq;
+                    let (ix, iy) = ((sx >> 8) as usize, (sy >> 8) as usize);
+                    let (ax, ay) = ((sx & 255) as u32, (sy & 255) as u32);
+                    let top = iy * stride + ix * 3;
+                    let (t, b) = (
+                        &source[top..top + 6],
+                        &source[top + stride..top + stride + 6],
+                    );
+                    let o = &mut out[x * 3..x * 3 + 3];
+                    for c in 0..3 {
+                        let t = u32::from(t[c]) * (256 - ax) + u32::from(t[c + 3]) * ax;
+                        let b = u32::from(b[c]) * (256 - ax) + u32::from(b[c + 3]) * ax;
+                        o[c] = ((t * (256 - ay) + b * ay + (1 << 15)) >> 16) as u8;
+                    }
                 }
-            }
-        }
+            });
     }
 }
 
