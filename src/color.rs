@@ -2,6 +2,8 @@
 //! the left sample of each pair, between the two rows): what H.264 encoders, players and
 //! WebRTC take without a conversion of their own.
 
+use rayon::prelude::*;
+
 /// The layout of one I420 picture: its three planes' offsets and strides in bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Planes {
@@ -24,36 +26,66 @@ fn chroma(r: i32, g: i32, b: i32) -> (u8, u8) {
 }
 
 /// Converts `rgb` (`width`×`height`, rows of `width`×3 bytes) into `out` laid out as
-/// `planes`. Each chroma sample weighs its column's pixel 1/2 and its neighbours 1/4,
-/// over its two rows; edges repeat.
+/// `planes` (Y, then U, then V). Each chroma sample weighs its column's pixel 1/2 and its
+/// neighbours 1/4, over its two rows; edges repeat. Rows are shared out over the cores.
 pub fn rgb_to_i420(rgb: &[u8], width: usize, height: usize, planes: Planes, out: &mut [u8]) {
     let [oy, ou, ov] = planes.offsets;
     let [sy, su, sv] = planes.strides;
+    debug_assert!(oy <= ou && ou <= ov, "planes in the order Y, U, V");
     let stride = width * 3;
-    for (y, src) in rgb.chunks_exact(stride).take(height).enumerate() {
-        let row = &mut out[oy + y * sy..][..width];
-        for (dst, px) in row.iter_mut().zip(src.chunks_exact(3)) {
-            *dst = luma(i32::from(px[0]), i32::from(px[1]), i32::from(px[2]));
-        }
-    }
+    let (rest, v_plane) = out.split_at_mut(ov);
+    let (rest, u_plane) = rest.split_at_mut(ou);
+    let y_plane = &mut rest[oy..];
+    let rows = &rgb[..stride * height];
+    y_plane
+        .par_chunks_mut(sy)
+        .zip(rows.par_chunks_exact(stride))
+        .with_min_len(16)
+        .for_each(|(dst, src)| {
+            for (d, px) in dst[..width].iter_mut().zip(src.chunks_exact(3)) {
+                *d = luma(i32::from(px[0]), i32::from(px[1]), i32::from(px[2]));
+            }
+        });
     let (cw, ch) = (width.div_ceil(2), height.div_ceil(2));
-    // One chroma row at a time: the two source rows summed, then the 1-2-1 taps.
-    let mut sum = vec![0i32; stride];
-    for cy in 0..ch {
-        let (r0, r1) = (2 * cy, (2 * cy + 1).min(height - 1));
-        let (a, b) = (&rgb[r0 * stride..][..stride], &rgb[r1 * stride..][..stride]);
-        for ((s, &p), &q) in sum.iter_mut().zip(a).zip(b) {
-            *s = i32::from(p) + i32::from(q);
-        }
-        for cx in 0..cw {
-            let x = 2 * cx;
-            let (l, r) = (x.saturating_sub(1), (x + 1).min(width - 1));
-            let tap = |c: usize| sum[l * 3 + c] + 2 * sum[x * 3 + c] + sum[r * 3 + c];
-            let (cb, cr) = chroma(tap(0), tap(1), tap(2));
-            out[ou + cy * su + cx] = cb;
-            out[ov + cy * sv + cx] = cr;
-        }
-    }
+    u_plane
+        .par_chunks_mut(su)
+        .zip(v_plane.par_chunks_mut(sv))
+        .take(ch)
+        .enumerate()
+        .with_min_len(8)
+        .for_each(|(cy, (u, v))| {
+            let (r0, r1) = (2 * cy, (2 * cy + 1).min(height - 1));
+            let (a, b) = (
+                &rows[r0 * stride..][..stride],
+                &rows[r1 * stride..][..stride],
+            );
+            // The two rows' sum at pixel x, channel c.
+            let at = |x: usize, c: usize| i32::from(a[x * 3 + c]) + i32::from(b[x * 3 + c]);
+            let sample = |cx: usize| {
+                let x = 2 * cx;
+                let (l, r) = (x.saturating_sub(1), (x + 1).min(width - 1));
+                let tap = |c: usize| at(l, c) + 2 * at(x, c) + at(r, c);
+                chroma(tap(0), tap(1), tap(2))
+            };
+            let (u, v) = (&mut u[..cw], &mut v[..cw]);
+            // Inside the row (every sample but the first and, for an odd width, the
+            // last) a sample's three pixels are nine bytes of each row, so the taps need
+            // no bounds checks.
+            let inner = width / 2;
+            for cx in 1..inner {
+                let x = 2 * cx;
+                let (p, q) = (&a[x * 3 - 3..x * 3 + 6], &b[x * 3 - 3..x * 3 + 6]);
+                let tap = |c: usize| {
+                    let pair = |k: usize| i32::from(p[k]) + i32::from(q[k]);
+                    pair(c) + 2 * pair(c + 3) + pair(c + 6)
+                };
+                (u[cx], v[cx]) = chroma(tap(0), tap(1), tap(2));
+            }
+            (u[0], v[0]) = sample(0);
+            for cx in inner.max(1)..cw {
+                (u[cx], v[cx]) = sample(cx);
+            }
+        });
 }
 
 #[cfg(test)]
@@ -69,6 +101,43 @@ mod tests {
         let mut out = vec![0; w * h + 2 * cw * ch];
         rgb_to_i420(rgb, w, h, planes, &mut out);
         out
+    }
+
+    /// The conversion written plainly, pixel by pixel, with every edge clamped.
+    fn reference(rgb: &[u8], w: usize, h: usize) -> Vec<u8> {
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        let px = |x: usize, y: usize, c: usize| i32::from(rgb[(y * w + x) * 3 + c]);
+        let mut out = vec![0; w * h + 2 * cw * ch];
+        for y in 0..h {
+            for x in 0..w {
+                out[y * w + x] = luma(px(x, y, 0), px(x, y, 1), px(x, y, 2));
+            }
+        }
+        for cy in 0..ch {
+            for cx in 0..cw {
+                let (x, rows) = (2 * cx, [2 * cy, (2 * cy + 1).min(h - 1)]);
+                let cols = [(x.saturating_sub(1), 1), (x, 2), ((x + 1).min(w - 1), 1)];
+                let tap = |c: usize| -> i32 {
+                    rows.iter()
+                        .flat_map(|&y| cols.iter().map(move |&(x, k)| k * px(x, y, c)))
+                        .sum()
+                };
+                let (cb, cr) = chroma(tap(0), tap(1), tap(2));
+                out[w * h + cy * cw + cx] = cb;
+                out[w * h + cw * ch + cy * cw + cx] = cr;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn matches_the_plain_conversion_at_even_and_odd_sizes() {
+        for (w, h) in [(1, 1), (2, 2), (3, 5), (8, 6), (17, 9), (360, 288)] {
+            let rgb: Vec<u8> = (0..w * h * 3)
+                .map(|i| ((i * 2654435761usize) >> 7) as u8)
+                .collect();
+            assert_eq!(convert(&rgb, w, h), reference(&rgb, w, h), "{w}×{h}");
+        }
     }
 
     #[test]
