@@ -149,7 +149,8 @@ fn dump(path: &str) {
         _ => Coarticulation::Dominance,
     };
     let frames = say_frames(&m, coarticulation);
-    let mut renderer = Renderer::new(&m);
+    // The mouth alone: the face's life (blinks, head) is not the morph's cost.
+    let mut renderer = Renderer::new(&m, 25, gstmiketalk::life::Life::STILL);
     let mut all = Vec::new();
     let mut cost = [(0usize, Duration::ZERO); 4];
     for f in &frames {

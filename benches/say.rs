@@ -30,15 +30,24 @@ fn main() {
     let model = Arc::new(model::build(&manifest, &|_, _| {}).expect("building the model"));
     // Interleaved, the best of two each: the first run also pays GStreamer's start-up.
     let mp4 = template::load("mp4").expect("mp4");
-    let (mut now, mut pairwise, mut before) = (0f64, 0f64, 0f64);
+    let (mut now, mut still, mut pairwise, mut before) = (0f64, 0f64, 0f64, 0f64);
     for _ in 0..2 {
-        now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance"));
+        now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance", true));
+        still = still.max(say(
+            &model,
+            &mp4,
+            dir.path(),
+            "mp4, no blinks or head motion",
+            "dominance",
+            false,
+        ));
         pairwise = pairwise.max(say(
             &model,
             &mp4,
             dir.path(),
             "mp4, no coarticulation",
             "none",
+            true,
         ));
         before = before.max(say(
             &model,
@@ -46,6 +55,7 @@ fn main() {
             dir.path(),
             "mp4, RGB as 4:4:4",
             "none",
+            true,
         ));
     }
     println!(
@@ -54,15 +64,21 @@ fn main() {
         pairwise / before,
         now / pairwise
     );
+    println!(
+        "say/mp4: blinks and head motion at {:.2}x the speed of a still face",
+        now / still
+    );
 }
 
-/// Writes the text through `template` with `coarticulation`; the real-time factor.
+/// Writes the text through `template` with `coarticulation`, blinking and moving the head
+/// if `alive`; the real-time factor.
 fn say(
     model: &Arc<model::FaceModel>,
     template: &str,
     dir: &std::path::Path,
     label: &str,
     coarticulation: &str,
+    alive: bool,
 ) -> f64 {
     let out = dir.join("talk.mp4");
     let fps: u32 = 25;
@@ -92,6 +108,10 @@ fn say(
     source.set_property("text", TEXT);
     source.set_property("fps", fps);
     source.set_property_from_str("coarticulation", coarticulation);
+    if !alive {
+        source.set_property("blinks", false);
+        source.set_property("head-motion", 0.0f64);
+    }
     source.provide(Arc::clone(model), festival);
     let summary = pipeline
         .run(&AtomicBool::new(false), &|_, _| {})
