@@ -16,7 +16,7 @@
 //! `miketalksrc` (e.g. `coarticulation=none`). Run with `cargo bench --bench life`.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
@@ -25,6 +25,10 @@ use std::time::Duration;
 use gstreamer as gst;
 use gstreamer::prelude::*;
 use serde_json::Value;
+
+#[path = "common/release.rs"]
+mod release;
+use release::{release_binary, target_dir};
 
 /// About 60 s of speech with kal_diphone: plain narrative, sentences of every length.
 const TEXT: &str = "Every morning I walk down to the harbour before the town wakes up. \
@@ -147,30 +151,6 @@ fn main() {
     if failed {
         std::process::exit(1);
     }
-}
-
-/// The cargo target folder: the bench runs as target/<profile>/deps/life-….
-fn target_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("the bench's path");
-    exe.ancestors()
-        .nth(3)
-        .expect("target/<profile>/deps/")
-        .to_path_buf()
-}
-
-/// target/release/miketalk, built first if it is missing.
-fn release_binary(root: &Path, target: &Path) -> PathBuf {
-    let binary = target.join("release/miketalk");
-    if !binary.is_file() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--release", "--bin", "miketalk"])
-            .current_dir(root)
-            .status()
-            .expect("running cargo build");
-        assert!(status.success(), "cargo build --release failed");
-    }
-    binary
 }
 
 /// The real clip's measures, reused while newer than the clip and the script (the clip's

@@ -14,10 +14,14 @@
 //! Run with `cargo bench --bench lips`.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
+
+#[path = "common/release.rs"]
+mod release;
+use release::{release_binary, target_dir};
 
 /// Bilabials, open vowels, both in one breath, fast runs of short words and slow speech
 /// broken by pauses.
@@ -77,7 +81,7 @@ fn main() {
         rows.push((name, pooled(&reports)));
     }
 
-    let clip = franck_clip();
+    let clip = gstmiketalk::paths::franck_clip();
     if clip.is_file() {
         let report = real_clip(&wrapper, &clip, &out.join("franck.json"));
         rows.push(("real franck (whole)".into(), from_report(&report)));
@@ -92,44 +96,6 @@ fn main() {
         );
     }
     print_table(&rows);
-}
-
-/// The cargo target folder: the bench runs as target/<profile>/deps/lips-….
-fn target_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("the bench's path");
-    exe.ancestors()
-        .nth(3)
-        .expect("target/<profile>/deps/")
-        .to_path_buf()
-}
-
-/// target/release/miketalk, built first if it is missing.
-fn release_binary(root: &Path, target: &Path) -> PathBuf {
-    let binary = target.join("release/miketalk");
-    if !binary.is_file() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--release", "--bin", "miketalk"])
-            .current_dir(root)
-            .status()
-            .expect("running cargo build");
-        assert!(status.success(), "cargo build --release failed");
-    }
-    binary
-}
-
-fn franck_clip() -> PathBuf {
-    let cache = std::env::var_os("MIKETALK_CACHE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            std::env::var_os("XDG_CACHE_HOME")
-                .map(PathBuf::from)
-                .unwrap_or_else(|| {
-                    PathBuf::from(std::env::var_os("HOME").expect("HOME")).join(".cache")
-                })
-                .join("miketalk")
-        });
-    cache.join("franck.mp4")
 }
 
 /// A folder name for a set of extra `say` arguments: "default", or them joined.
