@@ -258,15 +258,7 @@ fn tearing(m: &model::FaceModel, settings: MorphSettings, mouth: Rect) -> Vec<Te
         for j in i + 1..n {
             for k in 1..12 {
                 let alpha = k as f32 / 12.0;
-                let (a, b) = (&m.visemes[i].image, &m.visemes[j].image);
-                morpher.morph(
-                    a.as_raw(),
-                    b.as_raw(),
-                    m.flow(i, j),
-                    m.flow(j, i),
-                    alpha,
-                    &mut out,
-                );
+                morph_pair(&mut morpher, m, (i, j), alpha, &mut out);
                 let e = laplacian_energy(&out, w, mouth);
                 let between = (1.0 - f64::from(alpha)) * energy[i] + f64::from(alpha) * energy[j];
                 tears.push(Tear {
@@ -356,15 +348,7 @@ fn tear_report(path: &str) {
         let mut morpher = Morpher::with_settings(w, h, settings);
         let mut out = vec![0u8; w * h * 3];
         for (col, &((i, j), alpha)) in worst_pairs.iter().enumerate() {
-            let (a, b) = (&m.visemes[i].image, &m.visemes[j].image);
-            morpher.morph(
-                a.as_raw(),
-                b.as_raw(),
-                m.flow(i, j),
-                m.flow(j, i),
-                alpha,
-                &mut out,
-            );
+            morph_pair(&mut morpher, &m, (i, j), alpha, &mut out);
             for y in 0..ch * 2 {
                 for x in 0..cw * 2 {
                     let s = ((mouth.y0 + y / 2) * w + mouth.x0 + x / 2) * 3;
@@ -382,5 +366,24 @@ fn tear_report(path: &str) {
             .map(|(p, a)| format!("{} at α {a:.2}", name(*p)))
             .collect::<Vec<_>>()
             .join(", ")
+    );
+}
+
+/// The model's transition from viseme `i` to viseme `j` at `alpha`, into `out`.
+fn morph_pair(
+    morpher: &mut Morpher,
+    m: &model::FaceModel,
+    (i, j): (usize, usize),
+    alpha: f32,
+    out: &mut [u8],
+) {
+    let (a, b) = (&m.visemes[i].image, &m.visemes[j].image);
+    morpher.morph(
+        a.as_raw(),
+        b.as_raw(),
+        m.flow(i, j),
+        m.flow(j, i),
+        alpha,
+        out,
     );
 }
