@@ -387,7 +387,13 @@ pub fn extract(
             list.face.describe()
         )));
     }
-    let ring: Vec<bool> = mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect();
+    let ring = soft_edge(&mask);
+    let stage = Stage {
+        base,
+        reference: &reference,
+        weight: &weight,
+        face_centre,
+    };
 
     let done = AtomicUsize::new(0);
     let total = list.visemes.len();
@@ -416,24 +422,9 @@ pub fn extract(
                     viseme.frame, viseme.name, list.reference, fit.rms_before, fit.rms_after
                 )));
             }
-            let mut aligned = warp_rgb(frame, &fit.transform);
-            let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
-            match_colour(&mut aligned, base, &mask);
-            let seam = seam_rms(&aligned, base, &ring);
-            let image = composite(base, &aligned, &mask);
+            let prepared = stage.blend(frame, &fit, &mask, &ring, &viseme.name, viseme.frame);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-            let moved = fit.transform.apply(face_centre.0, face_centre.1);
-            let report = FrameReport {
-                viseme: viseme.name.clone(),
-                frame: viseme.frame,
-                shift: (moved.0 - face_centre.0, moved.1 - face_centre.1),
-                transform: fit.transform,
-                rms_before: fit.rms_before,
-                rms_after: fit.rms_after,
-                residual,
-                seam,
-            };
-            Ok((image, report))
+            Ok(prepared)
         })
         .collect::<Result<_, _>>()?;
     if let Some(eyes) = &list.eyes {
@@ -453,30 +444,14 @@ pub fn extract(
             },
         ));
         let eye_mask = mouth_mask(w as usize, h as usize, &eyes.region, eyes.feather);
+        let eye_ring = soft_edge(&eye_mask);
         for (name, (number, frame)) in EYE_IMAGES[1..]
             .iter()
             .zip([eyes.half, eyes.closed].into_iter().zip(frames))
         {
             let fit = register::register(&reference, &Plane::luma(frame), &weight, list.motion);
-            let mut aligned = warp_rgb(frame, &fit.transform);
-            let residual = residual_motion(&reference, &Plane::luma(&aligned), &weight);
-            match_colour(&mut aligned, base, &eye_mask);
-            let ring: Vec<bool> = eye_mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect();
-            let seam = seam_rms(&aligned, base, &ring);
-            let moved = fit.transform.apply(face_centre.0, face_centre.1);
-            prepared.push((
-                composite(base, &aligned, &eye_mask),
-                FrameReport {
-                    viseme: name.trim_end_matches(".png").into(),
-                    frame: number,
-                    shift: (moved.0 - face_centre.0, moved.1 - face_centre.1),
-                    transform: fit.transform,
-                    rms_before: fit.rms_before,
-                    rms_after: fit.rms_after,
-                    residual,
-                    seam,
-                },
-            ));
+            let name = name.trim_end_matches(".png");
+            prepared.push(stage.blend(frame, &fit, &eye_mask, &eye_ring, name, number));
         }
     }
 
@@ -797,6 +772,52 @@ fn residual_motion(reference: &Plane, aligned: &Plane, weight: &Plane) -> f32 {
 }
 
 /// base·(1 − mask) + aligned·mask.
+/// The pixels of `mask` on its soft edge, where a blend's seam shows.
+fn soft_edge(mask: &Plane) -> Vec<bool> {
+    mask.data.iter().map(|&m| m > 0.0 && m < 1.0).collect()
+}
+
+/// What every frame of a model is aligned and blended onto: the reference frame (its
+/// colour and its grey levels), the registration's weights and the face's centre.
+struct Stage<'a> {
+    base: &'a RgbImage,
+    reference: &'a Plane,
+    weight: &'a Plane,
+    face_centre: (f64, f64),
+}
+
+impl Stage<'_> {
+    /// `frame` aligned by `fit`, colour-matched and blended over the reference through
+    /// `mask` (`ring`, its soft edge), with what its registration measured.
+    fn blend(
+        &self,
+        frame: &RgbImage,
+        fit: &register::Registration,
+        mask: &Plane,
+        ring: &[bool],
+        name: &str,
+        number: usize,
+    ) -> (RgbImage, FrameReport) {
+        let mut aligned = warp_rgb(frame, &fit.transform);
+        let residual = residual_motion(self.reference, &Plane::luma(&aligned), self.weight);
+        match_colour(&mut aligned, self.base, mask);
+        let seam = seam_rms(&aligned, self.base, ring);
+        let (cx, cy) = self.face_centre;
+        let moved = fit.transform.apply(cx, cy);
+        let report = FrameReport {
+            viseme: name.to_owned(),
+            frame: number,
+            shift: (moved.0 - cx, moved.1 - cy),
+            transform: fit.transform,
+            rms_before: fit.rms_before,
+            rms_after: fit.rms_after,
+            residual,
+            seam,
+        };
+        (composite(self.base, &aligned, mask), report)
+    }
+}
+
 fn composite(base: &RgbImage, aligned: &RgbImage, mask: &Plane) -> RgbImage {
     let mut out = base.clone();
     for ((o, a), &m) in out.pixels_mut().zip(aligned.pixels()).zip(&mask.data) {
