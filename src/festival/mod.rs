@@ -210,6 +210,12 @@ struct Process {
 
 const STDERR_TAIL_LINES: usize = 8;
 
+/// Festival's Scheme heap at start, in cells of 32 bytes. Debian's default of ten million
+/// has the kernel zero 320 MB before the first word (0.15–0.8 s, and that memory stays);
+/// a sentence (at most `sentences::MAX_CHUNK_BYTES`) needs a small fraction of one
+/// million, and Festival adds heap when one runs out (a 3000-word utterance speaks).
+const HEAP_CELLS: &str = "1000000";
+
 /// The start of the name of Festival's working folder, before the owning process's id.
 const WORKDIR_PREFIX: &str = "miketalk-festival-";
 
@@ -498,7 +504,7 @@ impl Drop for Festival {
 impl Process {
     fn spawn(program: &std::path::Path) -> Result<Process, Error> {
         let mut child = Command::new(program)
-            .arg("--pipe")
+            .args(["--heap", HEAP_CELLS, "--pipe"])
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
