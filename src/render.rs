@@ -93,13 +93,52 @@ impl<'m> Renderer<'m> {
     }
 }
 
+/// Sentences Festival may synthesize ahead of the one being drawn.
+const SPEECH_AHEAD: usize = 1;
+
 /// Speaks `text` with the face `renderer` draws, its mouth moved by `sync` (a new stream
 /// at the renderer's frame rate), handing media to `deliver` (which says whether it was taken) in
 /// presentation order: audio in chunks, each frame once the audio before it is handed
 /// over. `progress` is told the bytes of text done after each sentence.
+///
+/// Festival runs on a thread of its own, a sentence ahead: it is another process, and
+/// while it synthesizes the next sentence this thread draws the frames of the last one,
+/// so Festival's time is not added to the drawing's.
 pub fn render(
     festival: &mut Festival,
     text: &str,
+    renderer: Renderer,
+    sync: Lipsync,
+    deliver: &dyn Fn(Media) -> bool,
+    stop: &AtomicBool,
+    progress: &dyn Fn(usize),
+) -> Result<Rendered, festival::Error> {
+    let (tx, utterances) = crossbeam_channel::bounded(SPEECH_AHEAD);
+    std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("miketalk-speech".into())
+            .spawn_scoped(scope, move || {
+                let mut speech = festival.speak(text);
+                while !stop.load(Ordering::Relaxed) {
+                    let Some(utterance) = speech.next() else {
+                        break;
+                    };
+                    let failed = utterance.is_err();
+                    // The drawing thread stopped taking them: it is done.
+                    if tx.send((utterance, speech.consumed())).is_err() || failed {
+                        break;
+                    }
+                }
+            })
+            .map_err(festival::Error::Spawn)?;
+        draw_speech(utterances, renderer, sync, deliver, stop, progress)
+    })
+}
+
+/// The frames and audio of `utterances` (each with the bytes of text done once it is
+/// spoken), in presentation order; see [`render`].
+fn draw_speech(
+    utterances: crossbeam_channel::Receiver<(Result<festival::Utterance, festival::Error>, usize)>,
     mut renderer: Renderer,
     mut sync: Lipsync,
     deliver: &dyn Fn(Media) -> bool,
@@ -112,7 +151,6 @@ pub fn render(
     let mut audio: VecDeque<(u64, Vec<i16>)> = VecDeque::new();
     let mut done = Rendered::default();
     let mut rate = 0u32;
-    let mut speech = festival.speak(text);
     let send = |item: Media, done: &mut Rendered| {
         let ok = deliver(item);
         done.cut |= !ok;
@@ -154,7 +192,7 @@ pub fn render(
         true
     };
     let mut end = 0u64;
-    while let Some(utterance) = speech.next() {
+    for (utterance, consumed) in utterances {
         let u = utterance?;
         rate = u.sample_rate;
         sync.push(&u, &map);
@@ -165,7 +203,7 @@ pub fn render(
         if !emit(&mut sync, &mut audio, rate, &mut done) {
             return Ok(done);
         }
-        progress(speech.consumed());
+        progress(consumed);
     }
     if rate > 0 {
         sync.finish(end as f64 / f64::from(rate));
