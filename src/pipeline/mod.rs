@@ -437,13 +437,14 @@ impl Pipeline {
 }
 
 impl Media {
-    /// The buffer of this frame (RGB, or I420 converted here, laid out as `video` says,
-    /// at `fps`) or these samples
+    /// The buffer of this frame (RGB, or I420 converted here by `i420`, the stream's
+    /// converter, laid out as `video` says, at `fps`) or these samples
     /// (S16LE mono at `rate`), timestamped from its frame index or sample offset: the one
     /// frame-time rule of the appsrc path and the elements alike.
     pub fn into_buffer(
         self,
         video: Option<&gst_video::VideoInfo>,
+        i420: &mut crate::color::I420Stream,
         fps: u32,
         rate: u32,
     ) -> Result<gst::Buffer, gst::FlowError> {
@@ -472,7 +473,7 @@ impl Media {
                                 offsets: [at(0), at(1), at(2)],
                                 strides: [stride(0), stride(1), stride(2)],
                             };
-                            crate::color::rgb_to_i420(&rgb, width, height, planes, &mut map);
+                            i420.convert(rgb, width, height, planes, &mut map);
                         }
                         _ => {
                             // GStreamer's RGB rows are padded to 4 bytes; the renderer's

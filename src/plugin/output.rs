@@ -135,6 +135,8 @@ struct Stream {
     /// enough) and the pad sent its EOS: what comes for it is dropped, so the other pad
     /// still gets its media.
     ended: bool,
+    /// The video's conversion to I420, which keeps the last picture.
+    i420: crate::color::I420Stream,
 }
 
 impl Outputs {
@@ -237,6 +239,7 @@ impl Outputs {
             flow: Arc::clone(&self.flow),
             element: element.downgrade(),
             ended: false,
+            i420: crate::color::I420Stream::new(),
         };
         let streams = [
             stream(&self.video, video_rx, video_caps, Some(video_info)),
@@ -348,6 +351,7 @@ impl Stream {
                 let pushed = item
                     .into_buffer(
                         self.video.as_ref(),
+                        &mut self.i420,
                         self.format.fps,
                         self.format.sample_rate,
                     )
