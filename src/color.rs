@@ -2,8 +2,6 @@
 //! the left sample of each pair, between the two rows): what H.264 encoders, players and
 //! WebRTC take without a conversion of their own.
 
-use rayon::prelude::*;
-
 use crate::flow::Rect;
 
 /// The layout of one I420 picture: its three planes' offsets and strides in bytes.
@@ -29,7 +27,7 @@ fn chroma(r: i32, g: i32, b: i32) -> (u8, u8) {
 
 /// Converts `rgb` (`width`×`height`, rows of `width`×3 bytes) into `out` laid out as
 /// `planes` (Y, then U, then V). Each chroma sample weighs its column's pixel 1/2 and its
-/// neighbours 1/4, over its two rows; edges repeat. Rows are shared out over the cores.
+/// neighbours 1/4, over its two rows; edges repeat.
 pub fn rgb_to_i420(rgb: &[u8], width: usize, height: usize, planes: Planes, out: &mut [u8]) {
     let all = Rect {
         x0: 0,
@@ -128,11 +126,10 @@ fn convert_rect(
     let rows = &rgb[..stride * height];
     let (x0, x1) = (rect.x0, rect.x1);
     y_plane
-        .par_chunks_mut(sy)
-        .zip(rows.par_chunks_exact(stride))
+        .chunks_mut(sy)
+        .zip(rows.chunks_exact(stride))
         .skip(rect.y0)
         .take(rect.height())
-        .with_min_len(16)
         .for_each(|(dst, src)| {
             for (d, px) in dst[x0..x1]
                 .iter_mut()
@@ -146,12 +143,11 @@ fn convert_rect(
     let (cx0, cx1) = (x0 / 2, (x1 / 2 + 1).min(cw));
     let (cy0, cy1) = (rect.y0 / 2, rect.y1.div_ceil(2).min(ch));
     u_plane
-        .par_chunks_mut(su)
-        .zip(v_plane.par_chunks_mut(sv))
+        .chunks_mut(su)
+        .zip(v_plane.chunks_mut(sv))
         .take(cy1)
         .enumerate()
         .skip(cy0)
-        .with_min_len(8)
         .for_each(|(cy, (u, v))| {
             let (r0, r1) = (2 * cy, (2 * cy + 1).min(height - 1));
             let (a, b) = (
@@ -290,7 +286,8 @@ mod tests {
         };
         let mut frame: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
         let mut stream = I420Stream::new();
-        let edits: [&dyn Fn(&mut Vec<u8>); 6] = [
+        type Edit<'a> = &'a dyn Fn(&mut Vec<u8>);
+        let edits: [Edit; 6] = [
             &|_| {},
             &|f| {
                 for y in 3..7 {

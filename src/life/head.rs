@@ -4,8 +4,6 @@
 
 use std::f64::consts::TAU;
 
-use rayon::prelude::*;
-
 use super::Rng;
 use crate::flow::Rect;
 
@@ -251,12 +249,12 @@ impl HeadWarp {
         // Per pixel along a row, in 1/65536 px.
         let (c1q, sinq) = ((c1 * 65536.0) as i32, (sin * 65536.0) as i32);
         let (source, mask_q) = (&self.source, &self.mask_q);
-        // Rows on both cores, as the morph's warps are: each row is written from the
-        // copy alone.
+        // Each row is written from the copy alone. On one core: a frame's stages run
+        // side by side in the pipeline (drawing, conversion, encoding), which keeps both
+        // cores busier than sharing out each warp's rows and waiting for them.
         frame[r.y0 * stride..r.y1 * stride]
-            .par_chunks_mut(stride)
-            .with_min_len(8)
-            .zip(self.spans.par_iter())
+            .chunks_mut(stride)
+            .zip(self.spans.iter())
             .enumerate()
             .for_each(|(j, (out, &(first, last)))| {
                 let y = r.y0 + j;
