@@ -3,6 +3,7 @@
 //! WebRTC take without a conversion of their own.
 
 use crate::flow::Rect;
+use crate::pipeline::Picture;
 
 /// The layout of one I420 picture: its three planes' offsets and strides in bytes.
 #[derive(Debug, Clone, Copy)]
@@ -41,10 +42,10 @@ pub fn rgb_to_i420(rgb: &[u8], width: usize, height: usize, planes: Planes, out:
 /// Converts a stream of RGB frames into I420 pictures, each computed only where its
 /// frame differs from the one before: a talking face changes in the head, most of all in
 /// the mouth, and the background stays, so most of the picture is the last one's.
-#[derive(Debug, Default)]
+#[derive(Default)]
 pub struct I420Stream {
     /// The last frame and its picture, laid out as the last `planes`.
-    rgb: Vec<u8>,
+    rgb: Picture,
     picture: Vec<u8>,
     layout: Option<(usize, usize, [usize; 3], [usize; 3])>,
 }
@@ -57,15 +58,14 @@ impl I420Stream {
     /// The I420 picture of `rgb` into `out`, as [`rgb_to_i420`] would write it.
     pub fn convert(
         &mut self,
-        rgb: Vec<u8>,
+        rgb: Picture,
         width: usize,
         height: usize,
         planes: Planes,
         out: &mut [u8],
     ) {
         let layout = Some((width, height, planes.offsets, planes.strides));
-        if self.layout != layout || self.rgb.len() != rgb.len() || self.picture.len() != out.len()
-        {
+        if self.layout != layout || self.rgb.len() != rgb.len() || self.picture.len() != out.len() {
             rgb_to_i420(&rgb, width, height, planes, out);
             self.picture.clear();
             self.picture.extend_from_slice(out);
@@ -85,7 +85,11 @@ impl I420Stream {
 fn changed(a: &[u8], b: &[u8], width: usize) -> Option<Rect> {
     let stride = width * 3;
     let mut rect: Option<Rect> = None;
-    for (y, (p, q)) in a.chunks_exact(stride).zip(b.chunks_exact(stride)).enumerate() {
+    for (y, (p, q)) in a
+        .chunks_exact(stride)
+        .zip(b.chunks_exact(stride))
+        .enumerate()
+    {
         if p == q {
             continue;
         }
@@ -308,7 +312,7 @@ mod tests {
         for (k, edit) in edits.iter().enumerate() {
             edit(&mut frame);
             let mut out = vec![0; w * h + 2 * cw * ch];
-            stream.convert(frame.clone(), w, h, planes, &mut out);
+            stream.convert(frame.clone().into(), w, h, planes, &mut out);
             assert_eq!(out, reference(&frame, w, h), "frame {k}");
         }
         assert_eq!(changed(&frame, &frame, w), None);

@@ -10,7 +10,7 @@ use crate::life::{Life, Living};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
 use crate::morph::Morpher;
-use crate::pipeline::Media;
+use crate::pipeline::{Media, Picture, PicturePool};
 
 /// Audio goes to the pipeline in chunks of this many samples.
 pub const AUDIO_CHUNK: usize = 1024;
@@ -31,6 +31,7 @@ pub struct Renderer<'m> {
     morpher: Morpher,
     frame: Vec<u8>,
     living: Living,
+    pictures: PicturePool,
 }
 
 impl<'m> Renderer<'m> {
@@ -41,6 +42,7 @@ impl<'m> Renderer<'m> {
             morpher: Morpher::new(w, h),
             frame: vec![0; w * h * 3],
             living: Living::new(model, fps, life),
+            pictures: PicturePool::new(),
         }
     }
 
@@ -65,6 +67,13 @@ impl<'m> Renderer<'m> {
                 .apply(self.model, frame.index, speaking, &mut self.frame);
         }
         &self.frame
+    }
+
+    /// The picture of `frame` to hand over: [`Renderer::draw`]'s, in a buffer that comes
+    /// back to this renderer when the picture is dropped.
+    pub fn picture(&mut self, frame: &Frame) -> Picture {
+        self.draw(frame);
+        self.pictures.copy(&self.frame)
     }
 
     /// The morph of `frame`'s visemes into the frame buffer.
@@ -173,7 +182,7 @@ fn draw_speech(
                     return false;
                 }
             }
-            let rgb = renderer.draw(&frame).to_vec();
+            let rgb = renderer.picture(&frame);
             done.frames += 1;
             if !send(
                 Media::Video {

@@ -114,7 +114,7 @@ impl<'a> Live<'a> {
             let mut samples = vec![0i16; (a1 - a0) as usize];
             let frame = self.frame(k, a0, &mut samples);
             self.shown = frame;
-            let rgb = self.renderer.draw(&frame).to_vec();
+            let rgb = self.renderer.picture(&frame);
             // The frame goes in when its time comes on the pipeline's clock.
             while !self.clock.wait_until(pts) {
                 if stop.load(Ordering::Relaxed) {

@@ -3,6 +3,7 @@
 //! elements, `video` and `audio` — with the bus watched for errors, which come back naming
 //! the element.
 
+mod picture;
 mod priming;
 pub mod template;
 
@@ -17,6 +18,7 @@ use gstreamer_app as gst_app;
 use gstreamer_video as gst_video;
 
 use crate::plugin::miketalksrc::MiketalkSrc;
+pub use picture::{Picture, PicturePool};
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -75,7 +77,7 @@ fn package_of(element: &str) -> &'static str {
 /// What a producer hands the element's pads, in presentation order.
 pub enum Media {
     /// Frame `index` (shown at index / fps), RGB rows without padding.
-    Video { index: u64, rgb: Vec<u8> },
+    Video { index: u64, rgb: Picture },
     /// Mono samples starting at sample `offset`.
     Audio { offset: u64, samples: Vec<i16> },
 }
@@ -436,15 +438,46 @@ impl Pipeline {
     }
 }
 
+/// What turns pictures into a video pad's buffers: their layout, a pool of buffers
+/// reused as downstream lets them go, and the I420 conversion, which keeps the last
+/// picture.
+pub struct VideoOut {
+    pub info: gst_video::VideoInfo,
+    pool: gst::BufferPool,
+    i420: crate::color::I420Stream,
+}
+
+impl VideoOut {
+    /// Buffers for `info`, negotiated as `caps`.
+    pub fn new(info: gst_video::VideoInfo, caps: &gst::Caps) -> Result<VideoOut, glib::BoolError> {
+        let pool = gst_video::VideoBufferPool::new().upcast::<gst::BufferPool>();
+        let mut config = pool.config();
+        config.set_params(Some(caps), info.size() as u32, 2, 0);
+        pool.set_config(config)?;
+        pool.set_active(true)?;
+        Ok(VideoOut {
+            info,
+            pool,
+            i420: crate::color::I420Stream::new(),
+        })
+    }
+}
+
+impl Drop for VideoOut {
+    fn drop(&mut self) {
+        // Buffers still downstream are freed as they come back.
+        let _ = self.pool.set_active(false);
+    }
+}
+
 impl Media {
-    /// The buffer of this frame (RGB, or I420 converted here by `i420`, the stream's
-    /// converter, laid out as `video` says, at `fps`) or these samples
+    /// The buffer of this frame (RGB, or I420 converted here, laid out as `video` says,
+    /// at `fps`) or these samples
     /// (S16LE mono at `rate`), timestamped from its frame index or sample offset: the one
     /// frame-time rule of the appsrc path and the elements alike.
     pub fn into_buffer(
         self,
-        video: Option<&gst_video::VideoInfo>,
-        i420: &mut crate::color::I420Stream,
+        video: Option<&mut VideoOut>,
         fps: u32,
         rate: u32,
     ) -> Result<gst::Buffer, gst::FlowError> {
@@ -455,10 +488,10 @@ impl Media {
         };
         match self {
             Media::Video { index, rgb } => {
-                let info = video.ok_or(gst::FlowError::NotNegotiated)?;
+                let out = video.ok_or(gst::FlowError::NotNegotiated)?;
+                let info = &out.info;
                 let (pts, next) = (at(index, fps)?, at(index + 1, fps)?);
-                let mut buffer =
-                    gst::Buffer::with_size(info.size()).map_err(|_| gst::FlowError::Error)?;
+                let mut buffer = out.pool.acquire_buffer(None)?;
                 {
                     let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
                     buffer.set_pts(pts);
@@ -473,7 +506,7 @@ impl Media {
                                 offsets: [at(0), at(1), at(2)],
                                 strides: [stride(0), stride(1), stride(2)],
                             };
-                            i420.convert(rgb, width, height, planes, &mut map);
+                            out.i420.convert(rgb, width, height, planes, &mut map);
                         }
                         _ => {
                             // GStreamer's RGB rows are padded to 4 bytes; the renderer's

@@ -16,7 +16,7 @@ use gstreamer_audio as gst_audio;
 use gstreamer_base as gst_base;
 use gstreamer_video as gst_video;
 
-use crate::pipeline::{Format, Media};
+use crate::pipeline::{Format, Media, VideoOut};
 use crate::plugin::lock;
 use crate::render;
 
@@ -126,7 +126,7 @@ struct Stream {
     media: Receiver<Media>,
     /// The events that open the stream, sent before the first buffer.
     opening: Vec<gst::Event>,
-    video: Option<gst_video::VideoInfo>,
+    video: Option<VideoOut>,
     format: Format,
     failed: Arc<AtomicBool>,
     flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
@@ -135,8 +135,6 @@ struct Stream {
     /// enough) and the pad sent its EOS: what comes for it is dropped, so the other pad
     /// still gets its media.
     ended: bool,
-    /// The video's conversion to I420, which keeps the last picture.
-    i420: crate::color::I420Stream,
 }
 
 impl Outputs {
@@ -239,10 +237,11 @@ impl Outputs {
             flow: Arc::clone(&self.flow),
             element: element.downgrade(),
             ended: false,
-            i420: crate::color::I420Stream::new(),
         };
+        let video_out = VideoOut::new(video_info, &video_caps)
+            .map_err(|e| gst::error_msg!(gst::CoreError::Negotiation, ("video buffers: {e}")))?;
         let streams = [
-            stream(&self.video, video_rx, video_caps, Some(video_info)),
+            stream(&self.video, video_rx, video_caps, Some(video_out)),
             stream(&self.audio, audio_rx, audio_caps, None),
         ];
         lock(&self.flow).reset();
@@ -350,8 +349,7 @@ impl Stream {
             Ok(item) => {
                 let pushed = item
                     .into_buffer(
-                        self.video.as_ref(),
-                        &mut self.i420,
+                        self.video.as_mut(),
                         self.format.fps,
                         self.format.sample_rate,
                     )

@@ -331,7 +331,7 @@ impl Miketalk {
             if !feed.deliver(silence)
                 || !feed.deliver(Media::Video {
                     index: k,
-                    rgb: rest.clone(),
+                    rgb: rest.clone().into(),
                 })
             {
                 return Err(gst::FlowError::Flushing);
