@@ -54,19 +54,21 @@ impl<'m> Renderer<'m> {
     pub fn draw(&mut self, frame: &Frame) -> &[u8] {
         self.draw_mouth(frame);
         if !self.living.is_still() {
-            let rest = self.model.silence();
-            let speaking = match &frame.mix {
-                Some(mix) => mix
-                    .visemes
-                    .iter()
-                    .zip(&mix.weights)
-                    .any(|(&v, &w)| w > 0.0 && v != rest),
-                None => frame.from != rest || frame.to != rest,
-            };
+            let speaking = speaking(self.model, frame);
             self.living
                 .apply(self.model, frame.index, speaking, &mut self.frame);
         }
         &self.frame
+    }
+
+    /// This renderer drawing the mouth alone, and the face's life that it drew after it
+    /// (None for a still face), to draw on another thread.
+    fn into_stages(mut self) -> (Renderer<'m>, Option<Living>) {
+        if self.living.is_still() {
+            return (self, None);
+        }
+        let living = std::mem::replace(&mut self.living, Living::still());
+        (self, Some(living))
     }
 
     /// The picture of `frame` to hand over: [`Renderer::draw`]'s, in a buffer that comes
@@ -102,27 +104,46 @@ impl<'m> Renderer<'m> {
     }
 }
 
+/// Whether the face is speaking in `frame`: any viseme in it but the rest face's.
+fn speaking(model: &FaceModel, frame: &Frame) -> bool {
+    let rest = model.silence();
+    match &frame.mix {
+        Some(mix) => mix
+            .visemes
+            .iter()
+            .zip(&mix.weights)
+            .any(|(&v, &w)| w > 0.0 && v != rest),
+        None => frame.from != rest || frame.to != rest,
+    }
+}
+
 /// Sentences Festival may synthesize ahead of the one being drawn.
 const SPEECH_AHEAD: usize = 1;
+/// Frames whose mouth is drawn while the eyes and head of earlier ones are.
+const LIFE_AHEAD: usize = 4;
 
 /// Speaks `text` with the face `renderer` draws, its mouth moved by `sync` (a new stream
 /// at the renderer's frame rate), handing media to `deliver` (which says whether it was taken) in
 /// presentation order: audio in chunks, each frame once the audio before it is handed
 /// over. `progress` is told the bytes of text done after each sentence.
 ///
-/// Festival runs on a thread of its own, a sentence ahead: it is another process, and
-/// while it synthesizes the next sentence this thread draws the frames of the last one,
-/// so Festival's time is not added to the drawing's.
+/// The work runs as a pipeline of three threads, each stage on what the one before
+/// handed it, as GStreamer's own elements run: Festival (another process) a sentence
+/// ahead; the mouth on this thread; the eyes and head of a living face on a third. Stages
+/// side by side keep both cores busy, where sharing out each frame's rows had the cores
+/// wait for each other frame after frame.
 pub fn render(
     festival: &mut Festival,
     text: &str,
     renderer: Renderer,
     sync: Lipsync,
-    deliver: &dyn Fn(Media) -> bool,
+    deliver: &(dyn Fn(Media) -> bool + Sync),
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, festival::Error> {
     let (tx, utterances) = crossbeam_channel::bounded(SPEECH_AHEAD);
+    let (mut renderer, living) = renderer.into_stages();
+    let model = renderer.model();
     std::thread::scope(|scope| {
         std::thread::Builder::new()
             .name("miketalk-speech".into())
@@ -140,21 +161,54 @@ pub fn render(
                 }
             })
             .map_err(festival::Error::Spawn)?;
-        draw_speech(utterances, renderer, sync, deliver, stop, progress)
+        let lives = match living {
+            Some(mut living) => {
+                let (tx, frames) = crossbeam_channel::bounded::<(Frame, Picture)>(LIFE_AHEAD);
+                std::thread::Builder::new()
+                    .name("miketalk-life".into())
+                    .spawn_scoped(scope, move || {
+                        for (frame, mut rgb) in frames {
+                            let speaking = speaking(model, &frame);
+                            living.apply(model, frame.index, speaking, &mut rgb);
+                            let index = frame.index;
+                            // Refused: the frames no longer reach the stage, which ends.
+                            if !deliver(Media::Video { index, rgb }) {
+                                break;
+                            }
+                        }
+                    })
+                    .map_err(festival::Error::Spawn)?;
+                Some(tx)
+            }
+            None => None,
+        };
+        let video = |frame: &Frame| {
+            let rgb = renderer.picture(frame);
+            match &lives {
+                Some(tx) => tx.send((*frame, rgb)).is_ok(),
+                None => deliver(Media::Video {
+                    index: frame.index,
+                    rgb,
+                }),
+            }
+        };
+        let result = draw_speech(utterances, model, sync, video, deliver, stop, progress);
+        drop(lives);
+        result
     })
 }
 
-/// The frames and audio of `utterances` (each with the bytes of text done once it is
-/// spoken), in presentation order; see [`render`].
+/// The frames (to `video`) and audio of `utterances` (each with the bytes of text done
+/// once it is spoken), in presentation order; see [`render`].
 fn draw_speech(
     utterances: crossbeam_channel::Receiver<(Result<festival::Utterance, festival::Error>, usize)>,
-    mut renderer: Renderer,
+    model: &FaceModel,
     mut sync: Lipsync,
+    mut video: impl FnMut(&Frame) -> bool,
     deliver: &dyn Fn(Media) -> bool,
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, festival::Error> {
-    let model = renderer.model();
     let fps = sync.fps();
     let map = |p| model.visemes_for(p);
     let mut audio: VecDeque<(u64, Vec<i16>)> = VecDeque::new();
@@ -182,15 +236,9 @@ fn draw_speech(
                     return false;
                 }
             }
-            let rgb = renderer.picture(&frame);
             done.frames += 1;
-            if !send(
-                Media::Video {
-                    index: frame.index,
-                    rgb,
-                },
-                done,
-            ) {
+            if !video(&frame) {
+                done.cut = true;
                 return false;
             }
             if stop.load(Ordering::Relaxed) {

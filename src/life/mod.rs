@@ -105,6 +105,16 @@ impl Living {
         }
     }
 
+    /// A face of which only the mouth moves.
+    pub fn still() -> Living {
+        Living {
+            fps: 1,
+            first_frame: 0,
+            blinks: None,
+            head: None,
+        }
+    }
+
     /// Whether anything moves besides the mouth.
     pub fn is_still(&self) -> bool {
         self.blinks.is_none() && self.head.is_none()

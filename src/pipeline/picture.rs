@@ -2,7 +2,7 @@
 //! drawing thread to the video pad's, and allocating 300 KB for each one made the
 //! allocator map, fault in and zero fresh pages frame after frame.
 
-use std::ops::Deref;
+use std::ops::{Deref, DerefMut};
 use std::sync::{Arc, Mutex, Weak};
 
 /// Pictures a pool keeps for reuse: more than the frames in flight between the drawing
@@ -48,6 +48,12 @@ impl Deref for Picture {
 
     fn deref(&self) -> &[u8] {
         &self.bytes
+    }
+}
+
+impl DerefMut for Picture {
+    fn deref_mut(&mut self) -> &mut [u8] {
+        &mut self.bytes
     }
 }
 
