@@ -3,7 +3,8 @@
 //! default model's size (the placeholder at 360×288), and the time from the start to the
 //! first frame reaching the file sink. A bench binary: the best of two runs of each, with
 //! the mp4 template (with and without coarticulation) and, for the ratio, the earlier one
-//! that let x264 encode RGB as 4:4:4, through the appsrc elements, without coarticulation.
+//! that let x264 encode RGB as 4:4:4, through the appsrc elements, without coarticulation;
+//! and, once `scripts/build-franck.sh` has built it, with the real face by default.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
@@ -30,8 +31,16 @@ fn main() {
     let model = Arc::new(model::build(&manifest, &|_, _| {}).expect("building the model"));
     // Interleaved, the best of two each: the first run also pays GStreamer's start-up.
     let mp4 = template::load("mp4").expect("mp4");
+    let franck = model::models_dir().join(model::FRANCK);
+    let franck = franck
+        .is_file()
+        .then(|| Arc::new(model::FaceModel::load(&franck).expect("loading the real face")));
     let (mut now, mut still, mut pairwise, mut before) = (0f64, 0f64, 0f64, 0f64);
+    let mut real = 0f64;
     for _ in 0..2 {
+        if let Some(franck) = &franck {
+            real = real.max(say(franck, &mp4, dir.path(), "mp4, franck", "dominance", true));
+        }
         now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance", true));
         still = still.max(say(
             &model,
@@ -68,6 +77,10 @@ fn main() {
         "say/mp4: blinks and head motion at {:.2}x the speed of a still face",
         now / still
     );
+    match franck {
+        Some(_) => println!("say/mp4: the real face at {:.2}x the placeholder's speed", real / now),
+        None => println!("say/mp4: the real face is not built (scripts/build-franck.sh): left out"),
+    }
 }
 
 /// Writes the text through `template` with `coarticulation`, blinking and moving the head
