@@ -303,6 +303,13 @@ fn main() {
                 bucket.iter().map(|s| s[1] - s[3]).sum::<f64>() / k,
                 100.0 * wins as f64 / k
             );
+            if bucket.iter().all(|s| !s[5].is_nan()) {
+                println!(
+                    "          ours − DIS-driven {:+.3} dB / {:+.4} SSIM",
+                    bucket.iter().map(|s| s[0] - s[5]).sum::<f64>() / k,
+                    bucket.iter().map(|s| s[1] - s[6]).sum::<f64>() / k,
+                );
+            }
         }
     }
 }
