@@ -83,7 +83,7 @@ impl Morpher {
             .zip(terms[..n].par_iter())
             .for_each(|((((acc, row), (pyramid, filled)), image), terms)| {
                 clear(acc, region, w);
-                warp_towards(image, terms, region, w, h, s.splat, row, acc);
+                warp_towards(image, terms, region, w, h, s.splat, s.still, row, acc);
                 if pushpull {
                     pyramid.fill(acc, image, region, w, h, filled);
                 }
@@ -108,6 +108,7 @@ impl Morpher {
         let w = self.width;
         let min = self.settings.min_weight;
         let n = images.len();
+        let occlusion = self.settings.occlusion;
         let (x0, x1) = (region.x0, region.x1);
         for y in region.y0..region.y1 {
             let row = y * w;
@@ -137,7 +138,8 @@ impl Morpher {
                 // Every warp landed on every pixel of the row: the plain dissolve.
                 for (p, (o, hole)) in dst.chunks_exact_mut(3).zip(hole.iter_mut()).enumerate() {
                     let mut rgb = [0.0f32; 3];
-                    for (line, weight) in lines.iter().zip(weights) {
+                    let shares = occluded(&lines, p, weights, occlusion);
+                    for (line, weight) in lines.iter().zip(&shares[..n]) {
                         let a = &line[p * ACC..p * ACC + ACC];
                         let s = 1.0 / a[3];
                         for (v, c) in rgb.iter_mut().zip(&a[..3]) {
@@ -155,7 +157,16 @@ impl Morpher {
                 let x = x0 + p;
                 let mut rgb = [0.0f32; 3];
                 let mut reached = false;
-                for (k, weight) in weights.iter().enumerate().take(n) {
+                // Where every warp landed, weighed as the pairwise morph weighs them.
+                let all = lines.iter().all(|l| l[p * ACC + 4] > min);
+                let shares = if all {
+                    occluded(&lines, p, weights, occlusion)
+                } else {
+                    let mut s = [0.0; MAX_BLEND];
+                    s[..n].copy_from_slice(weights);
+                    s
+                };
+                for (k, weight) in shares.iter().enumerate().take(n) {
                     let (acc, fill) = &self.warps[k];
                     reached |= acc[(row + x) * ACC + 4] > min;
                     let c = colour(acc, fill, min, row + x, x);
@@ -170,6 +181,27 @@ impl Morpher {
             }
         }
     }
+}
+
+/// The dissolve's weights of warps that all landed on pixel `p` of their `lines`: as
+/// [`super::occluded`] weighs two, each share times the warp's mean splat weight there
+/// to the power `power`, normalized.
+#[inline]
+fn occluded(lines: &[&[f32]], p: usize, weights: &[f32], power: u32) -> [f32; MAX_BLEND] {
+    let mut out = [0.0; MAX_BLEND];
+    out[..weights.len()].copy_from_slice(weights);
+    if power == 0 {
+        return out;
+    }
+    let mut sum = 0.0;
+    for (o, line) in out.iter_mut().zip(lines) {
+        let a = &line[p * ACC..p * ACC + ACC];
+        *o *= (a[3] / a[4]).powi(power as i32);
+        sum += *o;
+    }
+    let s = 1.0 / sum;
+    out.iter_mut().for_each(|o| *o *= s);
+    out
 }
 
 /// A flow from the image being warped, its splat weights, and its scale.
@@ -187,9 +219,11 @@ fn warp_towards(
     w: usize,
     h: usize,
     how: Splat,
+    still: f32,
     row: &mut [f32],
     acc: &mut [f32],
 ) {
+    let still2 = still * still;
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
     let total: f32 = terms.iter().flatten().map(|t| t.2).sum::<f32>().max(1e-6);
     let (x0, x1) = (region.x0, region.x1);
@@ -221,6 +255,23 @@ fn warp_towards(
             let n = b - a;
             let (fu, fv, fz) = (&flow.u[j..j + n], &flow.v[j..j + n], &weight[j..j + n]);
             let span = a - x0..b - x0;
+            if still2 > 0.0 {
+                // As the pairwise morph does: motion under `still` is none, weight 1.
+                let moved = us[span.clone()]
+                    .iter_mut()
+                    .zip(vs[span.clone()].iter_mut())
+                    .zip(zs[span].iter_mut());
+                for (((u, v), z), ((&fu, &fv), &fz)) in moved.zip(fu.iter().zip(fv).zip(fz)) {
+                    if fu * fu + fv * fv < still2 {
+                        *z += scale;
+                    } else {
+                        *u += scale * fu;
+                        *v += scale * fv;
+                        *z += scale * fz;
+                    }
+                }
+                continue;
+            }
             for (u, f) in us[span.clone()].iter_mut().zip(fu) {
                 *u += scale * f;
             }

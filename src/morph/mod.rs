@@ -61,6 +61,13 @@ pub struct Settings {
     /// by e pixels weighs exp(−consistency·e), so pixels that have no match in the other
     /// image (appearing teeth, occluded skin) give way to those that do.
     pub consistency: f32,
+    /// Where both warps land, each counts in the dissolve by its share times its mean
+    /// splat weight there to this whole power (0: the plain dissolve), so the warp whose
+    /// pixels are consistent and in front counts more. Scanline filling only.
+    pub occlusion: u32,
+    /// Motion under this many pixels is taken as none: such pixels stay put instead of
+    /// being resampled by a splat at a sub-pixel offset.
+    pub still: f32,
 }
 
 impl Default for Settings {
@@ -75,6 +82,12 @@ impl Default for Settings {
     /// Push–pull filling gives 26.68 / 0.8610 there but costs 0.25 ms of a 0.58 ms frame
     /// at 360×288, so scanlines stay the default. A depth of 0.3 keeps what moves more in
     /// front; on the placeholder a depth of 1 scattered mis-matched pixels over the chin.
+    /// Taking motion under half a pixel as none (`still`) gives 26.67 / 0.8599 at gap 8
+    /// and 25.47 / 0.8248 at gap 12 against 26.65 / 0.8597 and 25.45 / 0.8246, the
+    /// tearing unchanged. Occlusion weighting of the dissolve (`occlusion` 4) makes the
+    /// morph driven by our flow beat the DIS-driven one (26.66 / 0.8592 against 26.65 /
+    /// 0.8589, 25.45 / 0.8238 against 25.43 / 0.8235), but by lowering DIS's more than
+    /// ours, and it tears the teeth again (worst 2.73, 73 frames over 1.25): off.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
@@ -83,6 +96,8 @@ impl Default for Settings {
             min_weight: 0.25,
             depth: 0.3,
             consistency: 0.25,
+            occlusion: 0,
+            still: 0.5,
         }
     }
 }
@@ -101,6 +116,8 @@ impl Settings {
                 ("depth", _) => self.depth = number()?,
                 ("consistency", _) => self.consistency = number()?,
                 ("min_weight", _) => self.min_weight = number()?,
+                ("occlusion", _) => self.occlusion = value.parse().map_err(|_| bad())?,
+                ("still", _) => self.still = number()?,
                 ("median", "none") => self.median = Median::None,
                 ("median", "holes") => self.median = Median::Holes,
                 ("median", "region") => self.median = Median::Region,
@@ -251,14 +268,14 @@ impl Morpher {
         rayon::join(
             || {
                 clear(warp0, region, w);
-                forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat);
+                forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat, s.still);
                 if pushpull {
                     f0.0.fill(warp0, i0, region, w, h, &mut f0.1);
                 }
             },
             || {
                 clear(warp1, region, w);
-                forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat);
+                forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat, s.still);
                 if pushpull {
                     f1.0.fill(warp1, i1, region, w, h, &mut f1.1);
                 }
@@ -305,6 +322,7 @@ impl Morpher {
     fn combine(&mut self, i0: &[u8], i1: &[u8], alpha: f32, region: Rect, out: &mut [u8]) {
         let w = self.width;
         let min = self.settings.min_weight;
+        let occlusion = self.settings.occlusion;
         let warp = |acc, source| Warp {
             acc,
             source,
@@ -333,7 +351,8 @@ impl Morpher {
                     last = x;
                     continue;
                 }
-                let (s0, s1) = ((1.0 - alpha) / a[3], alpha / b[3]);
+                let (w0, w1) = occluded(1.0 - alpha, a, occlusion, alpha, b);
+                let (s0, s1) = (w0 / a[3], w1 / b[3]);
                 for c in 0..3 {
                     out[i * 3 + c] = to_u8(a[c] * s0 + b[c] * s1);
                 }
@@ -450,6 +469,24 @@ fn combine_filled(
             hole[i] = accs.iter().all(|a| a[i * ACC + 4] <= min);
         }
     }
+}
+
+/// The dissolve's weights of two warps that both landed on a pixel (`a`, `b`: their
+/// accumulators there), their shares `wa` and `wb` times each one's mean splat weight to
+/// the power `p`, normalized. The mean splat weight is high where the pixels that landed
+/// match in the other image and move more (in front): where one warp brings an occluded
+/// or mismatched pixel, the other counts more.
+#[inline]
+fn occluded(wa: f32, a: &[f32], p: u32, wb: f32, b: &[f32]) -> (f32, f32) {
+    if p == 0 {
+        return (wa, wb);
+    }
+    let (za, zb) = (
+        (a[3] / a[4]).powi(p as i32) * wa,
+        (b[3] / b[4]).powi(p as i32) * wb,
+    );
+    let n = 1.0 / (za + zb);
+    (za * n, zb * n)
 }
 
 /// A warp's colour at pixel `i` (column `x`): what landed there, or its filled hole.
@@ -606,8 +643,10 @@ fn forward_warp(
     w: usize,
     acc: &mut [f32],
     how: Splat,
+    still: f32,
 ) {
     let h = acc.len() / ACC / w;
+    let still2 = still * still;
     let fr = flow.rect;
     let rw = fr.width();
     let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
@@ -635,7 +674,10 @@ fn forward_warp(
         let row = &flow.u[(y - fr.y0) * rw..(y - fr.y0 + 1) * rw];
         let rowv = &flow.v[(y - fr.y0) * rw..(y - fr.y0 + 1) * rw];
         for x in mx0..mx1 {
-            let (u, v) = (row[x - fr.x0], rowv[x - fr.x0]);
+            let (mut u, mut v) = (row[x - fr.x0], rowv[x - fr.x0]);
+            if u * u + v * v < still2 {
+                (u, v) = (0.0, 0.0);
+            }
             let src = (y * w + x) * 3;
             let (r, g, b) = (
                 f32::from(image[src]),
@@ -834,9 +876,47 @@ mod tests {
             let v = out[(5 * w + x) * 3];
             assert!(v > 150, "pixel {x} is {v}: the dark patch shows at α = 0.9");
         }
-        // Where both land, the dissolve is the plain one.
+        // Where both land, without occlusion weighting the dissolve is the plain one.
+        let plain = Settings {
+            occlusion: 0,
+            ..Settings::default()
+        };
+        Morpher::with_settings(w, h, plain).morph(&i0, &i1, &c0, &c1, 0.9, &mut out);
         let v = out[(5 * w + 25) * 3];
         assert!((v as i32 - 182).abs() <= 2, "{v}");
+    }
+
+    #[test]
+    fn occlusion_weighting_favours_the_warp_with_the_higher_splat_weight() {
+        // Accumulators of two warps on one pixel: R, G, B by weight, weight, coverage.
+        let good = [100.0, 100.0, 100.0, 1.0, 1.0];
+        let poor = [25.0, 25.0, 25.0, 0.25, 1.0];
+        assert_eq!(occluded(0.5, &good, 0, 0.5, &poor), (0.5, 0.5));
+        let (a, b) = occluded(0.5, &good, 4, 0.5, &good);
+        assert!((a - 0.5).abs() < 1e-6 && (b - 0.5).abs() < 1e-6);
+        let (a, b) = occluded(0.5, &good, 4, 0.5, &poor);
+        assert!(a > 0.99 && (a + b - 1.0).abs() < 1e-6, "{a} {b}");
+    }
+
+    #[test]
+    fn motion_under_the_still_threshold_is_a_cross_dissolve() {
+        // A third of a pixel everywhere: under `still` the pixels stay put, not resampled.
+        let (w, h) = (16, 12);
+        let (a, b) = (gradient_image(w, h, 1), gradient_image(w, h, 2));
+        let (c0, c1) = (uniform_flow(w, h, 0.3, 0.2), uniform_flow(w, h, -0.3, -0.2));
+        let mut out = vec![0; w * h * 3];
+        Morpher::new(w, h).morph(&a, &b, &c0, &c1, 0.5, &mut out);
+        for ((o, p), q) in out.iter().zip(&a).zip(&b) {
+            let mean = (f32::from(*p) + f32::from(*q)) / 2.0;
+            assert!((f32::from(*o) - mean).abs() <= 1.0, "{o} against {mean}");
+        }
+        let moving = Settings {
+            still: 0.0,
+            ..Settings::default()
+        };
+        let mut resampled = vec![0; w * h * 3];
+        Morpher::with_settings(w, h, moving).morph(&a, &b, &c0, &c1, 0.5, &mut resampled);
+        assert_ne!(out, resampled, "without the threshold the pixels move");
     }
 
     #[test]
@@ -904,11 +984,11 @@ mod tests {
     #[test]
     fn settings_are_changed_by_name_and_bad_ones_said() {
         let s = Settings::default()
-            .with("consistency=1, fill=rows,median=none")
+            .with("consistency=1, fill=rows,median=none,occlusion=2,still=0")
             .unwrap();
         assert_eq!(
-            (s.consistency, s.fill, s.median),
-            (1.0, Fill::Rows, Median::None)
+            (s.consistency, s.fill, s.median, s.occlusion, s.still),
+            (1.0, Fill::Rows, Median::None, 2, 0.0)
         );
         let e = Settings::default().with("fill=sideways").unwrap_err();
         assert_eq!(e, "\"fill=sideways\" is not a morph setting (key=value)");
