@@ -82,9 +82,10 @@ impl Default for Settings {
     /// Push–pull filling gives 26.68 / 0.8610 there but costs 0.25 ms of a 0.58 ms frame
     /// at 360×288, so scanlines stay the default. A depth of 0.3 keeps what moves more in
     /// front; on the placeholder a depth of 1 scattered mis-matched pixels over the chin.
-    /// Taking motion under half a pixel as none (`still`) gives 26.67 / 0.8599 at gap 8
-    /// and 25.47 / 0.8248 at gap 12 against 26.65 / 0.8597 and 25.45 / 0.8246, the
-    /// tearing unchanged. Occlusion weighting of the dissolve (`occlusion` 4) makes the
+    /// Taking motion under a pixel as none (`still`) gives 26.74 / 0.8602 at gap 8 and
+    /// 25.51 / 0.8251 at gap 12 against 26.65 / 0.8597 and 25.45 / 0.8246 (half a pixel:
+    /// 26.67 / 0.8599, 25.47 / 0.8248; 1.5: 26.77 / 0.8600, 25.53 / 0.8249), the worst
+    /// tearing unchanged (0.99). Resampling what barely moves blurs more than it moves. Occlusion weighting of the dissolve (`occlusion` 4) makes the
     /// morph driven by our flow beat the DIS-driven one (26.66 / 0.8592 against 26.65 /
     /// 0.8589, 25.45 / 0.8238 against 25.43 / 0.8235), but by lowering DIS's more than
     /// ours, and it tears the teeth again (worst 2.73, 73 frames over 1.25): off.
@@ -97,7 +98,7 @@ impl Default for Settings {
             depth: 0.3,
             consistency: 0.25,
             occlusion: 0,
-            still: 0.5,
+            still: 1.0,
         }
     }
 }
