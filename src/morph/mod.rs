@@ -85,10 +85,11 @@ impl Default for Settings {
     /// Taking motion under a pixel as none (`still`) gives 26.74 / 0.8602 at gap 8 and
     /// 25.51 / 0.8251 at gap 12 against 26.65 / 0.8597 and 25.45 / 0.8246 (half a pixel:
     /// 26.67 / 0.8599, 25.47 / 0.8248; 1.5: 26.77 / 0.8600, 25.53 / 0.8249), the worst
-    /// tearing unchanged (0.99). Resampling what barely moves blurs more than it moves. Occlusion weighting of the dissolve (`occlusion` 4) makes the
-    /// morph driven by our flow beat the DIS-driven one (26.66 / 0.8592 against 26.65 /
-    /// 0.8589, 25.45 / 0.8238 against 25.43 / 0.8235), but by lowering DIS's more than
-    /// ours, and it tears the teeth again (worst 2.73, 73 frames over 1.25): off.
+    /// tearing unchanged (0.99). Resampling what barely moves blurs more than it moves.
+    /// Occlusion weighting of the dissolve (`occlusion` 4) makes the morph driven by our
+    /// flow beat the DIS-driven one (26.71 / 0.8594 against 26.69 / 0.8590, 25.48 /
+    /// 0.8240 against 25.46 / 0.8237), but by lowering DIS's more than ours, and it tears
+    /// the teeth again (worst 2.77, 76 frames over 1.25): off.
     fn default() -> Self {
         Settings {
             splat: Splat::Bilinear,
