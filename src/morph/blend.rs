@@ -10,7 +10,6 @@ use super::{
     ACC, Fill, Median, Morpher, Splat, Warp, clear, colour, combine_filled, fill_row, splat, to_u8,
 };
 use crate::flow::{Rect, SparseFlow};
-use rayon::prelude::*;
 
 /// The most images one frame blends; beyond, the smallest weights are dropped.
 pub const MAX_BLEND: usize = 3;
@@ -72,15 +71,17 @@ impl Morpher {
                 terms[t] = Some((f, self.zs.of(f, back, &s), weights[j]));
             }
         }
-        // The warps are independent: on as many cores as there are. Each warp's row of
-        // filled holes is free until the dissolve, and holds its summed flow meanwhile.
+        // Each warp's row of filled holes is free until the dissolve, and holds its summed
+        // flow meanwhile. One after the other on this core: a frame's stages run side by
+        // side in the pipeline (see `render`), which keeps both cores busier than sharing
+        // out the warps and waiting for them frame after frame.
         let pushpull = s.fill == Fill::PushPull;
         self.make_filled(n, region);
         self.warps[..n]
-            .par_iter_mut()
-            .zip(self.filled_warps[..n].par_iter_mut())
-            .zip(images.par_iter())
-            .zip(terms[..n].par_iter())
+            .iter_mut()
+            .zip(self.filled_warps[..n].iter_mut())
+            .zip(images.iter())
+            .zip(terms[..n].iter())
             .for_each(|((((acc, row), (pyramid, filled)), image), terms)| {
                 clear(acc, region, w);
                 warp_towards(image, terms, region, w, h, s.splat, s.still, row, acc);

@@ -266,23 +266,15 @@ impl Morpher {
         let [f0, f1] = &mut self.filled_warps[..2] else {
             unreachable!("two made")
         };
-        // The two warps are independent: on two cores when there are.
-        rayon::join(
-            || {
-                clear(warp0, region, w);
-                forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat, s.still);
-                if pushpull {
-                    f0.0.fill(warp0, i0, region, w, h, &mut f0.1);
-                }
-            },
-            || {
-                clear(warp1, region, w);
-                forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat, s.still);
-                if pushpull {
-                    f1.0.fill(warp1, i1, region, w, h, &mut f1.1);
-                }
-            },
-        );
+        // The two warps one after the other, as the blend's (see there).
+        clear(warp0, region, w);
+        forward_warp(i0, c0, &z0, alpha, region, w, warp0, s.splat, s.still);
+        clear(warp1, region, w);
+        forward_warp(i1, c1, &z1, 1.0 - alpha, region, w, warp1, s.splat, s.still);
+        if pushpull {
+            f0.0.fill(warp0, i0, region, w, h, &mut f0.1);
+            f1.0.fill(warp1, i1, region, w, h, &mut f1.1);
+        }
         if pushpull {
             let (a0, a1) = (&self.warp0, &self.warp1);
             let filled = [&self.filled_warps[0].1[..], &self.filled_warps[1].1[..]];
