@@ -39,7 +39,14 @@ fn main() {
     let mut real = 0f64;
     for _ in 0..2 {
         if let Some(franck) = &franck {
-            real = real.max(say(franck, &mp4, dir.path(), "mp4, franck", "dominance", true));
+            real = real.max(say(
+                franck,
+                &mp4,
+                dir.path(),
+                "mp4, franck",
+                "dominance",
+                true,
+            ));
         }
         now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance", true));
         still = still.max(say(
@@ -78,7 +85,10 @@ fn main() {
         now / still
     );
     match franck {
-        Some(_) => println!("say/mp4: the real face at {:.2}x the placeholder's speed", real / now),
+        Some(_) => println!(
+            "say/mp4: the real face at {:.2}x the placeholder's speed",
+            real / now
+        ),
         None => println!("say/mp4: the real face is not built (scripts/build-franck.sh): left out"),
     }
 }

@@ -290,6 +290,9 @@ pub struct Settings {
     pub median_radius: usize,
     /// Gaussian blur of the input images, in pixels.
     pub presmooth: f32,
+    /// Gaussian blur of the finished flow, in image heights (0: none), so that a model
+    /// of any size is smoothed alike.
+    pub postsmooth: f32,
 }
 
 impl Default for Settings {
@@ -310,6 +313,7 @@ impl Default for Settings {
             omega: 1.8,
             median_radius: 1,
             presmooth: 0.8,
+            postsmooth: 0.0,
         }
     }
 }
@@ -321,9 +325,15 @@ impl Settings {
     /// score SSIM 0.8438 with it against 0.8408 with the default, and on the placeholder
     /// the mouth then opens gradually instead of breaking up; on warped texture its mean
     /// EPE is 0.60 px against 0.12 px.
+    ///
+    /// The finished flow is then blurred (σ 4 px at 288 px high): a morph moves whole
+    /// regions, and the flow's detail below a few pixels only distorts their texture. On the held-out
+    /// franck triplets (`cargo bench --bench franck_triplets`) the morph gains 0.06 dB and
+    /// 0.001–0.002 SSIM against the unblurred flow, and beats the DIS-driven morph in both.
     pub fn visemes() -> Settings {
         Settings {
             alpha: 0.03,
+            postsmooth: 4.0 / 288.0,
             ..Settings::default()
         }
     }
@@ -353,7 +363,33 @@ pub fn compute(a: &Plane, b: &Plane, settings: &Settings) -> Flow {
         refine(la, lb, &mut level, settings, sweeps);
         flow = Some(level);
     }
-    flow.unwrap_or_else(|| Flow::zero(a.width, a.height))
+    let flow = flow.unwrap_or_else(|| Flow::zero(a.width, a.height));
+    if settings.postsmooth > 0.0 {
+        let sigma = settings.postsmooth * a.height as f32;
+        blur_flow(flow, sigma)
+    } else {
+        flow
+    }
+}
+
+/// `flow` with each component blurred by a Gaussian of `sigma` pixels.
+fn blur_flow(flow: Flow, sigma: f32) -> Flow {
+    let (width, height) = (flow.width, flow.height);
+    let blur = |data: Vec<f32>| {
+        Plane {
+            width,
+            height,
+            data,
+        }
+        .blur(sigma)
+        .data
+    };
+    Flow {
+        width,
+        height,
+        u: blur(flow.u),
+        v: blur(flow.v),
+    }
 }
 
 /// The flow from one RGB image to another, with `settings`.
