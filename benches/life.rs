@@ -28,7 +28,7 @@ use serde_json::Value;
 
 #[path = "common/release.rs"]
 mod release;
-use release::{release_binary, target_dir};
+use release::{read_json, release_binary, run, target_dir};
 
 /// About 60 s of speech with kal_diphone: plain narrative, sentences of every length.
 const TEXT: &str = "Every morning I walk down to the harbour before the town wakes up. \
@@ -238,25 +238,6 @@ fn record_idle(mp4: &Path, props: &str) -> Result<(), String> {
     };
     let _ = pipeline.set_state(gst::State::Null);
     result
-}
-
-/// Runs a command to success; its standard output.
-fn run(command: &mut Command) -> Vec<u8> {
-    let out = command
-        .output()
-        .unwrap_or_else(|e| panic!("running {command:?}: {e}"));
-    assert!(
-        out.status.success(),
-        "{command:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
-}
-
-fn read_json(path: &Path) -> Value {
-    let text =
-        fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
 }
 
 fn print_table(rows: &[(String, Value)]) {

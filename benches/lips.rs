@@ -21,7 +21,7 @@ use serde_json::Value;
 
 #[path = "common/release.rs"]
 mod release;
-use release::{release_binary, target_dir};
+use release::{read_json, release_binary, run, target_dir};
 
 /// Bilabials, open vowels, both in one breath, fast runs of short words and slow speech
 /// broken by pauses.
@@ -172,25 +172,6 @@ fn real_clip(wrapper: &Path, clip: &Path, json: &Path) -> Value {
             .arg(json));
     }
     read_json(json)
-}
-
-/// Runs a command to success; its standard output.
-fn run(command: &mut Command) -> Vec<u8> {
-    let out = command
-        .output()
-        .unwrap_or_else(|e| panic!("running {command:?}: {e}"));
-    assert!(
-        out.status.success(),
-        "{command:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
-}
-
-fn read_json(path: &Path) -> Value {
-    let text =
-        fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
 }
 
 fn numbers(value: &Value) -> Vec<Option<f64>> {
