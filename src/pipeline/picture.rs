@@ -17,16 +17,6 @@ pub struct Picture {
     home: Weak<Spares>,
 }
 
-impl Picture {
-    pub fn len(&self) -> usize {
-        self.bytes.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.bytes.is_empty()
-    }
-}
-
 impl Default for Picture {
     fn default() -> Picture {
         Vec::new().into()
