@@ -19,3 +19,4 @@ pub mod plugin;
 pub mod register;
 pub mod render;
 pub mod video;
+pub mod webrtc;

@@ -65,6 +65,104 @@ pub struct PipelineArgs {
     /// Where to write the rtp pipeline's SDP file.
     #[arg(long, value_name = "FILE", default_value = "miketalk.sdp")]
     pub sdp: PathBuf,
+    /// The WHIP endpoint the whip pipeline pushes to (http:// or https://).
+    #[arg(long, value_name = "URL", value_parser = whip_url)]
+    pub whip_url: Option<String>,
+    #[command(flatten)]
+    pub ice: IceArgs,
+}
+
+/// Where WebRTC (the whep and whip pipelines) finds its ICE candidates. By default only
+/// loopback, and no server is asked: nothing leaves the machine.
+#[derive(Debug, Clone, Args)]
+pub struct IceArgs {
+    /// WebRTC: a STUN server, for the address a NAT maps this machine to
+    /// (stun://HOST:PORT). None by default.
+    #[arg(long, value_name = "URL", value_parser = stun_url)]
+    pub stun: Option<String>,
+    /// WebRTC: a TURN server to relay through where no direct path exists
+    /// (turn://USER:PASSWORD@HOST:PORT, or turns://); may be repeated.
+    #[arg(long, value_name = "URL", value_parser = turn_url)]
+    pub turn: Vec<String>,
+    /// WebRTC: an address of this machine that ICE offers candidates on; may be repeated;
+    /// `any` for every address it has.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1", value_parser = ice_ip)]
+    pub ice_ip: Vec<String>,
+    /// WebRTC: the UDP ports ICE may take, MIN-MAX (a firewall's opening). Any by default.
+    #[arg(long, value_name = "MIN-MAX", value_parser = ice_ports)]
+    pub ice_ports: Option<(u16, u16)>,
+}
+
+impl IceArgs {
+    pub fn ice(&self) -> crate::webrtc::Ice {
+        crate::webrtc::Ice {
+            addresses: if self.ice_ip.iter().any(|a| a == "any") {
+                Vec::new()
+            } else {
+                self.ice_ip.clone()
+            },
+            stun: self.stun.clone(),
+            turn: self.turn.clone(),
+            ports: self.ice_ports,
+        }
+    }
+}
+
+/// A `--whip-url`: an http or https URL.
+pub fn whip_url(text: &str) -> Result<String, String> {
+    let rest = text
+        .strip_prefix("https://")
+        .or_else(|| text.strip_prefix("http://"))
+        .ok_or("a WHIP endpoint is an http:// or https:// URL")?;
+    if rest.is_empty() || rest.starts_with('/') || text.chars().any(|c| c.is_whitespace()) {
+        return Err("the URL has no host".into());
+    }
+    Ok(text.to_owned())
+}
+
+fn server_url(text: &str, schemes: &[&str]) -> Result<String, String> {
+    let ok = schemes.iter().any(|s| {
+        text.strip_prefix(s)
+            .and_then(|r| r.strip_prefix("://"))
+            .is_some_and(|r| !r.is_empty())
+    });
+    if !ok || text.chars().any(|c| c.is_whitespace()) {
+        return Err(format!("expected {}://HOST:PORT", schemes.join(":// or ")));
+    }
+    Ok(text.to_owned())
+}
+
+/// A `--stun` server.
+pub fn stun_url(text: &str) -> Result<String, String> {
+    server_url(text, &["stun", "stuns"])
+}
+
+/// A `--turn` server.
+pub fn turn_url(text: &str) -> Result<String, String> {
+    server_url(text, &["turn", "turns"])
+}
+
+/// An `--ice-ip`: an IP address, or `any`.
+pub fn ice_ip(text: &str) -> Result<String, String> {
+    if text == "any" || text.parse::<std::net::IpAddr>().is_ok() {
+        Ok(text.to_owned())
+    } else {
+        Err("expected an IP address of this machine, or any".into())
+    }
+}
+
+/// `--ice-ports MIN-MAX`.
+pub fn ice_ports(text: &str) -> Result<(u16, u16), String> {
+    let bad = || "expected MIN-MAX, two UDP ports with MIN <= MAX".to_owned();
+    let (a, b) = text.split_once('-').ok_or_else(bad)?;
+    let (min, max): (u16, u16) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if min == 0 || min > max {
+        return Err(bad());
+    }
+    Ok((min, max))
 }
 
 /// The description of `args` with its placeholders filled, and the output file it
@@ -114,6 +212,13 @@ pub fn describe(args: &PipelineArgs, direct: bool) -> Result<(String, Option<Out
     values.insert("port", args.port.to_string());
     values.insert("audio_port", audio_port.to_string());
     values.insert("device", args.device.clone());
+    if let Some(url) = &args.whip_url {
+        values.insert("whip_url", url.clone());
+    } else if template::placeholders(&raw).iter().any(|p| p == "whip_url") {
+        return Err(Failure::input(
+            "the whip pipeline pushes to a WHIP endpoint: give it with --whip-url URL",
+        ));
+    }
     Ok((
         template::render(&raw, &values).map_err(Failure::input)?,
         output,
@@ -129,6 +234,10 @@ pub fn build(args: &PipelineArgs, description: &str) -> Result<Pipeline, Failure
         }
         _ => Failure::runtime(e),
     })?;
+    let ice = args.ice.ice();
+    for sink in pipeline.webrtc_sinks() {
+        ice.apply(&sink);
+    }
     if args.pipeline_string.is_none() && args.pipeline == "rtp" {
         let audio_port = args.port + 2;
         std::fs::write(&args.sdp, pipeline::sdp(&args.host, args.port, audio_port))

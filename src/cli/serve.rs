@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use clap::Args;
 use clap::parser::{ArgMatches, ValueSource};
+use gstreamer::prelude::*;
 use serde::Deserialize;
 
 use super::say::{PipelineArgs, build, describe, face_and_voice, stop_on_signals};
@@ -19,12 +20,27 @@ use crate::daemon::{self, Daemon, Refusal};
 const FPS: std::ops::RangeInclusive<i64> = 1..=120;
 const LEAD_MS: std::ops::RangeInclusive<u64> = 40..=5000;
 const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
+const VIEWERS: std::ops::RangeInclusive<u64> = 1..=1000;
+
+/// A `--cors-origin`: scheme, host and port, as browsers send it in `Origin`.
+fn origin(text: &str) -> Result<String, String> {
+    let rest = text
+        .strip_prefix("https://")
+        .or_else(|| text.strip_prefix("http://"))
+        .ok_or("an origin is http://HOST[:PORT] or https://HOST[:PORT]")?;
+    if rest.is_empty() || rest.contains('/') || !rest.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err("an origin has no path: http://HOST[:PORT] or https://HOST[:PORT]".into());
+    }
+    Ok(text.to_owned())
+}
 
 #[derive(Debug, Args)]
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
     options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
-    voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, token); options on the command line win. SIGHUP reloads \
+    voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, whip_url, stun, \
+    turn, ice_ip, ice_ports, max_viewers, cors_origin, token, whip_token); options on the command line win. \
+    whip_token is the bearer token the whip pipeline gives its endpoint. SIGHUP reloads \
     the token from it. See systemd/miketalk.toml."
 )]
 pub struct ServeArgs {
@@ -70,6 +86,17 @@ pub struct ServeArgs {
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(QUEUE))]
     pub queue: u64,
+    /// The whep pipeline: how many WHEP viewers may watch at once; beyond, offers are
+    /// refused (HTTP 503).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(VIEWERS))]
+    pub max_viewers: u64,
+    /// The whep pipeline: an origin (https://example.org) whose pages may use /v1/whep;
+    /// may be repeated. Any origin by default: the token, not the origin, guards it.
+    #[arg(long, value_name = "ORIGIN", value_parser = origin)]
+    pub cors_origin: Vec<String>,
+    /// The bearer token the whip pipeline gives its endpoint (only from the --config file).
+    #[arg(skip)]
+    pub whip_token: Option<Token>,
     /// Whether the token came from the command line, which a reload leaves alone.
     #[arg(skip)]
     pub token_from_command_line: bool,
@@ -93,6 +120,27 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         model.name, model.width, model.height, args.fps
     );
     let pipeline = build(&args.out, &description)?;
+    let sinks = pipeline.webrtc_sinks();
+    if let Some(token) = &args.whip_token {
+        sinks
+            .iter()
+            .for_each(|s| crate::webrtc::give_token(s, token.as_str()));
+    }
+    let whep = sinks
+        .iter()
+        .find(|s| s.name() == crate::webrtc::WHEP_SINK)
+        .map(|sink| {
+            let settings = crate::webrtc::whep::Settings {
+                viewers: args.max_viewers as usize,
+                ..Default::default()
+            };
+            Arc::new(crate::webrtc::whep::Whep::attach(sink, settings))
+        });
+    if whep.is_some() && args.stdin {
+        return Err(Failure::input(
+            "the whep pipeline serves its viewers on the control API: drop --stdin",
+        ));
+    }
     let server = if args.stdin {
         None
     } else {
@@ -139,10 +187,23 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let control = daemon.control.clone();
     if let Some(server) = server {
         eprintln!("miketalk: listening on http://{}", args.listen);
-        let (stop, control, token) = (Arc::clone(&stop), control.clone(), Arc::clone(&token));
+        if whep.is_some() {
+            eprintln!(
+                "miketalk: WHEP at http://{}/v1/whep; watch it at http://{}/",
+                args.listen, args.listen
+            );
+        }
+        let api = daemon::http::Api {
+            control: control.clone(),
+            voice,
+            token: Arc::clone(&token),
+            whep: whep.clone(),
+            cors_origins: args.cors_origin.clone(),
+        };
+        let stop = Arc::clone(&stop);
         std::thread::Builder::new()
             .name("http".into())
-            .spawn(move || daemon::http::serve(server, control, voice, token, &stop))
+            .spawn(move || daemon::http::serve(server, api, &stop))
             .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
     } else {
         let stop = Arc::clone(&stop);
@@ -251,7 +312,15 @@ pub struct ConfigFile {
     lead_ms: Option<u64>,
     queue: Option<u64>,
     on_stop: Option<OnStop>,
+    whip_url: Option<String>,
+    stun: Option<String>,
+    turn: Option<Vec<String>>,
+    ice_ip: Option<Vec<String>>,
+    ice_ports: Option<String>,
+    max_viewers: Option<u64>,
+    cors_origin: Option<Vec<String>>,
     token: Option<Token>,
+    whip_token: Option<Token>,
 }
 
 impl ConfigFile {
@@ -307,17 +376,55 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.lead_ms => args.lead_ms, "lead_ms";
         file.queue => args.queue, "queue";
         file.on_stop => args.on_stop, "on_stop";
+        file.stun => args.out.ice.stun, "stun";
+        file.turn => args.out.ice.turn, "turn";
+        file.ice_ip => args.out.ice.ice_ip, "ice_ip";
+        file.max_viewers => args.max_viewers, "max_viewers";
+        file.cors_origin => args.cors_origin, "cors_origin";
     );
+    let name = path.display();
+    // What the command line checks, checked again for the file's values.
+    let check = |key: &str, value: &str, parse: fn(&str) -> Result<String, String>| {
+        parse(value).map_err(|e| Failure::input(format!("{name}: {key} = {value:?}: {e}")))
+    };
+    if let Some(url) = file.whip_url
+        && !given("whip_url")
+    {
+        args.out.whip_url = Some(check("whip_url", &url, super::say::whip_url)?);
+    }
+    for (key, values, parse) in [
+        (
+            "stun",
+            args.out.ice.stun.iter().cloned().collect::<Vec<_>>(),
+            super::say::stun_url as fn(&str) -> _,
+        ),
+        ("turn", args.out.ice.turn.clone(), super::say::turn_url),
+        ("ice_ip", args.out.ice.ice_ip.clone(), super::say::ice_ip),
+        ("cors_origin", args.cors_origin.clone(), origin),
+    ] {
+        for value in values {
+            check(key, &value, parse)?;
+        }
+    }
+    if let Some(ports) = file.ice_ports
+        && !given("ice_ports")
+    {
+        args.out.ice.ice_ports = Some(
+            super::say::ice_ports(&ports)
+                .map_err(|e| Failure::input(format!("{name}: ice_ports = {ports:?}: {e}")))?,
+        );
+    }
+    args.whip_token = file.whip_token;
     args.token_from_command_line = given("token");
     if !args.token_from_command_line {
         args.token = file.token;
     }
-    let name = path.display();
     let fps = (*FPS.start() as u64)..=(*FPS.end() as u64);
     for (key, value, range) in [
         ("fps", u64::from(args.fps), fps),
         ("lead_ms", args.lead_ms, LEAD_MS),
         ("queue", args.queue, QUEUE),
+        ("max_viewers", args.max_viewers, VIEWERS),
     ] {
         if !range.contains(&value) {
             return Err(Failure::input(format!(

@@ -2,8 +2,12 @@
 //! tokio runtime of its own so that no client (slow, stalled or one too many) holds up others.
 //!
 //! `POST /v1/say {"text", "interrupt"?, "voice"?}` → 202 `{"id"}`; `POST /v1/interrupt`;
-//! `GET /v1/status`; `GET /metrics` (Prometheus text); `GET /healthz` (never needs the
-//! token). The query string is ignored everywhere. Bad input gets a 4xx with a JSON
+//! `GET /v1/status`; `GET /metrics` (Prometheus text); `GET /healthz` and `GET /`, the web
+//! page (neither needs the token). With a WHEP sink (`--pipeline whep`): `POST /v1/whep`
+//! (an SDP offer in, 201 with the answer and a `Location` out) and `DELETE` on that
+//! location; these answer CORS preflights and send CORS headers, so that WHEP players on
+//! other origins may connect (the token, not the origin, guards them). The query string is
+//! ignored everywhere. Bad input gets a 4xx with a JSON
 //! `{"error"}` and the stream plays on: a body over the limit 413, a body not in within
 //! its time 408, invalid JSON or UTF-8 or a body not a JSON object 400, empty text 400, a
 //! missing or wrong token 401 (with `WWW-Authenticate: Bearer`), an unknown path 404, a
@@ -19,7 +23,7 @@ use http_body_util::{BodyExt, Full};
 use hyper::body::{Bytes, Incoming};
 use hyper::header::{self, HeaderMap, HeaderValue};
 use hyper::service::service_fn;
-use hyper::{Request, Response, StatusCode};
+use hyper::{Method, Request, Response, StatusCode};
 use hyper_util::rt::{TokioIo, TokioTimer};
 use serde::Deserialize;
 use serde_json::json;
@@ -28,6 +32,7 @@ use tokio::net::TcpStream;
 use tokio::sync::Semaphore;
 
 use super::{Control, Refusal};
+use crate::webrtc::whep::Whep;
 
 /// The largest request body taken.
 pub const BODY_LIMIT: usize = 64 * 1024;
@@ -65,15 +70,19 @@ const DRAIN_LIMIT: usize = 1024 * 1024;
 /// How often the accept loop looks at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
 
-/// Every path and each method it answers: what tells a 405 (with `Allow`) from a 404.
-/// A new endpoint is a line here and an arm in `route`.
-const ROUTES: &[(&str, &str)] = &[
-    ("/healthz", "GET"),
-    ("/metrics", "GET"),
-    ("/v1/status", "GET"),
-    ("/v1/interrupt", "POST"),
-    ("/v1/say", "POST"),
-];
+/// The route of a WHEP session's path, `/v1/whep/ID`.
+const WHEP_SESSION: &str = "/v1/whep/{id}";
+
+/// The page `GET /` serves: a WHEP player, a text box and the status, in one file.
+const PAGE: &str = include_str!("page.html");
+
+/// The route of `path`: itself, or `WHEP_SESSION` for a session's path.
+fn route_of(path: &str) -> &str {
+    match path.strip_prefix("/v1/whep/") {
+        Some(id) if !id.is_empty() && !id.contains('/') => WHEP_SESSION,
+        _ => path,
+    }
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -112,28 +121,24 @@ pub fn bind(addr: &str) -> Result<Listener, String> {
     Ok(Listener { runtime, listener })
 }
 
-/// What every request handler needs.
-struct Api {
-    control: Control,
-    voice: String,
-    token: Arc<RwLock<Option<String>>>,
+/// What the API serves, and how.
+pub struct Api {
+    pub control: Control,
+    /// The voice the daemon speaks with, the only one `/v1/say` takes.
+    pub voice: String,
+    /// With a token (which a reload may change), every request but those of `/healthz`,
+    /// `/` and CORS preflights must carry it as `Authorization: Bearer TOKEN`.
+    pub token: Arc<RwLock<Option<String>>>,
+    /// The WHEP viewers, when the pipeline has a WHEP sink.
+    pub whep: Option<Arc<Whep>>,
+    /// The origins whose pages may use the WHEP endpoint; empty: any.
+    pub cors_origins: Vec<String>,
 }
 
-/// Serves `control` on `listener` until `stop` is set. With a token (which a reload may
-/// change), every request but `/healthz` must carry it as `Authorization: Bearer TOKEN`.
-pub fn serve(
-    listener: Listener,
-    control: Control,
-    voice: String,
-    token: Arc<RwLock<Option<String>>>,
-    stop: &AtomicBool,
-) {
+/// Serves `api` on `listener` until `stop` is set.
+pub fn serve(listener: Listener, api: Api, stop: &AtomicBool) {
     let Listener { runtime, listener } = listener;
-    let api = Arc::new(Api {
-        control,
-        voice,
-        token,
-    });
+    let api = Arc::new(api);
     runtime.block_on(accept(listener, api, stop));
     // Dropping the runtime ends the connections still open: the daemon is stopping.
 }
@@ -220,7 +225,18 @@ type Reply = Response<Full<Bytes>>;
 
 async fn route(api: &Api, request: Request<Incoming>) -> Reply {
     let path = request.uri().path().to_owned();
-    if path != "/healthz" && !authorized(request.headers(), &api.token) {
+    let whep = route_of(&path).starts_with("/v1/whep");
+    let origin = request.headers().get(header::ORIGIN).cloned();
+    let mut reply = answer(api, request, &path).await;
+    if whep {
+        cors(&mut reply, origin.as_ref(), &api.cors_origins);
+    }
+    reply
+}
+
+async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
+    let open = matches!(path, "/healthz" | "/") || request.method() == Method::OPTIONS;
+    if !open && !authorized(request.headers(), &api.token) {
         let mut reply = error(StatusCode::UNAUTHORIZED, "a valid bearer token is required");
         reply.headers_mut().insert(
             header::WWW_AUTHENTICATE,
@@ -229,17 +245,49 @@ async fn route(api: &Api, request: Request<Incoming>) -> Reply {
         return reply;
     }
     let control = &api.control;
-    match (request.method().as_str(), path.as_str()) {
+    let route = route_of(path);
+    match (request.method().as_str(), route) {
+        ("GET", "/") => {
+            let mut reply = Response::new(Full::new(Bytes::from_static(PAGE.as_bytes())));
+            let headers = reply.headers_mut();
+            headers.insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/html; charset=utf-8"),
+            );
+            // Everything the page needs is in it, or same-origin.
+            headers.insert(
+                header::CONTENT_SECURITY_POLICY,
+                HeaderValue::from_static(
+                    "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; \
+                     connect-src 'self'; media-src 'self' blob:; img-src 'self' data:",
+                ),
+            );
+            reply
+        }
         ("GET", "/healthz") => reply(StatusCode::OK, json!({ "ok": true })),
         ("GET", "/metrics") => {
-            let mut reply = Response::new(Full::new(Bytes::from(control.prometheus())));
+            let mut text = control.prometheus();
+            if let Some(whep) = &api.whep {
+                text.push_str(&format!(
+                    "# HELP miketalk_whep_viewers WHEP viewers watching or joining.\n\
+                     # TYPE miketalk_whep_viewers gauge\nmiketalk_whep_viewers {}\n",
+                    whep.viewers()
+                ));
+            }
+            let mut reply = Response::new(Full::new(Bytes::from(text)));
             reply.headers_mut().insert(
                 header::CONTENT_TYPE,
                 HeaderValue::from_static("text/plain; version=0.0.4"),
             );
             reply
         }
-        ("GET", "/v1/status") => reply(StatusCode::OK, control.status()),
+        ("GET", "/v1/status") => {
+            let mut status = control.status();
+            if let Some(whep) = &api.whep {
+                status["viewers"] = whep.viewers().into();
+            }
+            reply(StatusCode::OK, status)
+        }
         ("POST", "/v1/interrupt") => {
             control.interrupt();
             reply(StatusCode::OK, json!({ "interrupted": true }))
@@ -248,22 +296,140 @@ async fn route(api: &Api, request: Request<Incoming>) -> Reply {
             Ok(bytes) => say(api, &bytes),
             Err(reply) => reply,
         },
-        (_, path) => {
-            let allow: Vec<&str> = ROUTES
-                .iter()
-                .filter(|(p, _)| *p == path)
-                .map(|(_, m)| *m)
-                .collect();
+        ("OPTIONS", "/v1/whep" | WHEP_SESSION) => {
+            let mut reply = Response::new(Full::new(Bytes::new()));
+            *reply.status_mut() = StatusCode::NO_CONTENT;
+            let headers = reply.headers_mut();
+            headers.insert(header::ALLOW, HeaderValue::from_static(allowed(route)));
+            if route == "/v1/whep" {
+                headers.insert("accept-post", HeaderValue::from_static(SDP));
+            }
+            reply
+        }
+        ("POST", "/v1/whep") => {
+            let Some(whep) = &api.whep else {
+                return no_whep();
+            };
+            let sdp_given = request
+                .headers()
+                .get(header::CONTENT_TYPE)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.split(';').next())
+                .is_some_and(|v| v.trim().eq_ignore_ascii_case(SDP));
+            if !sdp_given {
+                return closing(error(
+                    StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                    "a WHEP offer is sent as Content-Type: application/sdp",
+                ));
+            }
+            match read_body(request.into_body()).await {
+                Ok(offer) => whep_offer(whep, &offer).await,
+                Err(reply) => reply,
+            }
+        }
+        ("DELETE", WHEP_SESSION) => {
+            let Some(whep) = &api.whep else {
+                return no_whep();
+            };
+            let id = path.trim_start_matches("/v1/whep/");
+            if whep.end(id) {
+                reply(StatusCode::OK, json!({ "ended": id }))
+            } else {
+                error(StatusCode::NOT_FOUND, format!("no WHEP session {id}"))
+            }
+        }
+        _ => {
+            let allow = allowed(route);
             if allow.is_empty() {
                 return error(StatusCode::NOT_FOUND, format!("no such path {path}"));
             }
             let mut reply = error(StatusCode::METHOD_NOT_ALLOWED, "method not allowed");
-            if let Ok(allow) = HeaderValue::from_str(&allow.join(", ")) {
-                reply.headers_mut().insert(header::ALLOW, allow);
-            }
+            reply
+                .headers_mut()
+                .insert(header::ALLOW, HeaderValue::from_static(allow));
             reply
         }
     }
+}
+
+const SDP: &str = "application/sdp";
+
+/// The methods `route` answers, as an `Allow` header says them; empty for no route: what
+/// tells a 405 (with `Allow`) from a 404. A new endpoint is a line here and an arm in
+/// `answer`.
+fn allowed(route: &str) -> &'static str {
+    match route {
+        "/" | "/healthz" | "/metrics" | "/v1/status" => "GET",
+        "/v1/interrupt" | "/v1/say" => "POST",
+        "/v1/whep" => "POST, OPTIONS",
+        WHEP_SESSION => "DELETE, OPTIONS",
+        _ => "",
+    }
+}
+
+fn no_whep() -> Reply {
+    error(
+        StatusCode::NOT_FOUND,
+        "this daemon serves no WHEP: start it with --pipeline whep",
+    )
+}
+
+async fn whep_offer(whep: &Whep, offer: &[u8]) -> Reply {
+    use crate::webrtc::whep::Refusal;
+    match whep.offer(offer).await {
+        Ok(answer) => {
+            let mut reply = Response::new(Full::new(Bytes::from(answer.sdp)));
+            *reply.status_mut() = StatusCode::CREATED;
+            let headers = reply.headers_mut();
+            headers.insert(header::CONTENT_TYPE, HeaderValue::from_static(SDP));
+            if let Ok(location) = HeaderValue::from_str(&format!("/v1/whep/{}", answer.id)) {
+                headers.insert(header::LOCATION, location);
+            }
+            reply
+        }
+        Err(refused) => {
+            let code = match refused {
+                Refusal::Malformed(_) => StatusCode::BAD_REQUEST,
+                Refusal::NoCommonCodec(_) | Refusal::Unanswerable(_) => {
+                    StatusCode::UNPROCESSABLE_ENTITY
+                }
+                Refusal::Full(_) | Refusal::Late(_) => StatusCode::SERVICE_UNAVAILABLE,
+            };
+            error(code, refused.to_string())
+        }
+    }
+}
+
+/// The CORS headers of a WHEP reply to a request from `origin`: any origin, or one of
+/// `origins` when they are given.
+fn cors(reply: &mut Reply, origin: Option<&HeaderValue>, origins: &[String]) {
+    let headers = reply.headers_mut();
+    let allow = if origins.is_empty() {
+        Some(HeaderValue::from_static("*"))
+    } else {
+        headers.insert(header::VARY, HeaderValue::from_static("Origin"));
+        origin
+            .filter(|o| origins.iter().any(|a| a.as_bytes() == o.as_bytes()))
+            .cloned()
+    };
+    let Some(allow) = allow else { return };
+    headers.insert(header::ACCESS_CONTROL_ALLOW_ORIGIN, allow);
+    headers.insert(
+        header::ACCESS_CONTROL_ALLOW_METHODS,
+        HeaderValue::from_static("POST, DELETE, OPTIONS"),
+    );
+    headers.insert(
+        header::ACCESS_CONTROL_ALLOW_HEADERS,
+        HeaderValue::from_static("Authorization, Content-Type, If-Match"),
+    );
+    headers.insert(
+        header::ACCESS_CONTROL_EXPOSE_HEADERS,
+        HeaderValue::from_static("Location, ETag, Link, WWW-Authenticate"),
+    );
+    headers.insert(
+        header::ACCESS_CONTROL_MAX_AGE,
+        HeaderValue::from_static("86400"),
+    );
 }
 
 fn say(api: &Api, bytes: &[u8]) -> Reply {

@@ -65,6 +65,9 @@ const PACKAGES: &[(&str, &str)] = &[
     ("audioconvert", "gstreamer1.0-plugins-base"),
     ("audioresample", "gstreamer1.0-plugins-base"),
     ("appsrc", "gstreamer1.0-plugins-base"),
+    ("webrtcbin", "gstreamer1.0-plugins-bad"),
+    ("nicesrc", "gstreamer1.0-nice"),
+    ("nicesink", "gstreamer1.0-nice"),
 ];
 
 fn package_of(element: &str) -> &'static str {
@@ -243,6 +246,7 @@ impl Pipeline {
     pub fn new(description: &str) -> Result<Pipeline, Error> {
         gst::init().map_err(|e| Error::Init(e.to_string()))?;
         crate::plugin::register_static().map_err(|e| Error::Init(e.to_string()))?;
+        crate::webrtc::register_static().map_err(|e| Error::Init(e.to_string()))?;
         let element = gst::parse::launch(description).map_err(|e| {
             let message = e.to_string();
             if let Some(gst::ParseError::NoSuchElement) = e.kind::<gst::ParseError>() {
@@ -255,6 +259,12 @@ impl Pipeline {
         let pipeline = element
             .downcast::<gst::Pipeline>()
             .map_err(|_| Error::Parse("the description must have more than one element".into()))?;
+        if crate::webrtc::needs_nice(pipeline.upcast_ref()) {
+            return Err(Error::MissingElement {
+                element: "nicesrc".into(),
+                package: package_of("nicesrc"),
+            });
+        }
         let named = pipeline
             .iterate_recurse()
             .into_iter()
@@ -336,6 +346,11 @@ impl Pipeline {
             src.set_is_live(true);
             src.set_latency(Some(lead), Some(lead));
         }
+    }
+
+    /// Its sinks of the `webrtcsink` family (WHEP, WHIP), to set their ICE.
+    pub fn webrtc_sinks(&self) -> Vec<gst::Element> {
+        crate::webrtc::sinks(self.pipeline.upcast_ref())
     }
 
     /// An element of the pipeline by name (a test's fakesink, say).

@@ -22,6 +22,8 @@ const BUILT_IN: &[(&str, &str)] = &[
         "v4l2loopback",
         include_str!("../../pipelines/v4l2loopback.pipeline"),
     ),
+    ("whep", include_str!("../../pipelines/whep.pipeline")),
+    ("whip", include_str!("../../pipelines/whip.pipeline")),
 ];
 
 /// The folders searched for `NAME.pipeline`: `$MIKETALK_PIPELINES`, then the project's
@@ -209,6 +211,8 @@ mod tests {
             "preview",
             "record",
             "v4l2loopback",
+            "whep",
+            "whip",
         ] {
             let t = load(name).unwrap();
             assert!(

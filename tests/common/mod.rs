@@ -2,6 +2,8 @@
 
 #![allow(dead_code)]
 
+pub mod browser;
+pub mod netns;
 pub mod served;
 
 use std::path::PathBuf;

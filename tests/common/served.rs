@@ -37,16 +37,21 @@ impl Served {
 
     /// The same with `global` options before `serve`.
     pub fn start_with(global: &[&str], extra: &[&str]) -> Served {
-        Served::spawn(None, global, extra)
+        Served::spawn(None, global, "fakesink", extra)
+    }
+
+    /// `miketalk serve --pipeline PIPELINE` with `extra` options, on a free port.
+    pub fn start_pipeline(pipeline: &str, extra: &[&str]) -> Served {
+        Served::spawn(None, &[], pipeline, extra)
     }
 
     /// As `start`, with the daemon's open-file limit lowered to `nofile` (`ulimit -n`)
     /// when given: for the tests of what the server does once descriptors run out.
     pub fn start_with_nofile(nofile: Option<u32>, extra: &[&str]) -> Served {
-        Served::spawn(nofile, &[], extra)
+        Served::spawn(nofile, &[], "fakesink", extra)
     }
 
-    fn spawn(nofile: Option<u32>, global: &[&str], extra: &[&str]) -> Served {
+    fn spawn(nofile: Option<u32>, global: &[&str], pipeline: &str, extra: &[&str]) -> Served {
         let port = free_port();
         let listen = format!("127.0.0.1:{port}");
         let model = small_model().to_str().unwrap();
@@ -56,7 +61,7 @@ impl Served {
             "--listen",
             &listen,
             "--pipeline",
-            "fakesink",
+            pipeline,
             "--model",
             model,
         ]);

@@ -1,0 +1,498 @@
+//! WHEP (the IETF's WebRTC-HTTP Egress Protocol) viewers of the live stream. A viewer posts
+//! an SDP offer to the control API and gets the answer with every ICE candidate in it (no
+//! trickle); `webrtcsink` then streams to it, each viewer joining where the stream is.
+//!
+//! `webrtcsink` takes its sessions from a signaller. Ours is fed by the control API
+//! instead of by a server of its own, so that WHEP shares the API's address, token and
+//! limits. Sessions end when the viewer says so (`DELETE` on its resource), when its ICE or
+//! DTLS fails (a viewer gone without a word: the keepalives [`super::Ice`] turns on time
+//! out), or when it has not connected within [`Settings::connect_within`] of its answer.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use gstreamer as gst;
+use gstreamer::glib;
+use gstreamer::prelude::*;
+use gstreamer_sdp as gst_sdp;
+use gstreamer_webrtc as gst_webrtc;
+use tokio::sync::oneshot;
+
+/// What bounds the viewers.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    /// Viewers at once; beyond, an offer is refused.
+    pub viewers: usize,
+    /// From an offer to its answer (ICE gathering included).
+    pub answer_within: Duration,
+    /// From an answer to a connected session; then the session ends.
+    pub connect_within: Duration,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            viewers: 64,
+            answer_within: Duration::from_secs(10),
+            connect_within: Duration::from_secs(15),
+        }
+    }
+}
+
+/// Why an offer gets no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    #[error("the body is not an SDP offer: {0}")]
+    Malformed(String),
+    #[error("the offer has nothing this stream can answer: {0}")]
+    NoCommonCodec(String),
+    #[error("the offer could not be answered: {0}")]
+    Unanswerable(String),
+    #[error("there are {0} viewers already, as many as this daemon takes: try again later")]
+    Full(usize),
+    #[error("the stream did not answer within {0} s: try again")]
+    Late(u64),
+}
+
+/// An answered offer.
+pub struct Answer {
+    /// The session's id, the last part of its resource's path.
+    pub id: String,
+    pub sdp: String,
+}
+
+/// The WHEP viewers of one `webrtcsink`.
+pub struct Whep {
+    shared: Arc<Shared>,
+    settings: Settings,
+    /// Dropped to stop the reaper, which ends sessions off the threads that ask for it.
+    stop: Option<crossbeam_channel::Sender<()>>,
+    reaper: Option<std::thread::JoinHandle<()>>,
+}
+
+struct Viewer {
+    /// Where the answer goes once ICE gathering is complete; taken then.
+    answer: Option<oneshot::Sender<String>>,
+    /// By when the session must be connected; None once it is.
+    connect_by: Option<Instant>,
+}
+
+struct Shared {
+    viewers: Mutex<HashMap<String, Viewer>>,
+    /// Sessions to end, by id.
+    end: crossbeam_channel::Sender<String>,
+    signaller: Signaller,
+}
+
+impl Shared {
+    fn viewers(&self) -> MutexGuard<'_, HashMap<String, Viewer>> {
+        self.viewers.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Forgets session `id` and has the reaper end it in `webrtcsink`; whether it was there.
+    fn end(&self, id: &str) -> bool {
+        let known = self.viewers().remove(id).is_some();
+        let _ = self.end.send(id.to_owned());
+        known
+    }
+}
+
+impl Whep {
+    /// Serves WHEP viewers from `sink`, a `webrtcsink` of a pipeline not yet playing.
+    pub fn attach(sink: &gst::Element, settings: Settings) -> Whep {
+        let (end, ends) = crossbeam_channel::unbounded::<String>();
+        let signaller: Signaller = glib::Object::new();
+        let shared = Arc::new(Shared {
+            viewers: Mutex::default(),
+            end,
+            signaller: signaller.clone(),
+        });
+        signaller
+            .imp()
+            .ended
+            .set(Arc::downgrade(&shared))
+            .unwrap_or_else(|_| unreachable!("a new signaller"));
+        sink.set_property("signaller", &signaller);
+        {
+            let shared = Arc::downgrade(&shared);
+            sink.connect("consumer-added", false, move |args| {
+                if let (Some(shared), Ok(id), Ok(webrtcbin)) = (
+                    shared.upgrade(),
+                    args[1].get::<String>(),
+                    args[2].get::<gst::Element>(),
+                ) {
+                    watch(&shared, id, &webrtcbin, settings.connect_within);
+                }
+                None
+            });
+        }
+        let (stop, stopped) = crossbeam_channel::bounded::<()>(0);
+        let reaper = {
+            let shared = Arc::downgrade(&shared);
+            std::thread::Builder::new()
+                .name("whep".into())
+                .spawn(move || reap(&shared, &ends, &stopped, &signaller))
+                .expect("a thread")
+        };
+        Whep {
+            shared,
+            settings,
+            stop: Some(stop),
+            reaper: Some(reaper),
+        }
+    }
+
+    /// Answers `offer`, an SDP offer as a WHEP player posts it.
+    pub async fn offer(&self, offer: &[u8]) -> Result<Answer, Refusal> {
+        let sdp = gst_sdp::SDPMessage::parse_buffer(offer)
+            .map_err(|e| Refusal::Malformed(e.to_string()))?;
+        if let Some(why) = malformed(&sdp) {
+            return Err(Refusal::Malformed(why));
+        }
+        if let Some(why) = unanswerable(&sdp) {
+            return Err(Refusal::NoCommonCodec(why));
+        }
+        let id = session_id();
+        let (tx, rx) = oneshot::channel();
+        {
+            let mut viewers = self.shared.viewers();
+            if viewers.len() >= self.settings.viewers {
+                return Err(Refusal::Full(viewers.len()));
+            }
+            viewers.insert(
+                id.clone(),
+                Viewer {
+                    answer: Some(tx),
+                    connect_by: None,
+                },
+            );
+        }
+        // Whatever becomes of this request (answered, refused, or dropped because the
+        // player hung up), a session that is not answered is ended.
+        let mut pending = Pending {
+            shared: &self.shared,
+            id: &id,
+            answered: false,
+        };
+        let offer =
+            gst_webrtc::WebRTCSessionDescription::new(gst_webrtc::WebRTCSDPType::Offer, sdp);
+        self.shared
+            .signaller
+            .emit_by_name::<()>("session-requested", &[&id, &id, &offer]);
+        let sdp = match tokio::time::timeout(self.settings.answer_within, rx).await {
+            Ok(Ok(sdp)) => sdp,
+            Ok(Err(_)) => {
+                return Err(Refusal::Unanswerable(
+                    "webrtcsink ended the session (its log says why)".into(),
+                ));
+            }
+            Err(_) => return Err(Refusal::Late(self.settings.answer_within.as_secs())),
+        };
+        pending.answered = true;
+        drop(pending);
+        Ok(Answer { id, sdp })
+    }
+
+    /// Ends session `id`, as its viewer asks; whether there was one.
+    pub fn end(&self, id: &str) -> bool {
+        self.shared.end(id)
+    }
+
+    /// How many viewers are watching or joining.
+    pub fn viewers(&self) -> usize {
+        self.shared.viewers().len()
+    }
+}
+
+impl Drop for Whep {
+    fn drop(&mut self) {
+        self.stop.take();
+        if let Some(reaper) = self.reaper.take() {
+            let _ = reaper.join();
+        }
+    }
+}
+
+/// Ends an unanswered session when its request goes.
+struct Pending<'a> {
+    shared: &'a Shared,
+    id: &'a str,
+    answered: bool,
+}
+
+impl Drop for Pending<'_> {
+    fn drop(&mut self) {
+        if !self.answered {
+            self.shared.end(self.id);
+        }
+    }
+}
+
+/// Follows the webrtcbin of session `id`: its answer once ICE gathering is done, its end
+/// when it fails or closes.
+fn watch(shared: &Arc<Shared>, id: String, webrtcbin: &gst::Element, connect_within: Duration) {
+    let weak = Arc::downgrade(shared);
+    let session = id.clone();
+    webrtcbin.connect_notify(Some("ice-gathering-state"), move |webrtcbin, _| {
+        let state =
+            webrtcbin.property::<gst_webrtc::WebRTCICEGatheringState>("ice-gathering-state");
+        let Some(shared) = weak.upgrade() else { return };
+        if state != gst_webrtc::WebRTCICEGatheringState::Complete {
+            return;
+        }
+        let answer = webrtcbin
+            .property::<Option<gst_webrtc::WebRTCSessionDescription>>("local-description")
+            .and_then(|d| d.sdp().as_text().ok());
+        let mut viewers = shared.viewers();
+        let Some(viewer) = viewers.get_mut(&session) else {
+            return;
+        };
+        match (viewer.answer.take(), answer) {
+            (Some(tx), Some(sdp)) => {
+                viewer.connect_by = Some(Instant::now() + connect_within);
+                let _ = tx.send(sdp);
+            }
+            (_, None) => {
+                drop(viewers);
+                shared.end(&session);
+            }
+            _ => {}
+        }
+    });
+    let weak = Arc::downgrade(shared);
+    webrtcbin.connect_notify(Some("connection-state"), move |webrtcbin, _| {
+        use gst_webrtc::WebRTCPeerConnectionState as S;
+        let Some(shared) = weak.upgrade() else { return };
+        match webrtcbin.property::<S>("connection-state") {
+            S::Connected => {
+                if let Some(viewer) = shared.viewers().get_mut(&id) {
+                    viewer.connect_by = None;
+                }
+                tracing::info!("WHEP viewer {id} connected");
+            }
+            S::Failed | S::Closed => {
+                tracing::info!("WHEP viewer {id} is gone");
+                shared.end(&id);
+            }
+            _ => {}
+        }
+    });
+}
+
+/// Ends the sessions asked for, and those not connected in time, until `stop` closes.
+fn reap(
+    shared: &std::sync::Weak<Shared>,
+    ends: &crossbeam_channel::Receiver<String>,
+    stop: &crossbeam_channel::Receiver<()>,
+    signaller: &Signaller,
+) {
+    let tick = crossbeam_channel::tick(Duration::from_secs(1));
+    loop {
+        crossbeam_channel::select! {
+            recv(ends) -> id => {
+                let Ok(id) = id else { return };
+                // webrtcsink takes the session down: its pipeline stops, its webrtcbin goes.
+                signaller.emit_by_name::<bool>("session-ended", &[&id]);
+            }
+            recv(tick) -> _ => {
+                let Some(shared) = shared.upgrade() else { return };
+                let now = Instant::now();
+                let late: Vec<String> = shared
+                    .viewers()
+                    .iter()
+                    .filter(|(_, v)| v.connect_by.is_some_and(|by| by < now))
+                    .map(|(id, _)| id.clone())
+                    .collect();
+                for id in late {
+                    tracing::info!("WHEP viewer {id} did not connect in time");
+                    shared.end(&id);
+                }
+            }
+            recv(stop) -> _ => return,
+        }
+    }
+}
+
+/// Why `sdp` is not an offer at all, if it isn't.
+fn malformed(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
+    if sdp.version() != Some("0") {
+        return Some("it does not begin with v=0".into());
+    }
+    if sdp.medias_len() == 0 {
+        return Some("it has no media (m=) line".into());
+    }
+    None
+}
+
+/// Why `sdp` can't be answered with H.264 video and Opus audio, if it can't: each of its
+/// video and audio sections must offer the codec.
+fn unanswerable(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
+    let mut any = false;
+    for media in sdp.medias() {
+        let (kind, codec) = match media.media() {
+            Some("video") => ("video", "H264"),
+            Some("audio") => ("audio", "opus"),
+            _ => continue,
+        };
+        let offered = media.attributes().any(|a| {
+            a.key() == "rtpmap"
+                && a.value()
+                    .and_then(|v| v.split_whitespace().nth(1))
+                    .and_then(|encoding| encoding.split('/').next())
+                    .is_some_and(|name| name.eq_ignore_ascii_case(codec))
+        });
+        if !offered {
+            return Some(format!("its {kind} does not offer {codec}"));
+        }
+        any = true;
+    }
+    (!any).then(|| "it asks for neither video nor audio".into())
+}
+
+/// A new session's id: 128 random bits in hex, so that one viewer can't guess another's.
+fn session_id() -> String {
+    let mut bits = [0u8; 16];
+    if let Err(e) = std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut bits)) {
+        // Never on Linux; the clock then still makes ids unique, if guessable.
+        tracing::warn!("no random bits ({e}); session ids from the clock");
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos();
+        bits = nanos.to_le_bytes();
+    }
+    bits.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+mod imp {
+    use std::sync::{OnceLock, Weak};
+
+    use gstreamer::glib;
+    use gstreamer::prelude::*;
+    use gstreamer::subclass::prelude::*;
+    use gstreamer_webrtc as gst_webrtc;
+    use gstrswebrtc::signaller::{Signallable, SignallableImpl};
+
+    /// The signaller: offers come in through `session-requested`, emitted by
+    /// [`super::Whep::offer`]; answers go out from the webrtcbin once its ICE candidates are
+    /// all in (see `super::watch`), not from `send_sdp`, which gets the answer without them.
+    #[derive(Default)]
+    pub struct Signaller {
+        pub(super) ended: OnceLock<Weak<super::Shared>>,
+    }
+
+    impl SignallableImpl for Signaller {
+        fn start(&self) {}
+
+        fn stop(&self) {}
+
+        fn send_sdp(&self, _session_id: &str, _sdp: &gst_webrtc::WebRTCSessionDescription) {}
+
+        fn add_ice(&self, _: &str, _: &str, _: u32, _: Option<String>) {}
+
+        /// webrtcsink ended the session itself (its pipeline failed, say).
+        fn end_session(&self, session_id: &str) {
+            if let Some(shared) = self.ended.get().and_then(Weak::upgrade) {
+                shared.viewers().remove(session_id);
+            }
+        }
+    }
+
+    #[glib::object_subclass]
+    impl ObjectSubclass for Signaller {
+        const NAME: &'static str = "MiketalkWhepSignaller";
+        type Type = super::Signaller;
+        type ParentType = glib::Object;
+        type Interfaces = (Signallable,);
+    }
+
+    impl ObjectImpl for Signaller {
+        fn properties() -> &'static [glib::ParamSpec] {
+            static PROPERTIES: std::sync::LazyLock<Vec<glib::ParamSpec>> =
+                std::sync::LazyLock::new(|| {
+                    vec![
+                        glib::ParamSpecBoolean::builder("manual-sdp-munging")
+                            .nick("Manual SDP munging")
+                            .blurb("Whether the signaller manages SDP munging itself")
+                            .default_value(false)
+                            .read_only()
+                            .build(),
+                    ]
+                });
+            PROPERTIES.as_ref()
+        }
+
+        fn property(&self, _id: usize, pspec: &glib::ParamSpec) -> glib::Value {
+            match pspec.name() {
+                "manual-sdp-munging" => false.to_value(),
+                name => unreachable!("no property {name}"),
+            }
+        }
+    }
+}
+
+glib::wrapper! {
+    /// The signaller the control API feeds (see [`Whep`]).
+    pub struct Signaller(ObjectSubclass<imp::Signaller>)
+        @implements gstrswebrtc::signaller::Signallable;
+}
+
+use gstreamer::subclass::prelude::ObjectSubclassIsExt;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> gst_sdp::SDPMessage {
+        gst_sdp::SDPMessage::parse_buffer(text.as_bytes()).unwrap()
+    }
+
+    const HEAD: &str = "v=0\r\no=- 1 2 IN IP4 127.0.0.1\r\ns=-\r\nt=0 0\r\n";
+
+    #[test]
+    fn offers_without_h264_or_opus_are_refused_with_what_they_lack() {
+        gst::init().unwrap();
+        let both = format!(
+            "{HEAD}m=video 9 UDP/TLS/RTP/SAVPF 96 102\r\na=rtpmap:96 VP8/90000\r\na=rtpmap:102 H264/90000\r\n\
+             m=audio 9 UDP/TLS/RTP/SAVPF 111\r\na=rtpmap:111 opus/48000/2\r\n"
+        );
+        assert_eq!(unanswerable(&parse(&both)), None);
+        let vp8 = format!("{HEAD}m=video 9 UDP/TLS/RTP/SAVPF 96\r\na=rtpmap:96 VP8/90000\r\n");
+        assert_eq!(
+            unanswerable(&parse(&vp8)).as_deref(),
+            Some("its video does not offer H264")
+        );
+        let pcmu = format!("{HEAD}m=audio 9 UDP/TLS/RTP/SAVPF 0\r\na=rtpmap:0 PCMU/8000\r\n");
+        assert_eq!(
+            unanswerable(&parse(&pcmu)).as_deref(),
+            Some("its audio does not offer opus")
+        );
+        let data = format!("{HEAD}m=application 9 UDP/DTLS/SCTP webrtc-datachannel\r\n");
+        assert_eq!(
+            unanswerable(&parse(&data)).as_deref(),
+            Some("it asks for neither video nor audio")
+        );
+    }
+
+    #[test]
+    fn what_is_not_sdp_is_malformed() {
+        gst::init().unwrap();
+        for text in ["", "hello", "{\"sdp\": 1}", HEAD] {
+            let sdp = gst_sdp::SDPMessage::parse_buffer(text.as_bytes());
+            assert!(
+                sdp.map_or(true, |s| malformed(&s).is_some()),
+                "{text:?} passed as an offer"
+            );
+        }
+    }
+
+    #[test]
+    fn session_ids_are_128_bits_and_differ() {
+        let (a, b) = (session_id(), session_id());
+        assert_eq!(a.len(), 32);
+        assert!(a.bytes().all(|c| c.is_ascii_hexdigit()));
+        assert_ne!(a, b);
+    }
+}

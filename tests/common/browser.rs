@@ -1,0 +1,199 @@
+//! Headless Chromium (Debian's `chromium`), driven over the DevTools protocol: each tab
+//! is a WebSocket on which the tests evaluate JavaScript and await its promise.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use serde_json::{Value, json};
+
+pub struct Browser {
+    child: Child,
+    port: u16,
+    _profile: tempfile::TempDir,
+}
+
+pub struct Tab {
+    pub id: String,
+    socket: tungstenite::WebSocket<TcpStream>,
+    next: u64,
+    /// The names of the events that came while a command waited for its reply.
+    events: Vec<String>,
+}
+
+impl Browser {
+    /// Starts Chromium with an empty profile, able to use WebRTC over loopback.
+    pub fn start() -> Browser {
+        let profile = tempfile::tempdir().unwrap();
+        let mut child = Command::new("chromium")
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--disable-quic",
+                "--autoplay-policy=no-user-gesture-required",
+                // ICE candidates on 127.0.0.1, not hidden behind mDNS names.
+                "--allow-loopback-in-peer-connection",
+                "--disable-features=WebRtcHideLocalIpsWithMdns",
+                // A tab in the background still renders and decodes.
+                "--disable-background-timer-throttling",
+                "--disable-renderer-backgrounding",
+                "--disable-backgrounding-occluded-windows",
+                "--remote-debugging-port=0",
+            ])
+            .arg(format!("--user-data-dir={}", profile.path().display()))
+            .arg("about:blank")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("chromium (scripts/setup.sh installs it)");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                if let Some(rest) = line.split("ws://127.0.0.1:").nth(1) {
+                    let port = rest.split('/').next().and_then(|p| p.parse::<u16>().ok());
+                    let _ = tx.send(port);
+                }
+            }
+        });
+        let port = rx
+            .recv_timeout(Duration::from_secs(60))
+            .ok()
+            .flatten()
+            .expect("chromium did not open its DevTools port");
+        Browser {
+            child,
+            port,
+            _profile: profile,
+        }
+    }
+
+    /// A new tab on `url`, once its page has loaded.
+    pub fn open(&self, url: &str) -> Tab {
+        let target = self.http("PUT", "/json/new?about:blank");
+        let id = target["id"].as_str().expect("a target id").to_owned();
+        let ws = target["webSocketDebuggerUrl"]
+            .as_str()
+            .expect("a DevTools socket")
+            .to_owned();
+        let stream = TcpStream::connect(("127.0.0.1", self.port)).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(120)))
+            .unwrap();
+        let (socket, _) = tungstenite::client(ws.as_str(), stream).expect("the tab's socket");
+        let mut tab = Tab {
+            id,
+            socket,
+            next: 0,
+            events: Vec::new(),
+        };
+        // Navigating from here, so that what is evaluated next runs in the loaded page.
+        tab.call("Page.enable", json!({}));
+        let navigated = tab.call("Page.navigate", json!({ "url": url }));
+        assert!(navigated.get("errorText").is_none(), "{url}: {navigated}");
+        tab.wait_for("Page.loadEventFired");
+        tab
+    }
+
+    /// Closes tab `id` as a user closing it would (its page gets `pagehide`).
+    pub fn close(&self, id: &str) {
+        self.http("GET", &format!("/json/close/{id}"));
+    }
+
+    fn http(&self, method: &str, path: &str) -> Value {
+        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).unwrap();
+        write!(
+            stream,
+            "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        // DevTools keeps the connection open: read as much body as the head announces.
+        let mut reader = BufReader::new(stream);
+        let mut length = 0;
+        loop {
+            let mut line = String::new();
+            if reader.read_line(&mut line).unwrap() == 0 || line == "\r\n" {
+                break;
+            }
+            if let Some((name, value)) = line.split_once(':')
+                && name.eq_ignore_ascii_case("content-length")
+            {
+                length = value.trim().parse().unwrap_or(0);
+            }
+        }
+        let mut body = vec![0u8; length];
+        reader.read_exact(&mut body).unwrap();
+        serde_json::from_slice(&body).unwrap_or(Value::Null)
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Tab {
+    /// Evaluates `expression` in the page, awaiting it if it is a promise; its value.
+    /// An exception fails the test with its text.
+    pub fn eval(&mut self, expression: &str) -> Value {
+        let params =
+            json!({ "expression": expression, "awaitPromise": true, "returnByValue": true });
+        let result = self.call("Runtime.evaluate", params);
+        if let Some(e) = result.get("exceptionDetails") {
+            panic!("the page threw: {e}");
+        }
+        result["result"]["value"].clone()
+    }
+
+    /// Sends DevTools command `method`; its result.
+    pub fn call(&mut self, method: &str, params: Value) -> Value {
+        self.next += 1;
+        let id = self.next;
+        let command = json!({ "id": id, "method": method, "params": params });
+        self.socket
+            .send(tungstenite::Message::text(command.to_string()))
+            .unwrap();
+        loop {
+            let reply = self.next_message();
+            if let Some(event) = reply["method"].as_str() {
+                self.events.push(event.to_owned());
+            }
+            if reply["id"].as_u64() != Some(id) {
+                continue;
+            }
+            if let Some(e) = reply.get("error") {
+                panic!("DevTools refused {method}: {e}");
+            }
+            return reply["result"].clone();
+        }
+    }
+
+    /// Waits for DevTools event `name` (one that came already counts).
+    fn wait_for(&mut self, name: &str) {
+        if let Some(i) = self.events.iter().position(|e| e == name) {
+            self.events.drain(..=i);
+            return;
+        }
+        while self.next_message()["method"] != name {}
+    }
+
+    fn next_message(&mut self) -> Value {
+        loop {
+            let message = self.socket.read().expect("the tab's socket closed");
+            if let Ok(text) = message.to_text()
+                && let Ok(value) = serde_json::from_str::<Value>(text)
+            {
+                return value;
+            }
+        }
+    }
+}
