@@ -5,43 +5,13 @@
 //! `cargo bench --bench soak` runs 10 minutes; `MIKETALK_SOAK_SECONDS` sets another length.
 //! Exits non-zero if the tree grew more than 5 % after its first minute.
 
+#[path = "common/proc.rs"]
+mod proc;
+
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-/// The resident memory of `pid` alone, in KiB.
-fn rss_kib(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|v| v.parse::<u64>().ok())
-        })
-        .unwrap_or(0)
-}
-
-/// The resident memory of `pid` and all its descendants, in KiB.
-fn tree_rss_kib(pid: u32) -> u64 {
-    let rss = rss_kib(pid);
-    // Children are listed per thread: Festival is restarted from the speaker's.
-    let mut children = String::new();
-    for task in std::fs::read_dir(format!("/proc/{pid}/task"))
-        .into_iter()
-        .flatten()
-        .flatten()
-    {
-        children += &std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
-        children.push(' ');
-    }
-    rss + children
-        .split_whitespace()
-        .filter_map(|c| c.parse().ok())
-        .map(tree_rss_kib)
-        .sum::<u64>()
-}
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -125,14 +95,14 @@ fn main() {
             _ => {}
         }
         if s == 60 {
-            after_minute = Some((tree_rss_kib(pid), rss_kib(pid)));
+            after_minute = Some((proc::tree_rss_kib(pid), proc::rss_kib(pid)));
         }
     }
     for mut c in clients.drain(..) {
         let _ = c.kill();
         let _ = c.wait();
     }
-    let end = (tree_rss_kib(pid), rss_kib(pid));
+    let end = (proc::tree_rss_kib(pid), proc::rss_kib(pid));
     let _ = Command::new("kill")
         .args(["-TERM", &pid.to_string()])
         .status();

@@ -8,85 +8,10 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use common::browser::Browser;
+use common::browser::{Browser, HELPERS, JOIN};
 use common::netns::loopback_only;
 use common::served::Served;
 
-/// JavaScript for the tests, evaluated in the page: waits on the page's own frame count
-/// (requestVideoFrameCallback) and samples the video through a canvas.
-const HELPERS: &str = r#"
-window.until = (done, ms) => new Promise((resolve) => {
-  const t0 = performance.now();
-  const look = () => {
-    if (done()) resolve(true);
-    else if (performance.now() - t0 > ms) resolve(false);
-    else setTimeout(look, 20);
-  };
-  look();
-});
-window.grab = () => {
-  const v = document.getElementById("face");
-  const c = document.createElement("canvas");
-  c.width = v.videoWidth; c.height = v.videoHeight;
-  const g = c.getContext("2d", { willReadFrequently: true });
-  g.drawImage(v, 0, 0);
-  return { w: c.width, h: c.height, data: g.getImageData(0, 0, c.width, c.height).data };
-};
-// Where `b` differs from `a` by more than `threshold` in any channel: the count of such
-// pixels in each third of the height, and their bounding box.
-window.changes = (a, b, threshold) => {
-  const thirds = [0, 0, 0];
-  let box = null;
-  for (let y = 0; y < a.h; y++) for (let x = 0; x < a.w; x++) {
-    const i = 4 * (y * a.w + x);
-    const d = Math.max(Math.abs(a.data[i] - b.data[i]), Math.abs(a.data[i + 1] - b.data[i + 1]),
-                       Math.abs(a.data[i + 2] - b.data[i + 2]));
-    if (d <= threshold) continue;
-    thirds[Math.min(2, Math.floor(3 * y / a.h))]++;
-    box = box ? [Math.min(box[0], x), Math.min(box[1], y), Math.max(box[2], x), Math.max(box[3], y)]
-              : [x, y, x, y];
-  }
-  return { thirds, box };
-};
-// Posts `text` to /v1/say and follows the frames the page decodes: the time from the
-// request to the first frame whose mouth differs from the resting face, and where it did.
-window.speak = (text, ms) => new Promise(async (resolve) => {
-  const v = document.getElementById("face");
-  const rest = grab();
-  const t0 = performance.now();
-  const r = await fetch("/v1/say", { method: "POST", headers: { "Content-Type": "application/json" },
-                                      body: JSON.stringify({ text }) });
-  const follow = (now) => {
-    const c = changes(rest, grab(), 40);
-    if (c.thirds[1] + c.thirds[2] > 20) resolve({ status: r.status, ms: now - t0, ...c });
-    else if (now - t0 > ms) resolve({ status: r.status, ms: null, ...c });
-    else v.requestVideoFrameCallback(follow);
-  };
-  v.requestVideoFrameCallback(follow);
-});
-// The video frames decoded over `ms`, and the longest time none was, from the peer
-// connection's statistics: a tab in the background decodes but does not render.
-window.decoded = async () => {
-  let n = 0;
-  (await miketalk.pc.getStats()).forEach((s) => {
-    if (s.type === "inbound-rtp" && s.kind === "video") n = s.framesDecoded;
-  });
-  return n;
-};
-window.watchFrames = (ms) => new Promise(async (resolve) => {
-  const first = await decoded();
-  let last = first, since = performance.now(), gap = 0;
-  const t0 = since;
-  const look = async () => {
-    const n = await decoded(), now = performance.now();
-    if (n > last) { gap = Math.max(gap, now - since); last = n; since = now; }
-    if (now - t0 < ms) setTimeout(look, 50);
-    else resolve({ frames: last - first, gap: Math.max(gap, now - since) });
-  };
-  look();
-});
-true
-"#;
 
 /// Waits until the page plays the stream: frames advancing at the model's size.
 fn playing(tab: &mut common::browser::Tab, width: u32, height: u32) -> Value {
@@ -176,6 +101,209 @@ fn a_browser_watches_and_makes_the_face_speak_and_a_second_viewer_does_not_distu
     });
     let after = first.eval("watchFrames(1000)");
     assert!(after["frames"].as_u64().unwrap_or(0) >= 12, "{after}");
+    let (status, log) = daemon.stop();
+    assert!(status.success(), "{log}");
+}
+
+
+/// The resident memory of process `pid`, in MB.
+fn rss_mb(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    kb / 1024.0
+}
+
+/// Fifty viewers connect (from a second browser), then vanish at once without a word:
+/// that browser is killed. Waits until the daemon has ended their sessions and checks the
+/// stream played on for `tab`; the daemon's memory with them, and after.
+fn vanishing_crowd(daemon: &Served, url: &str, tab: &mut common::browser::Tab) -> (f64, f64) {
+    let crowd = Browser::start();
+    let mut many = crowd.open(url);
+    many.eval(HELPERS);
+    many.eval(JOIN);
+    let joined = many.eval(
+        "(async () => { const s = []; for (let i = 0; i < 50; i++) s.push(await join(true)); return s; })()",
+    );
+    assert!(joined.as_array().unwrap().iter().all(|s| s == 201), "{joined}");
+    // The 50, the page of each browser.
+    let status = daemon.json("GET", "/v1/status", "").1;
+    assert_eq!(status["viewers"], 52, "{status}");
+    let full = rss_mb(daemon.child.id());
+    drop(many);
+    drop(crowd);
+    daemon.wait_for_status("the vanished viewers", Duration::from_secs(120), |s| {
+        s["viewers"] == 1
+    });
+    let (a, b) = (frames(daemon), {
+        tab.eval("watchFrames(2000)");
+        frames(daemon)
+    });
+    assert!(b >= a + 25, "the stream stalled: {a} → {b} frames");
+    (full, rss_mb(daemon.child.id()))
+}
+
+/// The frames the daemon has sent so far.
+fn frames(daemon: &Served) -> u64 {
+    daemon.json("GET", "/v1/status", "").1["frames"]
+        .as_u64()
+        .unwrap()
+}
+
+#[test]
+fn bad_offers_get_a_4xx_and_viewers_that_vanish_are_ended_while_the_stream_plays_on() {
+    if !loopback_only(
+        "bad_offers_get_a_4xx_and_viewers_that_vanish_are_ended_while_the_stream_plays_on",
+    ) {
+        return;
+    }
+    let (model, _) = common::small_model();
+    let daemon = Served::start_pipeline("whep", &[]);
+    let sdp = |body: &str, kind: &str| {
+        daemon
+            .request_as("POST", "/v1/whep", kind, body.as_bytes())
+            .unwrap()
+    };
+    // Not an offer, not SDP, no codec in common.
+    let (code, text) = sdp("v=0\r\n", "application/json");
+    assert_eq!(code, 415, "{text}");
+    let (code, text) = sdp("hello, world", "application/sdp");
+    assert_eq!(code, 400, "{text}");
+    assert!(text.contains("not an SDP offer"), "{text}");
+    let vp8_only = "v=0\r\no=- 1 2 IN IP4 127.0.0.1\r\ns=-\r\nt=0 0\r\n\
+                    m=video 9 UDP/TLS/RTP/SAVPF 96\r\nc=IN IP4 0.0.0.0\r\na=rtpmap:96 VP8/90000\r\n\
+                    a=recvonly\r\n";
+    let (code, text) = sdp(vp8_only, "application/sdp");
+    assert_eq!(code, 422, "{text}");
+    assert!(text.contains("H264"), "{text}");
+    let (code, text) = daemon.request("DELETE", "/v1/whep/0123", b"").unwrap();
+    assert_eq!(code, 404, "{text}");
+
+    let browser = Browser::start();
+    let url = format!("http://127.0.0.1:{}/", daemon.port);
+    let mut tab = browser.open(&url);
+    playing(&mut tab, model.width, model.height);
+    tab.eval(JOIN);
+    let before = rss_mb(daemon.child.id());
+
+    // A viewer that never finishes ICE: answered, then gone before a single check.
+    assert_eq!(tab.eval("join(false)"), 201);
+    daemon.wait_for_status(
+        "the viewer that never connected",
+        Duration::from_secs(45),
+        |s| s["viewers"] == 1,
+    );
+
+    // Players that post their offer and hang up before the answer.
+    let offer = tab.eval("offer()");
+    let offer = offer.as_str().unwrap();
+    for n in 0..50 {
+        let player = daemon.send_only("POST", "/v1/whep", "application/sdp", offer.as_bytes());
+        daemon.wait_for_status("a player's session", Duration::from_secs(30), |s| {
+            s["viewer_sessions"] == 3 + n
+        });
+        drop(player);
+    }
+    daemon.wait_for_status("the players that hung up", Duration::from_secs(60), |s| {
+        s["viewers"] == 1
+    });
+
+    let (full, after) = vanishing_crowd(&daemon, &url, &mut tab);
+    let (full2, after2) = vanishing_crowd(&daemon, &url, &mut tab);
+    eprintln!(
+        "daemon memory: {before:.1} MB with one viewer; {full:.1} MB with 52, {after:.1} MB once they \
+         left; again {full2:.1} MB with 52, {after2:.1} MB once they left"
+    );
+    // What the first crowd's sessions took is freed and reused (glibc keeps the pages of its
+    // peak): a second crowd takes no more, and leaves no more behind.
+    assert!(after < full, "nothing was freed: {before:.1} → {full:.1} → {after:.1} MB");
+    assert!(
+        after2 < after + 12.0 && full2 < full + 12.0,
+        "memory grows with each crowd: {full:.1} → {after:.1} MB, then {full2:.1} → {after2:.1} MB"
+    );
+    let (status, log) = daemon.stop();
+    assert!(status.success(), "{log}");
+}
+
+#[test]
+fn with_a_token_the_page_asks_for_it_and_whep_wants_it_but_preflights_do_not() {
+    if !loopback_only("with_a_token_the_page_asks_for_it_and_whep_wants_it_but_preflights_do_not") {
+        return;
+    }
+    let (model, _) = common::small_model();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("miketalk.toml");
+    std::fs::write(&config, "token = \"open-sesame\"\n").unwrap();
+    let daemon = Served::start_pipeline("whep", &["--config", config.to_str().unwrap()]);
+    let (code, page) = daemon.request("GET", "/", b"").unwrap();
+    assert_eq!(code, 200);
+    assert!(!page.contains("open-sesame"), "the page holds the token");
+    let (code, text) = daemon
+        .request_as("POST", "/v1/whep", "application/sdp", b"v=0\r\n")
+        .unwrap();
+    assert_eq!(code, 401, "{text}");
+    let head = daemon.head("OPTIONS", "/v1/whep", &["Origin: http://example.org"]);
+    assert!(head.starts_with("HTTP/1.1 204"), "{head}");
+    let lower = head.to_ascii_lowercase();
+    for header in [
+        "access-control-allow-origin: *",
+        "access-control-allow-headers: authorization, content-type",
+        "access-control-expose-headers: location",
+        "accept-post: application/sdp",
+    ] {
+        assert!(lower.contains(header), "no {header:?} in {head}");
+    }
+
+    let browser = Browser::start();
+    let mut tab = browser.open(&format!("http://127.0.0.1:{}/", daemon.port));
+    tab.eval(HELPERS);
+    let asked = tab.eval("until(() => !document.getElementById('token-form').hidden, 20000)");
+    assert_eq!(asked, true, "the page did not ask for the token");
+    tab.eval(
+        "document.getElementById('token').value = 'open-sesame'; \
+         document.getElementById('token-form').requestSubmit(); true",
+    );
+    playing(&mut tab, model.width, model.height);
+    let (status, log) = daemon.stop();
+    assert!(status.success(), "{log}");
+}
+
+#[test]
+fn cors_answers_any_origin_by_default_and_only_the_listed_ones_when_narrowed() {
+    if !loopback_only("cors_answers_any_origin_by_default_and_only_the_listed_ones_when_narrowed") {
+        return;
+    }
+    let daemon = Served::start_pipeline("whep", &["--cors-origin", "https://player.example"]);
+    let allowed = daemon.head("OPTIONS", "/v1/whep", &["Origin: https://player.example"]);
+    let lower = allowed.to_ascii_lowercase();
+    assert!(
+        lower.contains("access-control-allow-origin: https://player.example"),
+        "{allowed}"
+    );
+    assert!(lower.contains("vary: origin"), "{allowed}");
+    let other = daemon.head(
+        "OPTIONS",
+        "/v1/whep",
+        &["Origin: https://elsewhere.example"],
+    );
+    assert!(
+        !other
+            .to_ascii_lowercase()
+            .contains("access-control-allow-origin"),
+        "{other}"
+    );
+    // CORS is the WHEP endpoint's only: the control API stays same-origin.
+    let say = daemon.head("OPTIONS", "/v1/say", &["Origin: https://player.example"]);
+    assert!(say.starts_with("HTTP/1.1 405"), "{say}");
+    assert!(
+        !say.to_ascii_lowercase()
+            .contains("access-control-allow-origin"),
+        "{say}"
+    );
     let (status, log) = daemon.stop();
     assert!(status.success(), "{log}");
 }

@@ -270,8 +270,11 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
             if let Some(whep) = &api.whep {
                 text.push_str(&format!(
                     "# HELP miketalk_whep_viewers WHEP viewers watching or joining.\n\
-                     # TYPE miketalk_whep_viewers gauge\nmiketalk_whep_viewers {}\n",
-                    whep.viewers()
+                     # TYPE miketalk_whep_viewers gauge\nmiketalk_whep_viewers {}\n\
+                     # HELP miketalk_whep_sessions_total WHEP sessions started.\n\
+                     # TYPE miketalk_whep_sessions_total counter\nmiketalk_whep_sessions_total {}\n",
+                    whep.viewers(),
+                    whep.sessions()
                 ));
             }
             let mut reply = Response::new(Full::new(Bytes::from(text)));
@@ -285,6 +288,7 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
             let mut status = control.status();
             if let Some(whep) = &api.whep {
                 status["viewers"] = whep.viewers().into();
+                status["viewer_sessions"] = whep.sessions().into();
             }
             reply(StatusCode::OK, status)
         }

@@ -81,6 +81,8 @@ struct Viewer {
 
 struct Shared {
     viewers: Mutex<HashMap<String, Viewer>>,
+    /// Sessions started since the daemon started.
+    started: std::sync::atomic::AtomicU64,
     /// Sessions to end, by id.
     end: crossbeam_channel::Sender<String>,
     signaller: Signaller,
@@ -106,6 +108,7 @@ impl Whep {
         let signaller: Signaller = glib::Object::new();
         let shared = Arc::new(Shared {
             viewers: Mutex::default(),
+            started: Default::default(),
             end,
             signaller: signaller.clone(),
         });
@@ -161,6 +164,9 @@ impl Whep {
             if viewers.len() >= self.settings.viewers {
                 return Err(Refusal::Full(viewers.len()));
             }
+            self.shared
+                .started
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             viewers.insert(
                 id.clone(),
                 Viewer {
@@ -203,6 +209,13 @@ impl Whep {
     /// How many viewers are watching or joining.
     pub fn viewers(&self) -> usize {
         self.shared.viewers().len()
+    }
+
+    /// How many sessions have started, ended or not.
+    pub fn sessions(&self) -> u64 {
+        self.shared
+            .started
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 }
 
@@ -295,6 +308,9 @@ fn reap(
                 let Ok(id) = id else { return };
                 // webrtcsink takes the session down: its pipeline stops, its webrtcbin goes.
                 signaller.emit_by_name::<bool>("session-ended", &[&id]);
+                if ends.is_empty() {
+                    give_back_memory();
+                }
             }
             recv(tick) -> _ => {
                 let Some(shared) = shared.upgrade() else { return };
@@ -312,6 +328,16 @@ fn reap(
             }
             recv(stop) -> _ => return,
         }
+    }
+}
+
+/// Returns the heap's free pages to the system once sessions are gone. Each session's
+/// threads allocate from malloc arenas of their own, and glibc keeps what they freed: 50
+/// viewers gone left 150 MB resident without this.
+fn give_back_memory() {
+    // SAFETY: malloc_trim only walks glibc's own heaps; it has no arguments to get wrong.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 

@@ -197,3 +197,115 @@ impl Tab {
         }
     }
 }
+
+/// JavaScript for the tests, evaluated in the page: waits on the page's own frame count
+/// (requestVideoFrameCallback) and samples the video through a canvas.
+pub const HELPERS: &str = r#"
+window.until = (done, ms) => new Promise((resolve) => {
+  const t0 = performance.now();
+  const look = () => {
+    if (done()) resolve(true);
+    else if (performance.now() - t0 > ms) resolve(false);
+    else setTimeout(look, 20);
+  };
+  look();
+});
+window.grab = () => {
+  const v = document.getElementById("face");
+  const c = document.createElement("canvas");
+  c.width = v.videoWidth; c.height = v.videoHeight;
+  const g = c.getContext("2d", { willReadFrequently: true });
+  g.drawImage(v, 0, 0);
+  return { w: c.width, h: c.height, data: g.getImageData(0, 0, c.width, c.height).data };
+};
+// Where `b` differs from `a` by more than `threshold` in any channel: the count of such
+// pixels in each third of the height, and their bounding box.
+window.changes = (a, b, threshold) => {
+  const thirds = [0, 0, 0];
+  let box = null;
+  for (let y = 0; y < a.h; y++) for (let x = 0; x < a.w; x++) {
+    const i = 4 * (y * a.w + x);
+    const d = Math.max(Math.abs(a.data[i] - b.data[i]), Math.abs(a.data[i + 1] - b.data[i + 1]),
+                       Math.abs(a.data[i + 2] - b.data[i + 2]));
+    if (d <= threshold) continue;
+    thirds[Math.min(2, Math.floor(3 * y / a.h))]++;
+    box = box ? [Math.min(box[0], x), Math.min(box[1], y), Math.max(box[2], x), Math.max(box[3], y)]
+              : [x, y, x, y];
+  }
+  return { thirds, box };
+};
+// Posts `text` to /v1/say and follows the frames the page decodes: the time from the
+// request to the first frame whose mouth differs from the resting face, and where it did.
+window.speak = (text, ms) => new Promise(async (resolve) => {
+  const v = document.getElementById("face");
+  const rest = grab();
+  const t0 = performance.now();
+  const r = await fetch("/v1/say", { method: "POST", headers: { "Content-Type": "application/json" },
+                                      body: JSON.stringify({ text }) });
+  const follow = (now) => {
+    const c = changes(rest, grab(), 40);
+    if (c.thirds[1] + c.thirds[2] > 20) resolve({ status: r.status, ms: now - t0, ...c });
+    else if (now - t0 > ms) resolve({ status: r.status, ms: null, ...c });
+    else v.requestVideoFrameCallback(follow);
+  };
+  v.requestVideoFrameCallback(follow);
+});
+// The video frames decoded over `ms`, and the longest time none was, from the peer
+// connection's statistics: a tab in the background decodes but does not render.
+window.decoded = async () => {
+  let n = 0;
+  (await miketalk.pc.getStats()).forEach((s) => {
+    if (s.type === "inbound-rtp" && s.kind === "video") n = s.framesDecoded;
+  });
+  return n;
+};
+window.watchFrames = (ms) => new Promise(async (resolve) => {
+  const first = await decoded();
+  let last = first, since = performance.now(), gap = 0;
+  const t0 = since;
+  const look = async () => {
+    const n = await decoded(), now = performance.now();
+    if (n > last) { gap = Math.max(gap, now - since); last = n; since = now; }
+    if (now - t0 < ms) setTimeout(look, 50);
+    else resolve({ frames: last - first, gap: Math.max(gap, now - since) });
+  };
+  look();
+});
+true
+"#;
+
+/// Joins the stream as a WHEP player would, from a page of the daemon's origin: an offer
+/// with all its candidates, the answer, and (with `connect`) until connected. The pc
+/// joins `window.crowd`; the result is the POST's status.
+pub const JOIN: &str = r#"
+window.crowd = window.crowd || [];
+window.join = async (connect) => {
+  const pc = new RTCPeerConnection();
+  pc.addTransceiver("video", { direction: "recvonly" });
+  pc.addTransceiver("audio", { direction: "recvonly" });
+  await pc.setLocalDescription(await pc.createOffer());
+  await new Promise((done) => {
+    if (pc.iceGatheringState === "complete") done();
+    pc.onicegatheringstatechange = () => pc.iceGatheringState === "complete" && done();
+    setTimeout(done, 3000);
+  });
+  const r = await fetch("/v1/whep", { method: "POST", headers: { "Content-Type": "application/sdp" },
+                                     body: pc.localDescription.sdp });
+  const answer = await r.text();
+  if (r.status !== 201 || !connect) { pc.close(); return r.status === 201 ? 201 : r.status + " " + answer; }
+  await pc.setRemoteDescription({ type: "answer", sdp: answer });
+  const ok = await until(() => pc.connectionState === "connected", 20000);
+  crowd.push(pc);
+  return ok ? 201 : "not connected";
+};
+window.offer = async () => {
+  const pc = new RTCPeerConnection();
+  pc.addTransceiver("video", { direction: "recvonly" });
+  pc.addTransceiver("audio", { direction: "recvonly" });
+  await pc.setLocalDescription(await pc.createOffer());
+  const sdp = pc.localDescription.sdp;
+  pc.close();
+  return sdp;
+};
+true
+"#;
