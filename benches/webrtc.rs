@@ -9,7 +9,8 @@
 //!   with 0, 1, 5 and 20 viewers.
 //! - Memory of the whole process tree with 1, 5 and 20 viewers.
 //!
-//! `cargo bench --bench webrtc` (as root: `unshare --net`).
+//! `cargo bench --bench webrtc` (as root: `unshare --net`); `MIKETALK_WEBRTC_ARGS` adds
+//! options to the daemon's (`--lead-ms 300`, say).
 
 #[allow(dead_code)]
 #[path = "../tests/common/browser.rs"]
@@ -191,7 +192,10 @@ fn main() {
     } else {
         Vec::new()
     };
-    let model_args: Vec<&str> = model_args.iter().map(String::as_str).collect();
+    let extra = std::env::var("MIKETALK_WEBRTC_ARGS").unwrap_or_default();
+    let mut model_args: Vec<&str> = model_args.iter().map(String::as_str).collect();
+    let say_args = model_args.clone();
+    model_args.extend(extra.split_whitespace());
 
     // Latency, with a still face, so that only the mouth changes.
     let mut still = model_args.clone();
@@ -209,7 +213,7 @@ fn main() {
         tab.eval("miketalk.width").as_u64().unwrap() as u32,
         tab.eval("miketalk.height").as_u64().unwrap() as u32,
     );
-    let lead_in = lead_in_frames(&binary, &model_args, width, height);
+    let lead_in = lead_in_frames(&binary, &say_args, width, height);
     let mut seen = Vec::new();
     for _ in 0..20 {
         let spoken = tab.eval(&format!("speak({SENTENCE:?}, 5000)"));
@@ -233,6 +237,12 @@ fn main() {
         percentile(&latency, 0.5),
         percentile(&latency, 0.95)
     );
+    let metrics = daemon.request("GET", "/metrics", "").unwrap_or_default();
+    let late = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("miketalk_late_frames_total "))
+        .unwrap_or("?");
+    println!("webrtc: late frames over the 20 requests: {late}");
     drop(tab);
     drop(browser);
     drop(daemon);

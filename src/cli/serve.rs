@@ -19,6 +19,10 @@ use crate::daemon::{self, Daemon, Refusal};
 
 const FPS: std::ops::RangeInclusive<i64> = 1..=120;
 const LEAD_MS: std::ops::RangeInclusive<u64> = 40..=5000;
+const LEAD_DEFAULT_MS: u64 = 300;
+/// WebRTC's lead: with 50 ms the browser decodes a request's first frame about 50 ms after
+/// it entered the pipeline (`cargo bench --bench webrtc`), and no frame is late.
+const LEAD_WEBRTC_MS: u64 = 50;
 const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
 const VIEWERS: std::ops::RangeInclusive<u64> = 1..=1000;
 
@@ -76,9 +80,11 @@ pub struct ServeArgs {
     #[command(flatten)]
     pub life: super::LifeArgs,
     /// The latency the live sources report, in milliseconds: how long the pipeline has to
-    /// encode and send each frame after its time comes on the pipeline's clock.
-    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
-    pub lead_ms: u64,
+    /// encode and send each frame after its time comes on the pipeline's clock. By default
+    /// 300, and 50 for the whep and whip pipelines, whose one encoder takes a few
+    /// milliseconds and whose viewers see every millisecond of it.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
+    pub lead_ms: Option<u64>,
     /// On SIGTERM or Ctrl-C: cut what is being said, or finish saying it (and what is
     /// queued; systemd's TimeoutStopSec bounds the wait).
     #[arg(long, value_enum, default_value_t = OnStop::Cut)]
@@ -156,7 +162,11 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             seed: args.life.seed,
             first_frame: 0,
         },
-        lead: Duration::from_millis(args.lead_ms),
+        lead: Duration::from_millis(args.lead_ms.unwrap_or(if sinks.is_empty() {
+            LEAD_DEFAULT_MS
+        } else {
+            LEAD_WEBRTC_MS
+        })),
         queue: args.queue as usize,
     };
     let _rtsp = if args.out.pipeline_string.is_none() && args.out.pipeline == "rtsp" {
@@ -422,7 +432,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
     let fps = (*FPS.start() as u64)..=(*FPS.end() as u64);
     for (key, value, range) in [
         ("fps", u64::from(args.fps), fps),
-        ("lead_ms", args.lead_ms, LEAD_MS),
+        ("lead_ms", args.lead_ms.unwrap_or(LEAD_DEFAULT_MS), LEAD_MS),
         ("queue", args.queue, QUEUE),
         ("max_viewers", args.max_viewers, VIEWERS),
     ] {
