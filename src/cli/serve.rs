@@ -244,7 +244,10 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     }
     // Not asked to stop (no signal, input not all said): the stream ended by itself.
     let unasked = !stop.load(Ordering::Relaxed);
-    let summary = daemon.stop().map_err(Failure::runtime)?;
+    let summary = daemon.stop().map_err(|e| {
+        let url = args.out.whip_url.as_deref().unwrap_or_default();
+        Failure::runtime(crate::webrtc::whip_failure(&e, url).unwrap_or_else(|| e.to_string()))
+    })?;
     eprintln!(
         "miketalk: stopped after {} frames ({:.1} s)",
         summary.frames,

@@ -117,3 +117,45 @@ pub fn sinks(pipeline: &gst::Bin) -> Vec<gst::Element> {
         .filter(|e| e.is::<gstrswebrtc::webrtcsink::BaseWebRTCSink>())
         .collect()
 }
+
+/// The element name `whipclientsink` has in the whip template.
+pub const WHIP_SINK: &str = "whip";
+
+/// A failed push to the WHIP endpoint `url` told in one sentence, or None if `error` is not
+/// one. whipclientsink reports an endpoint's refusal or silence as a generic GStreamer
+/// stream error with the signaller's words in its debug text, which name neither the
+/// endpoint nor what to do.
+pub fn whip_failure(error: &crate::pipeline::Error, url: &str) -> Option<String> {
+    let crate::pipeline::Error::Element { element, message } = error else {
+        return None;
+    };
+    if element != WHIP_SINK || !message.contains("Signalling error") {
+        return None;
+    }
+    // "Unexpected response: 401 - <body>": the status an endpoint answered the offer with.
+    if let Some(rest) = message.split("Unexpected response: ").nth(1) {
+        let status = rest.split_whitespace().next().unwrap_or(rest);
+        let hint = if status.starts_with("401") || status.starts_with("403") {
+            " (its bearer token is whip_token in serve's --config file)"
+        } else {
+            ""
+        };
+        return Some(format!(
+            "the WHIP endpoint {url} refused the stream with HTTP {status}{hint}"
+        ));
+    }
+    // reqwest's "error sending request": refused, unreachable or timed out.
+    if message.contains("error sending request") {
+        return Some(format!(
+            "the WHIP endpoint {url} did not answer (nothing listens there, or it can't be reached)"
+        ));
+    }
+    let said = message
+        .split("Signalling error: ")
+        .nth(1)
+        .unwrap_or(message);
+    Some(format!(
+        "pushing to the WHIP endpoint {url} failed: {}",
+        said.trim_end_matches(')').trim_start_matches("Error: ")
+    ))
+}
