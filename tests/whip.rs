@@ -284,8 +284,22 @@ fn the_daemon_pushes_the_face_and_its_voice_to_a_whip_endpoint() {
     );
     assert!(frames >= 15 * span, "{frames} frames in {span} s");
 
-    let (status, log) = daemon.stop();
-    assert!(status.success(), "{log}");
+    // The endpoint goes away without a word (WHIP has none for it): once ICE gives up on
+    // it, the daemon ends, non-zero, for systemd to start it again and push anew.
+    drop(receiver);
+    let t0 = Instant::now();
+    let (status, log) = daemon.wait_exit(Duration::from_secs(120));
+    eprintln!(
+        "the endpoint gone, the daemon exited after {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    assert_eq!(status.code(), Some(1), "{log}");
+    let said = complaint(&log);
+    assert_eq!(said.lines().count(), 1, "not one line: {log}");
+    assert!(
+        said.contains(&url) && said.contains("session") && said.contains("ended"),
+        "the end is not told: {log}"
+    );
 }
 
 /// Runs `miketalk ARGS` until it exits by itself, for up to `limit`; its status and stderr.
@@ -469,4 +483,35 @@ fn the_whip_pipeline_wants_an_http_url() {
         assert!(stderr.contains("http:// or https://"), "{url}: {stderr}");
         assert!(!stderr.contains("panicked"), "{url}: {stderr}");
     }
+}
+
+#[test]
+fn an_endpoint_that_takes_the_offer_and_never_answers_stops_the_daemon() {
+    if !loopback_only("an_endpoint_that_takes_the_offer_and_never_answers_stops_the_daemon") {
+        return;
+    }
+    // It accepts the connection and reads the request, then says nothing, ever.
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        let mut held = Vec::new();
+        for stream in listener.incoming().flatten() {
+            held.push(stream);
+        }
+    });
+    let url = format!("http://127.0.0.1:{port}/whip/endpoint");
+    let args = serve_whip(&["--whip-url", &url]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let t0 = Instant::now();
+    let (status, stderr) = run_to_exit(&args, Duration::from_secs(60));
+    eprintln!("exited after {:.1} s", t0.elapsed().as_secs_f64());
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let said = complaint(&stderr);
+    eprintln!("the daemon said: {said}");
+    assert_eq!(said.lines().count(), 1, "not one line: {stderr}");
+    assert!(
+        said.contains(&url) && said.contains("did not answer"),
+        "the silence is not told: {stderr}"
+    );
 }

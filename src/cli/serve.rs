@@ -121,6 +121,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     );
     let pipeline = build(&args.out, &description)?;
     let sinks = pipeline.webrtc_sinks();
+    let whip = sinks.iter().any(|s| s.name() == crate::webrtc::WHIP_SINK);
     if let Some(token) = &args.whip_token {
         sinks
             .iter()
@@ -254,7 +255,13 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         summary.frames as f64 / f64::from(args.fps)
     );
     if unasked {
-        // A non-zero exit, so that systemd restarts it.
+        // A non-zero exit, so that systemd restarts it (and, for WHIP, pushes again).
+        if whip {
+            let url = args.out.whip_url.as_deref().unwrap_or_default();
+            return Err(Failure::runtime(format!(
+                "the WHIP session with {url} ended (the endpoint closed it or stopped answering)"
+            )));
+        }
         return Err(Failure::runtime("the live stream ended by itself"));
     }
     Ok(())

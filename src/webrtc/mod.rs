@@ -144,7 +144,14 @@ pub fn whip_failure(error: &crate::pipeline::Error, url: &str) -> Option<String>
             "the WHIP endpoint {url} refused the stream with HTTP {status}{hint}"
         ));
     }
-    // reqwest's "error sending request": refused, unreachable or timed out.
+    // The connection taken, the offer read, no answer within the signaller's timeout
+    // (its `timeout`, 15 s unless changed).
+    if message.contains("Request timeout") {
+        return Some(format!(
+            "the WHIP endpoint {url} took the offer but did not answer it in time"
+        ));
+    }
+    // reqwest's "error sending request": refused or unreachable.
     if message.contains("error sending request") {
         return Some(format!(
             "the WHIP endpoint {url} did not answer (nothing listens there, or it can't be reached)"
