@@ -268,21 +268,34 @@ fn the_daemon_pushes_the_face_and_its_voice_to_a_whip_endpoint() {
         "the audio stayed silent while the face spoke: loudest {loudest:.2e}, at rest {idle:.2e}"
     );
 
-    // The daemon's CPU while pushing (as a share of one core), over a span the
-    // environment may lengthen (MIKETALK_WHIP_CPU_SECS) for a steadier figure.
+    // The daemon's CPU while pushing (as a share of one core), at rest and speaking, over
+    // a span the environment may lengthen (MIKETALK_WHIP_CPU_SECS) for a steadier figure.
     let span: u64 = std::env::var("MIKETALK_WHIP_CPU_SECS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
     let pid = daemon.child.id();
-    let (cpu0, t0) = (cpu_seconds(pid), Instant::now());
-    let (frames, _, _) = receiver.watch(Duration::from_secs(span), size);
-    let cpu = (cpu_seconds(pid) - cpu0) / t0.elapsed().as_secs_f64();
-    eprintln!(
-        "daemon CPU while pushing, over {span} s: {:.1} % of one core ({frames} frames)",
-        100.0 * cpu
-    );
-    assert!(frames >= 15 * span, "{frames} frames in {span} s");
+    // The first sentence said: rest, then a text long enough to fill the span.
+    daemon.wait_for_status("the sentence said", Duration::from_secs(30), |s| {
+        s["state"] != "speaking"
+    });
+    for speaking in [false, true] {
+        if speaking {
+            let long = "Mama made a pie for Bob. ".repeat(span as usize);
+            let (code, body) = daemon.json("POST", "/v1/say", &format!(r#"{{"text": "{long}"}}"#));
+            assert_eq!(code, 202, "{body}");
+        }
+        let (cpu0, t0) = (cpu_seconds(pid), Instant::now());
+        let (frames, _, _) = receiver.watch(Duration::from_secs(span), size);
+        let cpu = (cpu_seconds(pid) - cpu0) / t0.elapsed().as_secs_f64();
+        eprintln!(
+            "daemon CPU while pushing, {}, over {span} s: {:.1} % of one core ({frames} frames, state {})",
+            if speaking { "speaking" } else { "at rest" },
+            100.0 * cpu,
+            daemon.state()
+        );
+        assert!(frames >= 15 * span, "{frames} frames in {span} s");
+    }
 
     // The endpoint goes away without a word (WHIP has none for it): once ICE gives up on
     // it, the daemon ends, non-zero, for systemd to start it again and push anew.
