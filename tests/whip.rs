@@ -331,9 +331,14 @@ fn run_to_exit(args: &[&str], limit: Duration) -> (std::process::ExitStatus, Str
         let _ = stderr.read_to_string(&mut text);
         let _ = tx.send(text);
     });
+    let t0 = Instant::now();
     // stderr closes when the process exits (or hands it to a child: none does).
     match rx.recv_timeout(limit) {
-        Ok(text) => (child.wait().unwrap(), text),
+        Ok(text) => {
+            let status = child.wait().unwrap();
+            eprintln!("{status} after {:.2} s", t0.elapsed().as_secs_f64());
+            (status, text)
+        }
         Err(_) => {
             let _ = child.kill();
             let _ = child.wait();
