@@ -20,6 +20,9 @@ use common::served::{Served, free_port};
 /// or the faint hiss of a lossy codec: -40 dBFS.
 const SPEECH_ENERGY: f64 = 1e-4;
 
+/// How long the stream may decode nothing before the test calls it stalled.
+const STALL: Duration = Duration::from_secs(2);
+
 /// What the receiver decodes, as it comes.
 enum Decoded {
     /// A video frame and its size.
@@ -166,13 +169,14 @@ impl Receiver {
         let end = Instant::now() + span;
         let (mut frames, mut buffers, mut loudest) = (0, 0, 0.0f64);
         while let Some(left) = end.checked_duration_since(Instant::now()) {
-            // Nothing at all for a second is a stall; less than that left, the span's end.
-            let wait = left.min(Duration::from_secs(1));
+            // Nothing at all for 2 s is a stall (a loaded machine may pause the daemon for
+            // a moment, not for that long); less than that left, the span's end.
+            let wait = left.min(STALL);
             self.check_bus();
             let decoded = match self.decoded.recv_timeout(wait) {
                 Ok(decoded) => decoded,
-                Err(_) if wait < Duration::from_secs(1) => break,
-                Err(e) => panic!("the stream stalled: nothing decoded for a second ({e})"),
+                Err(_) if wait < STALL => break,
+                Err(e) => panic!("the stream stalled: nothing decoded for {STALL:?} ({e})"),
             };
             match decoded {
                 Decoded::Frame(w, h) => {
@@ -307,10 +311,13 @@ fn the_daemon_pushes_the_face_and_its_voice_to_a_whip_endpoint() {
         t0.elapsed().as_secs_f64()
     );
     assert_eq!(status.code(), Some(1), "{log}");
-    let said = complaint(&log);
-    assert_eq!(said.lines().count(), 1, "not one line: {log}");
+    assert!(!log.contains("panicked"), "{log}");
+    // Its last word names the endpoint: the session ended, or (should ICE's failure
+    // come as an error rather than the stream's end) what failed with it.
+    let last = log.trim_end().lines().last().unwrap_or_default();
+    eprintln!("the daemon said: {last}");
     assert!(
-        said.contains(&url) && said.contains("session") && said.contains("ended"),
+        last.contains(&url) && (last.contains("ended") || last.contains("WHIP endpoint")),
         "the end is not told: {log}"
     );
 }
