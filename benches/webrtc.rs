@@ -92,7 +92,10 @@ impl Daemon {
             if done(&status) {
                 return;
             }
-            assert!(Instant::now() < deadline, "{what}: the status stayed {status}");
+            assert!(
+                Instant::now() < deadline,
+                "{what}: the status stayed {status}"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -114,12 +117,21 @@ impl Drop for Daemon {
 fn in_namespace() {
     let exe = std::env::current_exe().expect("the bench's path");
     let status = Command::new("unshare")
-        .args(["--net", "--", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""])
+        .args([
+            "--net",
+            "--",
+            "sh",
+            "-c",
+            "ip link set lo up && exec \"$0\" \"$@\"",
+        ])
         .arg(exe)
         .env(INSIDE, "1")
         .status()
         .expect("unshare (util-linux)");
-    assert!(status.success(), "the bench failed in its namespace (as root?)");
+    assert!(
+        status.success(),
+        "the bench failed in its namespace (as root?)"
+    );
 }
 
 /// How many frames of `SENTENCE`'s utterance come before its mouth visibly moves, by the
@@ -149,9 +161,7 @@ fn lead_in_frames(binary: &Path, model_args: &[&str], width: u32, height: u32) -
         .position(|f| {
             let changed = (0..(width * height) as usize)
                 .filter(|&p| p / width as usize >= height as usize / 3)
-                .filter(|&p| {
-                    (0..3).any(|c| rest[3 * p + c].abs_diff(f[3 * p + c]) > 40)
-                })
+                .filter(|&p| (0..3).any(|c| rest[3 * p + c].abs_diff(f[3 * p + c]) > 40))
                 .count();
             changed > 20
         })
@@ -223,7 +233,10 @@ fn main() {
         tab.eval("until(() => false, 300)");
     }
     let fps = 25.0;
-    let mut latency: Vec<f64> = seen.iter().map(|ms| ms - lead_in as f64 * 1e3 / fps).collect();
+    let mut latency: Vec<f64> = seen
+        .iter()
+        .map(|ms| ms - lead_in as f64 * 1e3 / fps)
+        .collect();
     latency.sort_by(f64::total_cmp);
     seen.sort_by(f64::total_cmp);
     println!(

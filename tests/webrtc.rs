@@ -12,7 +12,6 @@ use common::browser::{Browser, HELPERS, JOIN};
 use common::netns::loopback_only;
 use common::served::Served;
 
-
 /// Waits until the page plays the stream: frames advancing at the model's size.
 fn playing(tab: &mut common::browser::Tab, width: u32, height: u32) -> Value {
     tab.eval(HELPERS);
@@ -105,7 +104,6 @@ fn a_browser_watches_and_makes_the_face_speak_and_a_second_viewer_does_not_distu
     assert!(status.success(), "{log}");
 }
 
-
 /// The resident memory of process `pid`, in MB.
 fn rss_mb(pid: u32) -> f64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
@@ -123,16 +121,19 @@ fn rss_mb(pid: u32) -> f64 {
 /// stream played on for `tab`; the daemon's memory with them, and after.
 fn vanishing_crowd(daemon: &Served, url: &str, tab: &mut common::browser::Tab) -> (f64, f64) {
     let crowd = Browser::start();
-    let mut many = crowd.open(url);
+    // A page of the daemon's origin that is not the player: its viewers are the 50.
+    let mut many = crowd.open(&format!("{url}healthz"));
     many.eval(HELPERS);
     many.eval(JOIN);
     let joined = many.eval(
         "(async () => { const s = []; for (let i = 0; i < 50; i++) s.push(await join(true)); return s; })()",
     );
-    assert!(joined.as_array().unwrap().iter().all(|s| s == 201), "{joined}");
-    // The 50, the page of each browser.
-    let status = daemon.json("GET", "/v1/status", "").1;
-    assert_eq!(status["viewers"], 52, "{status}");
+    assert!(
+        joined.as_array().unwrap().iter().all(|s| s == 201),
+        "{joined}"
+    );
+    // The 50 and the player that stays.
+    daemon.wait_for_status("the crowd", Duration::from_secs(30), |s| s["viewers"] == 51);
     let full = rss_mb(daemon.child.id());
     drop(many);
     drop(crowd);
@@ -215,12 +216,15 @@ fn bad_offers_get_a_4xx_and_viewers_that_vanish_are_ended_while_the_stream_plays
     let (full, after) = vanishing_crowd(&daemon, &url, &mut tab);
     let (full2, after2) = vanishing_crowd(&daemon, &url, &mut tab);
     eprintln!(
-        "daemon memory: {before:.1} MB with one viewer; {full:.1} MB with 52, {after:.1} MB once they \
-         left; again {full2:.1} MB with 52, {after2:.1} MB once they left"
+        "daemon memory: {before:.1} MB with one viewer; {full:.1} MB with 51, {after:.1} MB once they \
+         left; again {full2:.1} MB with 51, {after2:.1} MB once they left"
     );
     // What the first crowd's sessions took is freed and reused (glibc keeps the pages of its
     // peak): a second crowd takes no more, and leaves no more behind.
-    assert!(after < full, "nothing was freed: {before:.1} → {full:.1} → {after:.1} MB");
+    assert!(
+        after < full,
+        "nothing was freed: {before:.1} → {full:.1} → {after:.1} MB"
+    );
     assert!(
         after2 < after + 12.0 && full2 < full + 12.0,
         "memory grows with each crowd: {full:.1} → {after:.1} MB, then {full2:.1} → {after2:.1} MB"
