@@ -225,8 +225,10 @@ fn bad_offers_get_a_4xx_and_viewers_that_vanish_are_ended_while_the_stream_plays
         after < full,
         "nothing was freed: {before:.1} → {full:.1} → {after:.1} MB"
     );
+    // A leak would keep most of a crowd's cost each time: allow a seventh of it as noise.
+    let slack = (full - before) / 7.0;
     assert!(
-        after2 < after + 12.0 && full2 < full + 12.0,
+        after2 < after + slack && full2 < full + slack,
         "memory grows with each crowd: {full:.1} → {after:.1} MB, then {full2:.1} → {after2:.1} MB"
     );
     let (status, log) = daemon.stop();

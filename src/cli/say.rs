@@ -45,7 +45,8 @@ pub struct PipelineArgs {
     /// The file to write, for pipelines that write one (mp4). It appears once complete.
     #[arg(short, long, value_name = "OUT.mp4")]
     pub output: Option<PathBuf>,
-    /// A template from pipelines/: mp4, rtp, preview, fakesink, or one of your own.
+    /// A template from pipelines/: mp4, rtp, preview, fakesink, whip; for serve also rtsp,
+    /// record, v4l2loopback and whep; or one of your own.
     #[arg(long, default_value = "mp4", value_name = "NAME")]
     pub pipeline: String,
     /// Any gst-launch description with a `miketalksrc` (its text, voice, model and fps
