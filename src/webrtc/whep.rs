@@ -35,7 +35,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             viewers: 64,
-            answer_within: Duration::from_secs(10),
+            answer_within: Duration::from_secs(20),
             connect_within: Duration::from_secs(15),
         }
     }

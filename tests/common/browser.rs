@@ -289,9 +289,16 @@ window.join = async (connect) => {
     pc.onicegatheringstatechange = () => pc.iceGatheringState === "complete" && done();
     setTimeout(done, 3000);
   });
-  const r = await fetch("/v1/whep", { method: "POST", headers: { "Content-Type": "application/sdp" },
-                                     body: pc.localDescription.sdp });
-  const answer = await r.text();
+  // As a WHEP player does (and the page): a 503, busy, is tried again a second later.
+  let r, answer;
+  for (let tries = 0; tries < 30; tries++) {
+    r = await fetch("/v1/whep", { method: "POST", headers: { "Content-Type": "application/sdp" },
+                                  body: pc.localDescription.sdp });
+    answer = await r.text();
+    if (r.status !== 503) break;
+    window.busy = (window.busy || 0) + 1;
+    await until(() => false, 1000);
+  }
   if (r.status !== 201 || !connect) { pc.close(); return r.status === 201 ? 201 : r.status + " " + answer; }
   await pc.setRemoteDescription({ type: "answer", sdp: answer });
   const ok = await until(() => pc.connectionState === "connected", 20000);
