@@ -15,6 +15,9 @@
 #[allow(dead_code)]
 #[path = "../tests/common/browser.rs"]
 mod browser;
+#[allow(dead_code)]
+#[path = "../tests/common/netns.rs"]
+mod netns;
 #[path = "common/proc.rs"]
 mod proc;
 #[allow(dead_code)]
@@ -30,7 +33,6 @@ use std::time::{Duration, Instant};
 use browser::{Browser, HELPERS, JOIN};
 use serde_json::Value;
 
-const INSIDE: &str = "MIKETALK_LOOPBACK_ONLY";
 const SENTENCE: &str = "The quick brown fox jumps over the lazy sleeping dog.";
 const LONG: &str = "This is a long text that keeps the face talking while it is measured. \
                     It has several sentences, and each one takes a while to say. \
@@ -116,18 +118,7 @@ impl Drop for Daemon {
 /// Runs this bench again in a new network namespace with only loopback up.
 fn in_namespace() {
     let exe = std::env::current_exe().expect("the bench's path");
-    let status = Command::new("unshare")
-        .args([
-            "--net",
-            "--",
-            "sh",
-            "-c",
-            "ip link set lo up && exec \"$0\" \"$@\"",
-        ])
-        .arg(exe)
-        .env(INSIDE, "1")
-        .status()
-        .expect("unshare (util-linux)");
+    let status = netns::unshare(&exe).status().expect("unshare (util-linux)");
     assert!(
         status.success(),
         "the bench failed in its namespace (as root?)"
@@ -190,7 +181,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn main() {
-    if std::env::var_os(INSIDE).is_none() {
+    if std::env::var_os(netns::INSIDE).is_none() {
         return in_namespace();
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -4,7 +4,25 @@
 
 use std::process::Command;
 
-const INSIDE: &str = "MIKETALK_LOOPBACK_ONLY";
+/// Set in the environment of what runs inside the namespace.
+pub const INSIDE: &str = "MIKETALK_LOOPBACK_ONLY";
+
+/// `exe`, to be run in a new network namespace with only loopback, brought up, and
+/// [`INSIDE`] set.
+pub fn unshare(exe: &std::path::Path) -> Command {
+    let mut command = Command::new("unshare");
+    command
+        .args([
+            "--net",
+            "--",
+            "sh",
+            "-c",
+            "ip link set lo up && exec \"$0\" \"$@\"",
+        ])
+        .arg(exe)
+        .env(INSIDE, "1");
+    command
+}
 
 /// Runs test `name` of this test binary again, alone, in a new network namespace with
 /// only loopback (brought up), and fails if it fails there. Returns true when called
@@ -16,17 +34,8 @@ pub fn loopback_only(name: &str) -> bool {
         return true;
     }
     let exe = std::env::current_exe().unwrap();
-    let output = Command::new("unshare")
-        .args([
-            "--net",
-            "--",
-            "sh",
-            "-c",
-            "ip link set lo up && exec \"$0\" \"$@\"",
-        ])
-        .arg(&exe)
+    let output = unshare(&exe)
         .args([name, "--exact", "--nocapture", "--test-threads=1"])
-        .env(INSIDE, "1")
         .output()
         .expect("unshare (util-linux)");
     let stdout = String::from_utf8_lossy(&output.stdout);
