@@ -6,6 +6,7 @@ pub mod color;
 pub mod daemon;
 pub mod festival;
 pub mod flow;
+pub mod input;
 pub mod leftovers;
 pub mod life;
 pub mod lipsync;
