@@ -21,6 +21,15 @@ pub const ENCODER_RATES: [u32; 13] = [
 /// Where a recording at any other rate is resampled to.
 pub const FALLBACK_RATE: u32 = 48000;
 
+/// The rates and channel counts a recording may have; its caps are checked against them
+/// before anything converts it.
+pub const RATES: std::ops::RangeInclusive<i32> = 1_000..=384_000;
+pub const CHANNELS: std::ops::RangeInclusive<i32> = 1..=8;
+const RATES_AND_CHANNELS: &str = "1000–384000 Hz and 1–8 channels";
+/// The longest recording `say` and the elements take, in seconds (the daemon takes less):
+/// an hour, 330 MB of samples at 48 kHz, where a small file claiming days stops.
+pub const LONGEST_SECONDS: u64 = 3600;
+
 /// A decoded recording: mono signed 16-bit PCM.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Recording {
@@ -60,6 +69,13 @@ pub enum Error {
     },
     #[error("{file}: GStreamer cannot decode it as audio ({detail})")]
     NotAudio { file: String, detail: String },
+    /// Its header claims a rate or a channel count no recording has (a hostile file's
+    /// 2³¹ Hz makes the resampler ask for hundreds of gigabytes).
+    #[error(
+        "{file}: its audio is {detail}, outside the {} taken here",
+        RATES_AND_CHANNELS
+    )]
+    Unsupported { file: String, detail: String },
     #[error("{file}: it holds no audio")]
     Empty { file: String },
     #[error("{file}: the decoding pipeline failed: {detail}")]
@@ -83,8 +99,8 @@ pub struct Voiced {
 }
 
 /// How a recording is decoded: at which rate, and within what bounds. The default keeps the
-/// file's own rate where the encoder takes it and sets no bounds.
-#[derive(Debug, Clone, Copy, Default)]
+/// file's own rate where the encoder takes it and takes at most [`LONGEST_SECONDS`].
+#[derive(Debug, Clone, Copy)]
 pub struct Decoding {
     /// The rate to decode at (a live stream's); `None`: [`target_rate`] of the file's.
     pub rate: Option<u32>,
@@ -92,6 +108,28 @@ pub struct Decoding {
     pub longest: Option<u64>,
     /// The longest decoding may take.
     pub within: Option<std::time::Duration>,
+}
+
+impl Default for Decoding {
+    fn default() -> Decoding {
+        Decoding {
+            rate: None,
+            longest: Some(LONGEST_SECONDS),
+            within: None,
+        }
+    }
+}
+
+/// Why `caps` are no recording's, as the middle of [`Error::Unsupported`]'s sentence.
+fn unsupported(caps: &gst::CapsRef) -> Option<String> {
+    let s = caps.structure(0)?;
+    let rate = s.get::<i32>("rate").ok();
+    let channels = s.get::<i32>("channels").ok();
+    match (rate, channels) {
+        (Some(r), _) if !RATES.contains(&r) => Some(format!("at {r} Hz")),
+        (_, Some(c)) if !CHANNELS.contains(&c) => Some(format!("in {c} channels")),
+        _ => None,
+    }
 }
 
 /// The recording at `audio` with the phones of the timing file at `timings` (its format and
@@ -115,7 +153,10 @@ pub fn voiced_with(
 ) -> Result<Voiced, Error> {
     // The timing file first: it is the likelier to be wrong, and cheaper to read.
     let read = timings
-        .map(|path| timings::read(path, format, set).map(|t| (path, t)))
+        .map(|path| {
+            let longest = decoding.longest.unwrap_or(LONGEST_SECONDS);
+            timings::read_within(path, (format, set), longest).map(|t| (path, t))
+        })
         .transpose()?;
     let recording = decode_with(audio, decoding)?;
     let seconds = recording.duration();
@@ -160,15 +201,10 @@ pub fn decode(path: &Path) -> Result<Recording, Error> {
 /// Decodes the audio file at `path` to mono S16LE as `decoding` says.
 pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> {
     let file = path.display().to_string();
-    match std::fs::metadata(path) {
+    // filesrc would block opening a FIFO, and read a device without end.
+    match crate::input::check_regular(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Error::Missing { file }),
         Err(e) => return Err(Error::Io { file, source: e }),
-        Ok(m) if m.is_dir() => {
-            return Err(Error::NotAudio {
-                file,
-                detail: "it is a directory".into(),
-            });
-        }
         Ok(_) => {}
     }
     let failed = |detail: String| Error::Pipeline {
@@ -205,6 +241,14 @@ pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> 
 
     // The decoder's pad says the file's rate: the caps are fixed then, before any sample
     // flows, so the rate kept or chosen is set once. Only the first audio stream is taken.
+    // Caps no recording has are held back from the converters (a stream without caps
+    // fails, not-negotiated) and named in the error.
+    let bus = pipeline.bus().ok_or_else(|| failed("no bus".into()))?;
+    let refused = Refused {
+        why: Default::default(),
+        bus: bus.clone(),
+    };
+    let refusing = refused.clone();
     let (convert_weak, filter_weak) = (convert.downgrade(), filter.downgrade());
     decode.connect_pad_added(move |_, pad| {
         let (Some(convert), Some(filter)) = (convert_weak.upgrade(), filter_weak.upgrade()) else {
@@ -223,6 +267,26 @@ pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> 
         if sink_pad.is_linked() {
             return;
         }
+        if let Some(why) = caps.as_ref().and_then(|c| unsupported(c)) {
+            refusing.refuse(why);
+            return;
+        }
+        let on_caps = refusing.clone();
+        pad.add_probe(gst::PadProbeType::EVENT_DOWNSTREAM, move |_, info| {
+            let Some(gst::PadProbeData::Event(event)) = &info.data else {
+                return gst::PadProbeReturn::Ok;
+            };
+            let gst::EventView::Caps(c) = event.view() else {
+                return gst::PadProbeReturn::Ok;
+            };
+            match unsupported(c.caps()) {
+                Some(why) => {
+                    on_caps.refuse(why);
+                    gst::PadProbeReturn::Drop
+                }
+                None => gst::PadProbeReturn::Ok,
+            }
+        });
         let rate = decoding.rate.unwrap_or_else(|| {
             s.get::<i32>("rate").map_or(FALLBACK_RATE, |r| {
                 target_rate(u32::try_from(r).unwrap_or(FALLBACK_RATE))
@@ -274,7 +338,6 @@ pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> 
             })
             .build(),
     );
-    let bus = pipeline.bus().ok_or_else(|| failed("no bus".into()))?;
     let started = pipeline.set_state(gst::State::Playing);
     let error = match started {
         Err(_) => Some(bus_error(&bus).unwrap_or_else(|| "it would not start playing".into())),
@@ -299,6 +362,9 @@ pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> 
         }
     };
     let _ = pipeline.set_state(gst::State::Null);
+    if let Some(detail) = refused.take() {
+        return Err(Error::Unsupported { file, detail });
+    }
     if too_long.load(Ordering::SeqCst) {
         let seconds = decoding.longest.unwrap_or(0);
         return Err(Error::TooLong { file, seconds });
@@ -318,6 +384,30 @@ pub fn decode_with(path: &Path, decoding: Decoding) -> Result<Recording, Error> 
         sample_rate,
         samples,
     })
+}
+
+/// Why a stream's caps were refused, first reason kept; each refusal is posted on the bus
+/// as an error, so the wait for the end stops at once (decodebin may keep a child's
+/// not-linked error to itself).
+#[derive(Clone)]
+struct Refused {
+    why: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    bus: gst::Bus,
+}
+
+impl Refused {
+    fn refuse(&self, why: String) {
+        let Ok(why) = self.why.lock().map(|mut w| w.get_or_insert(why).clone()) else {
+            return;
+        };
+        let _ = self
+            .bus
+            .post(gst::message::Error::builder(gst::StreamError::Format, &why).build());
+    }
+
+    fn take(&self) -> Option<String> {
+        self.why.lock().ok().and_then(|mut w| w.take())
+    }
 }
 
 /// The first error the bus holds, if any.

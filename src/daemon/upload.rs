@@ -303,7 +303,9 @@ fn status(e: &recording::Error) -> StatusCode {
     use recording::Error as E;
     match e {
         E::Timings(_) => StatusCode::BAD_REQUEST,
-        E::NotAudio { .. } | E::Empty { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        E::NotAudio { .. } | E::Unsupported { .. } | E::Empty { .. } => {
+            StatusCode::UNSUPPORTED_MEDIA_TYPE
+        }
         E::TooLong { .. } => StatusCode::PAYLOAD_TOO_LARGE,
         E::TooSlow { .. } => StatusCode::UNPROCESSABLE_ENTITY,
         E::Missing { .. } | E::Io { .. } | E::Pipeline { .. } => StatusCode::INTERNAL_SERVER_ERROR,
