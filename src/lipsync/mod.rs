@@ -457,11 +457,13 @@ impl Lipsync {
             }
         }
         // Where a closure or a pause pulls hardest the lips must get there: its target
-        // is certain, and the smoothing bends only the phones between.
+        // is certain, and the smoothing bends only the phones between. Holds beyond the
+        // horizon are not looked at, so a frame costs the same however long the utterance.
         let near_hold = self
             .keys
             .iter()
             .zip(self.keys.iter().skip(1))
+            .take_while(|(a, _)| a.time <= t + HORIZON)
             .any(|(a, b)| {
                 let margin = HOLD_MARGIN * (b.time - a.time);
                 a.viseme == b.viseme

@@ -371,7 +371,8 @@ impl PhoneSet {
         PhoneSet::from_name(name).ok_or_else(|| {
             let names: Vec<&str> = PhoneSet::ALL.iter().map(|s| s.name()).collect();
             format!(
-                "unknown phone set {name:?}: the sets are {}",
+                "unknown phone set {:?}: the sets are {}",
+                crate::input::truncated(name, 40),
                 names.join(", ")
             )
         })

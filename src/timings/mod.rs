@@ -27,6 +27,19 @@ pub const OPEN_END: f64 = 0.1;
 /// How far the timings may overrun the audio before they are taken for another file's, and
 /// how far they may fall short of it before the silence added is worth a warning.
 pub const FIT_TOLERANCE: f64 = 0.5;
+/// The largest timing file read: an hour's phones and words in the wordiest format fill
+/// under half of it.
+pub const MAX_BYTES: u64 = 16 << 20;
+/// The most intervals a second of the timings may hold: speech has 10–20 phones a second,
+/// and no aligner marks finer than its 10 ms frames. A denser file is refused: it would
+/// cost the lip sync more per frame than a live stream has.
+pub const MOST_PER_SECOND: usize = 100;
+/// The most intervals a file may hold: an hour at [`MOST_PER_SECOND`]. Checked on the text
+/// before it is parsed, so that a small file of many tiny lines costs no more memory.
+pub const MOST_INTERVALS: usize = MOST_PER_SECOND * 3600;
+/// Intervals shorter than this are merged into the next: half the 10 ms frame of the
+/// aligners, an eighth of a video frame at 25 fps.
+pub const SHORTEST: f64 = 0.005;
 /// Gaps and overlaps below this are rounding in the file (times printed to 0.1 ms or
 /// coarser), closed without a warning; a frame lasts 33 ms.
 const ROUNDING: f64 = 1e-4;
@@ -76,7 +89,7 @@ impl Format {
             .find(|f| f.name().eq_ignore_ascii_case(name.trim()))
             .ok_or_else(|| {
                 Error::new(ErrorKind::UnknownFormat {
-                    name: name.to_owned(),
+                    name: crate::input::truncated(name, 40),
                 })
             })
     }
@@ -233,6 +246,19 @@ pub enum ErrorKind {
     #[error("it holds no timings")]
     Empty,
     #[error(
+        "it holds {count} intervals in {seconds:.2} s, more than {} a second: \
+         no speech is that dense",
+        MOST_PER_SECOND
+    )]
+    TooDense { count: usize, seconds: f64 },
+    #[error(
+        "it holds as many as {count} entries, more than the {most} intervals taken \
+         ({} s of speech at {} a second)",
+        most / MOST_PER_SECOND,
+        MOST_PER_SECOND
+    )]
+    TooMany { count: usize, most: usize },
+    #[error(
         "the timings last {timings:.2} s, {:.2} s longer than the audio ({audio:.2} s): is it the timing file of this audio?",
         timings - audio
     )]
@@ -300,16 +326,30 @@ impl std::error::Error for Error {}
 
 /// Reads the timing file at `path`; `format` and `set` are detected when not given.
 pub fn read(path: &Path, format: Option<Format>, set: Option<PhoneSet>) -> Result<Timings, Error> {
+    read_within(path, (format, set), 3600)
+}
+
+/// [`read`] for audio of at most `seconds`: a file with room for more intervals than that
+/// many seconds of speech can hold is refused before it is parsed.
+pub fn read_within(
+    path: &Path,
+    (format, set): (Option<Format>, Option<PhoneSet>),
+    seconds: u64,
+) -> Result<Timings, Error> {
     let named = |mut e: Error| {
         e.file = Some(path.display().to_string());
         e
     };
-    let bytes = std::fs::read(path).map_err(|e| named(Error::new(e.into())))?;
+    let bytes =
+        crate::input::read_limited(path, MAX_BYTES).map_err(|e| named(Error::new(e.into())))?;
     let text = text::decode(&bytes).map_err(named)?;
     let format = format
         .or_else(|| Format::detect(path, &text))
         .ok_or_else(|| named(Error::new(ErrorKind::Undetected)))?;
-    from_text(&text, format, set).map_err(named)
+    let most = MOST_PER_SECOND
+        .saturating_mul(seconds as usize)
+        .min(MOST_INTERVALS);
+    from_text(&text, format, set, most).map_err(named)
 }
 
 /// Reads a timing file's bytes (UTF-8 or UTF-16); `format` and `set` are detected when
@@ -323,13 +363,35 @@ pub fn parse(
     let format = format
         .or_else(|| Format::sniff(&text))
         .ok_or_else(|| Error::new(ErrorKind::Undetected))?;
-    from_text(&text, format, set)
+    from_text(&text, format, set, MOST_INTERVALS)
 }
 
-fn from_text(text: &str, format: Format, set: Option<PhoneSet>) -> Result<Timings, Error> {
+fn from_text(
+    text: &str,
+    format: Format,
+    set: Option<PhoneSet>,
+    most: usize,
+) -> Result<Timings, Error> {
+    let count = most_intervals(text, format);
+    if count > most {
+        return Err(Error::new(ErrorKind::TooMany { count, most }));
+    }
     let mut warnings = Vec::new();
     let marks = (format.reader())(text, set, &mut warnings)?;
     finish(marks, format, set, warnings)
+}
+
+/// At least as many intervals as `text` can hold in `format`, counted without parsing it:
+/// its lines (a TextGrid's interval takes three), or for JSON its objects and values.
+fn most_intervals(text: &str, format: Format) -> usize {
+    let count = |of: &[u8]| text.bytes().filter(|b| of.contains(b)).count();
+    match format {
+        Format::TextGrid => count(b"\n") / 3,
+        // An entry has at least two fields, a time and a value.
+        Format::Polly | Format::Azure => count(b"{,") / 2,
+        Format::Rhubarb if text.trim_start().starts_with(['{', '[']) => count(b"{,") / 2,
+        Format::Lab | Format::Rhubarb | Format::Tsv => count(b"\n"),
+    }
 }
 
 /// Seconds from a field of the file: a finite number, not negative.
@@ -419,6 +481,18 @@ fn finish(
     if marks.is_empty() {
         return Err(Error::new(ErrorKind::Empty));
     }
+    // Checked before anything per mark is built: the span is the marks' own, so a dense
+    // file is refused whatever audio it comes with.
+    let span = marks
+        .iter()
+        .map(|m| m.end.unwrap_or(m.start))
+        .fold(0.0, f64::max);
+    if marks.len() as f64 > MOST_PER_SECOND as f64 * span.max(1.0) {
+        return Err(Error::new(ErrorKind::TooDense {
+            count: marks.len(),
+            seconds: span,
+        }));
+    }
     for m in &marks {
         if let Some(end) = m.end.filter(|&end| end < m.start) {
             return Err(Error::at(
@@ -460,7 +534,7 @@ fn finish(
         warnings.push(unknown.warning(&what));
     }
 
-    let phones = seamless(phones, &mut warnings);
+    let phones = merged(seamless(phones, &mut warnings), &mut warnings);
     if phones.iter().all(|p| p.phoneme == Phoneme::Silence) {
         warnings.push("it holds nothing but silence: the face will not speak".to_owned());
     }
@@ -520,19 +594,29 @@ impl Unknown {
         FALLBACK
     }
 
+    /// The warning naming the most frequent few (each cut short), and how many more.
     fn warning(&self, what: &str) -> String {
-        let list: Vec<String> = self
-            .counts
+        const SHOWN: usize = 10;
+        let mut by_count: Vec<(&String, &usize)> = self.counts.iter().collect();
+        by_count.sort_by(|a, b| b.1.cmp(a.1));
+        let mut list = by_count
             .iter()
-            .map(|(name, n)| match n {
-                1 => format!("{name:?} (once)"),
-                n => format!("{name:?} ({n} times)"),
+            .take(SHOWN)
+            .map(|(name, n)| {
+                let name = crate::input::truncated(name, 20);
+                match n {
+                    1 => format!("{name:?} (once)"),
+                    n => format!("{name:?} ({n} times)"),
+                }
             })
-            .collect();
+            .collect::<Vec<_>>()
+            .join(", ");
+        if by_count.len() > SHOWN {
+            list += &format!(" and {} more", by_count.len() - SHOWN);
+        }
         format!(
-            "unknown {what}, shown as the {} viseme: {}",
+            "unknown {what}, shown as the {} viseme: {list}",
             FALLBACK.label(),
-            list.join(", ")
         )
     }
 }
@@ -584,6 +668,45 @@ fn seamless(phones: Vec<(Phone, At)>, warnings: &mut Vec<String>) -> Vec<Phone> 
             "{} gaps between intervals filled with silence: {}",
             gaps.len(),
             summary(&gaps)
+        ));
+    }
+    out
+}
+
+/// The seamless phones with each interval shorter than [`SHORTEST`] merged into the next
+/// (the last into the one before), so that no phone is shorter: a run of tiny intervals
+/// becomes one phone, the last of the run's.
+fn merged(phones: Vec<Phone>, warnings: &mut Vec<String>) -> Vec<Phone> {
+    let mut out: Vec<Phone> = Vec::with_capacity(phones.len());
+    // The start of a run of intervals too short to stand alone, and the run's last.
+    let mut run: Option<(f64, Phone)> = None;
+    let mut count = 0usize;
+    for mut phone in phones {
+        let from = run.as_ref().map_or(phone.start, |r| r.0);
+        if phone.end - from < SHORTEST {
+            // A gap the seams filled is no interval of the file's.
+            count += usize::from(!phone.name.is_empty());
+            run = Some((from, phone));
+            continue;
+        }
+        phone.start = from;
+        run = None;
+        out.push(phone);
+    }
+    if let Some((from, mut last)) = run {
+        match out.last_mut() {
+            Some(before) => before.end = last.end,
+            // Nothing long enough to take the run: its last interval stands for all of it.
+            None => {
+                last.start = from;
+                out.push(last);
+            }
+        }
+    }
+    if count > 0 {
+        warnings.push(format!(
+            "{count} intervals shorter than {} ms merged into the next",
+            (SHORTEST * 1000.0).round()
         ));
     }
     out
@@ -816,6 +939,62 @@ mod tests {
             t.warnings,
             ["it holds nothing but silence: the face will not speak"]
         );
+    }
+
+    #[test]
+    fn intervals_shorter_than_the_shortest_are_merged_into_the_next() {
+        // A 4 ms burst before a vowel, three 1 ms slivers, and a 3 ms tail.
+        let text = "0 0.1 pau\n0.1 0.104 t\n0.104 0.3 aa\n0.3 0.301 k\n0.301 0.302 s\n\
+                    0.302 0.303 t\n0.303 0.5 m\n0.5 0.503 ax\n";
+        let t = timings(text, Format::Tsv);
+        assert_eq!(
+            spans(&t),
+            [("sil", 0.0, 0.1), ("aa", 0.1, 0.3), ("m", 0.3, 0.503)]
+        );
+        assert!(
+            t.warnings
+                .contains(&"5 intervals shorter than 5 ms merged into the next".to_owned()),
+            "{:?}",
+            t.warnings
+        );
+        // Nothing but slivers: the last stands for them all.
+        let t = timings("0 0.002 m\n0.002 0.004 aa\n", Format::Tsv);
+        assert_eq!(spans(&t), [("aa", 0.0, 0.004)]);
+    }
+
+    #[test]
+    fn files_denser_than_speech_are_refused_before_their_phones_are_built() {
+        let dense: String = (0..250)
+            .map(|i| format!("{} {} m\n", i as f64 * 0.008, (i + 1) as f64 * 0.008))
+            .collect();
+        assert_eq!(
+            error(&dense, Format::Tsv),
+            "it holds 250 intervals in 2.00 s, more than 100 a second: no speech is that dense"
+        );
+        let many = "0 0 m\n".repeat(MOST_INTERVALS + 1);
+        assert_eq!(
+            error(&many, Format::Tsv),
+            format!(
+                "it holds as many as {} entries, more than the {MOST_INTERVALS} intervals taken \
+                 (3600 s of speech at 100 a second)",
+                MOST_INTERVALS + 1
+            )
+        );
+        let unknown: String = (0..50)
+            .map(|i| format!("{} {} qq{i}\n", i as f64 * 0.02, (i + 1) as f64 * 0.02))
+            .collect();
+        let t = parse(
+            unknown.as_bytes(),
+            Some(Format::Tsv),
+            Some(PhoneSet::Arpabet),
+        )
+        .unwrap();
+        let warning = t
+            .warnings
+            .iter()
+            .find(|w| w.starts_with("unknown"))
+            .unwrap();
+        assert!(warning.ends_with(" and 40 more"), "{warning}");
     }
 
     #[test]
