@@ -22,13 +22,9 @@ pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
         ),
         (None, Some(p)) => {
             let name = p.display().to_string();
-            let file = std::fs::File::open(p)
+            // A FIFO or a device could block the open or never end: `--file -` reads a pipe.
+            let file = crate::input::open_regular(p)
                 .map_err(|e| Failure::input(format!("can't read {name}: {}", io_reason(&e))))?;
-            if file.metadata().is_ok_and(|m| m.is_dir()) {
-                return Err(Failure::input(format!(
-                    "can't read {name}: it is a directory"
-                )));
-            }
             (read_limited(file, &name)?, name)
         }
         _ => {
