@@ -410,7 +410,7 @@ async fn whep_offer(whep: &Whep, offer: &[u8]) -> Reply {
         Err(refused) => {
             let code = match refused {
                 Refusal::Malformed(_) => StatusCode::BAD_REQUEST,
-                Refusal::NoCommonCodec(_) | Refusal::Unanswerable(_) => {
+                Refusal::NoCommonCodec(_) | Refusal::TooLarge(_) | Refusal::Unanswerable(_) => {
                     StatusCode::UNPROCESSABLE_ENTITY
                 }
                 Refusal::Full(_) | Refusal::Late(_) => StatusCode::SERVICE_UNAVAILABLE,

@@ -58,6 +58,8 @@ pub enum Refusal {
     Malformed(String),
     #[error("the offer has nothing this stream can answer: {0}")]
     NoCommonCodec(String),
+    #[error("the offer asks for more than a viewer takes: {0}")]
+    TooLarge(String),
     #[error("the offer could not be answered: {0}")]
     Unanswerable(String),
     #[error("there are {0} viewers already, as many as this daemon takes: try again later")]
@@ -186,6 +188,9 @@ impl Whep {
             .map_err(|e| Refusal::Malformed(e.to_string()))?;
         if let Some(why) = malformed(&sdp) {
             return Err(Refusal::Malformed(why));
+        }
+        if let Some(why) = oversized(&sdp) {
+            return Err(Refusal::TooLarge(why));
         }
         if let Some(why) = unanswerable(&sdp) {
             return Err(Refusal::NoCommonCodec(why));
@@ -430,6 +435,42 @@ fn malformed(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
     None
 }
 
+/// The most sections of each kind an offer may have: one stream of video and one of audio
+/// are what a viewer is sent (and a data channel, which some players add). Each section
+/// costs webrtcsink a transceiver and its threads: a 60 KB offer of 270 sections took 800.
+const MOST_SECTIONS: usize = 1;
+/// The most ICE candidates an offer may carry in all: a browser offers a few per interface.
+const MOST_CANDIDATES: usize = 64;
+
+/// Why `sdp` asks for more than one viewer is given, if it does.
+fn oversized(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
+    let mut counts = [("video", 0), ("audio", 0), ("application", 0)];
+    let mut candidates = 0;
+    for media in sdp.medias() {
+        let kind = media.media().unwrap_or("");
+        match counts.iter_mut().find(|(k, _)| *k == kind) {
+            Some((_, n)) => *n += 1,
+            None => {
+                let shown = crate::input::truncated(kind, 20);
+                return Some(format!(
+                    "a section of media {shown:?}, which this stream has not"
+                ));
+            }
+        }
+        candidates += media
+            .attributes()
+            .filter(|a| a.key() == "candidate")
+            .count();
+    }
+    if let Some((kind, n)) = counts.iter().find(|(_, n)| *n > MOST_SECTIONS) {
+        return Some(format!(
+            "{n} {kind} sections, where a viewer takes {MOST_SECTIONS}"
+        ));
+    }
+    (candidates > MOST_CANDIDATES)
+        .then(|| format!("{candidates} ICE candidates, more than the {MOST_CANDIDATES} taken"))
+}
+
 /// Why `sdp` can't be answered with H.264 video and Opus audio, if it can't: each of its
 /// video and audio sections must offer the codec.
 fn unanswerable(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
@@ -577,6 +618,31 @@ mod tests {
         assert_eq!(
             unanswerable(&parse(&data)).as_deref(),
             Some("it asks for neither video nor audio")
+        );
+    }
+
+    #[test]
+    fn offers_of_many_sections_or_candidates_are_refused() {
+        gst::init().unwrap();
+        let video = "m=video 9 UDP/TLS/RTP/SAVPF 102\r\na=rtpmap:102 H264/90000\r\n";
+        let audio = "m=audio 9 UDP/TLS/RTP/SAVPF 111\r\na=rtpmap:111 opus/48000/2\r\n";
+        let one_each = format!("{HEAD}{video}{audio}");
+        assert_eq!(oversized(&parse(&one_each)), None);
+        let many = format!("{HEAD}{}", [video, audio].repeat(135).concat());
+        assert_eq!(
+            oversized(&parse(&many)).as_deref(),
+            Some("135 video sections, where a viewer takes 1")
+        );
+        let text = format!("{HEAD}m=text 9 RTP/AVP 0\r\n");
+        assert_eq!(
+            oversized(&parse(&text)).as_deref(),
+            Some("a section of media \"text\", which this stream has not")
+        );
+        let candidate = "a=candidate:1 1 udp 2122260223 127.0.0.1 5000 typ host\r\n";
+        let crowded = format!("{HEAD}{video}{}{audio}", candidate.repeat(65));
+        assert_eq!(
+            oversized(&parse(&crowded)).as_deref(),
+            Some("65 ICE candidates, more than the 64 taken")
         );
     }
 
