@@ -449,3 +449,459 @@ fn a_template_that_is_not_a_pipeline_is_named_not_quoted() {
     common::fails_with(&o, "not a pipeline name");
     assert!(!String::from_utf8_lossy(&o.stderr).contains("root:"));
 }
+
+/// A WAV header claiming `rate` Hz (and twice that in bytes a second, as 16-bit mono does)
+/// over 64 bytes of data: 108 bytes that once made audioresample ask for 266 GB.
+fn lying_wav(rate: u32) -> Vec<u8> {
+    let mut w = Vec::with_capacity(108);
+    w.extend(b"RIFF");
+    w.extend(100u32.to_le_bytes());
+    w.extend(b"WAVEfmt ");
+    w.extend(16u32.to_le_bytes());
+    w.extend(1u16.to_le_bytes()); // PCM
+    w.extend(1u16.to_le_bytes()); // mono
+    w.extend(rate.to_le_bytes());
+    w.extend(rate.wrapping_mul(2).to_le_bytes());
+    w.extend(2u16.to_le_bytes()); // block align
+    w.extend(16u16.to_le_bytes()); // bits
+    w.extend(b"data");
+    w.extend(64u32.to_le_bytes());
+    w.extend([0x11u8; 64]);
+    assert_eq!(w.len(), 108);
+    w
+}
+
+/// The same lie as an AIFF: 2³¹−1 Hz as an 80-bit float, 32 frames of 16-bit mono.
+fn lying_aiff() -> Vec<u8> {
+    let mut a = Vec::with_capacity(118);
+    a.extend(b"FORM");
+    a.extend(110u32.to_be_bytes());
+    a.extend(b"AIFFCOMM");
+    a.extend(18u32.to_be_bytes());
+    a.extend(1u16.to_be_bytes()); // channels
+    a.extend(32u32.to_be_bytes()); // frames
+    a.extend(16u16.to_be_bytes()); // bits
+    // 2147483647 = 0x7FFFFFFF · 2^0: exponent 16383 + 30, the mantissa's top bit explicit.
+    a.extend((16383u16 + 30).to_be_bytes());
+    a.extend((0x7FFF_FFFFu64 << 33).to_be_bytes());
+    a.extend(b"SSND");
+    a.extend(72u32.to_be_bytes());
+    a.extend([0u8; 8]); // offset, block size
+    a.extend([0x11u8; 64]);
+    assert_eq!(a.len(), 118);
+    a
+}
+
+/// A second of a 220 Hz tone at 16 kHz, as speech to drive the face with.
+fn voice(path: &Path, seconds: f64) {
+    let n = (16000.0 * seconds) as usize;
+    common::write_wav(
+        path,
+        16000,
+        (0..n)
+            .map(|i| ((i as f64 * 220.0 * std::f64::consts::TAU / 16000.0).sin() * 8000.0) as i16),
+    );
+}
+
+#[test]
+fn audio_headers_claiming_impossible_rates_are_refused_in_one_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("k.wav");
+    std::fs::write(&wav, lying_wav(2_147_483_647)).unwrap();
+    let aiff = dir.path().join("k.aiff");
+    std::fs::write(&aiff, lying_aiff()).unwrap();
+    // A megabyte at 1 Hz: eleven and a half days, 48 GB once resampled to 48 kHz.
+    let slow = dir.path().join("slow.wav");
+    common::write_wav(&slow, 1, std::iter::repeat_n(100i16, 500_000));
+    let out = dir.path().join("out.mp4");
+    let cases = [
+        (&wav, "at 2147483647 Hz"),
+        (&aiff, "at 2147483647 Hz"),
+        (&slow, "at 1 Hz"),
+    ];
+    for (audio, rate) in cases {
+        let started = Instant::now();
+        let o = run_bounded(
+            &[
+                "say",
+                "--audio",
+                audio.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--model",
+                model(),
+            ],
+            dir.path(),
+            &[],
+        );
+        common::fails_with(
+            &o,
+            &format!("its audio is {rate}, outside the 1000–384000 Hz"),
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{audio:?} took {:?}",
+            started.elapsed()
+        );
+        assert!(!out.exists(), "an output was written for {audio:?}");
+    }
+
+    // The element posts the same sentence as its error, and the process lives on.
+    use gstreamer as gst;
+    use gstreamer::prelude::*;
+    gst::init().unwrap();
+    gstmiketalk::plugin::register_static().unwrap();
+    let pipeline = gst::parse::launch(&format!(
+        "miketalksrc name=s audio-location={:?} model={:?} s.video ! fakesink s.audio ! fakesink",
+        wav,
+        model()
+    ))
+    .unwrap();
+    let bus = pipeline.bus().unwrap();
+    let _ = pipeline.set_state(gst::State::Playing);
+    let error = bus
+        .iter_timed_filtered(gst::ClockTime::from_seconds(60), &[gst::MessageType::Error])
+        .next()
+        .map(|m| match m.view() {
+            gst::MessageView::Error(e) => e.error().to_string(),
+            _ => unreachable!(),
+        });
+    let _ = pipeline.set_state(gst::State::Null);
+    let error = error.expect("the element posts an error");
+    assert!(error.contains("at 2147483647 Hz"), "{error}");
+}
+
+#[test]
+fn timing_inputs_that_never_end_or_crowd_the_frames_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let speech = dir.path().join("speech.wav");
+    voice(&speech, 1.89);
+    let fifo = dir.path().join("fifo");
+    mkfifo(&fifo);
+    let big = dir.path().join("big.tsv");
+    std::fs::write(&big, "0 0.1 m\n".repeat((16 << 20) / 8 + 1)).unwrap();
+    // The finding's file: `m aa p iy s t pau b ow` over and over, in 1.89 s.
+    let labels = ["m", "aa", "p", "iy", "s", "t", "pau", "b", "ow"];
+    let dense = |n: usize, seconds: f64| -> String {
+        let step = seconds / n as f64;
+        (0..n)
+            .map(|i| {
+                format!(
+                    "{:.7} {:.7} {}\n",
+                    i as f64 * step,
+                    (i + 1) as f64 * step,
+                    labels[i % 9]
+                )
+            })
+            .collect()
+    };
+    let crowded = dir.path().join("crowded.tsv");
+    std::fs::write(&crowded, dense(300_000, 1.89)).unwrap();
+    let many = dir.path().join("many.tsv");
+    std::fs::write(&many, "0 0 m\n".repeat(400_000)).unwrap();
+    let out = dir.path().join("out.mp4");
+    let cases: [(&Path, &str); 7] = [
+        (Path::new("/dev/zero"), "it is a device, not a regular file"),
+        (
+            Path::new("/dev/urandom"),
+            "it is a device, not a regular file",
+        ),
+        (&fifo, "it is a FIFO, not a regular file"),
+        (dir.path(), "it is a folder, not a regular file"),
+        (&big, "it is larger than 16 MiB, the most read here"),
+        (
+            &crowded,
+            "it holds 300000 intervals in 1.89 s, more than 100 a second",
+        ),
+        (&many, "more than the 360000 intervals taken"),
+    ];
+    for (timings, expected) in cases {
+        let started = Instant::now();
+        let o = run_bounded(
+            &[
+                "say",
+                "--audio",
+                speech.to_str().unwrap(),
+                "--timings",
+                timings.to_str().unwrap(),
+                "--timings-format",
+                "tsv",
+                "-o",
+                out.to_str().unwrap(),
+                "--model",
+                model(),
+            ],
+            dir.path(),
+            &[],
+        );
+        common::fails_with(&o, expected);
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "{timings:?} took {:?}",
+            started.elapsed()
+        );
+        assert!(!out.exists());
+    }
+    // A FIFO as the audio, or as the text: refused, not waited on.
+    let o = run_bounded(
+        &[
+            "say",
+            "--audio",
+            fifo.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--model",
+            model(),
+        ],
+        dir.path(),
+        &[],
+    );
+    common::fails_with(&o, "it is a FIFO, not a regular file");
+    let o = run_bounded(
+        &[
+            "say",
+            "--file",
+            fifo.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--model",
+            model(),
+        ],
+        dir.path(),
+        &[],
+    );
+    common::fails_with(&o, "it is a FIFO, not a regular file");
+}
+
+#[test]
+fn a_thousand_unknown_labels_are_named_a_few_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let speech = dir.path().join("speech.wav");
+    voice(&speech, 12.0);
+    // 1 000 labels no phone set knows, 12 ms each.
+    let tsv: String = (0..1000)
+        .map(|i| {
+            format!(
+                "{:.3} {:.3} {}\n",
+                i as f64 * 0.012,
+                (i + 1) as f64 * 0.012,
+                format!("zz{i}").repeat(20)
+            )
+        })
+        .collect();
+    let timings = dir.path().join("unknown.tsv");
+    std::fs::write(&timings, tsv).unwrap();
+    let out = dir.path().join("out.mp4");
+    let o = run_bounded(
+        &[
+            "say",
+            "--audio",
+            speech.to_str().unwrap(),
+            "--timings",
+            timings.to_str().unwrap(),
+            "--phone-set",
+            "arpabet",
+            "-o",
+            out.to_str().unwrap(),
+            "--model",
+            model(),
+        ],
+        dir.path(),
+        &[],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let warning = err
+        .lines()
+        .find(|l| l.contains("unknown ARPAbet phones") || l.contains("unknown arpabet phones"))
+        .unwrap_or_else(|| panic!("no warning of the unknown labels: {err}"));
+    assert!(warning.contains("and 990 more"), "{warning}");
+    assert!(warning.len() < 1000, "a warning of {} bytes", warning.len());
+}
+
+/// The resident memory of `pid` and its children (Festival), in KiB; with `peak`, the
+/// daemon's own high-water mark (VmHWM) in place of its current size.
+fn tree_kib(pid: u32, peak: bool) -> u64 {
+    let field = |pid: &str, name: &str| -> u64 {
+        std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with(name))
+                    .and_then(|l| l.split_whitespace().nth(1))
+                    .and_then(|v| v.parse().ok())
+            })
+            .unwrap_or(0)
+    };
+    let children = Command::new("pgrep")
+        .args(["-P", &pid.to_string()])
+        .output()
+        .expect("pgrep (procps)");
+    let own = field(&pid.to_string(), if peak { "VmHWM:" } else { "VmRSS:" });
+    own + String::from_utf8_lossy(&children.stdout)
+        .split_whitespace()
+        .map(|child| field(child, "VmRSS:"))
+        .sum::<u64>()
+}
+
+/// A metric's value from the daemon's `/metrics`.
+fn metric(served: &common::served::Served, name: &str) -> u64 {
+    let text = served.request("GET", "/metrics", b"").expect("metrics").1;
+    text.lines()
+        .find(|l| l.starts_with(&format!("{name} ")))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no {name} in {text}"))
+}
+
+/// While the face speaks, the daemon is sent the files that once killed it or froze its
+/// stream: it refuses each with a 4xx naming the file, the stream keeps its time (≤ 1 late
+/// frame per 1 000), and its memory, Festival's with it, stays within twice its baseline.
+#[test]
+fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let served = common::served::Served::start(&[]);
+    let pid = served.child.id();
+    let say = |text: &str| {
+        let body = format!(r#"{{"text": "{text}"}}"#);
+        let (code, reply) = served
+            .request_as("POST", "/v1/say", "application/json", body.as_bytes())
+            .expect("an answer");
+        assert_eq!(code, 202, "{reply}");
+    };
+    // Warm: every path the attack takes has run once.
+    say("Warming up.");
+    served.wait_for_status("the warm-up said", DEADLINE, |s| s["spoken"] == 1);
+    let baseline = tree_kib(pid, true);
+    let (frames0, late0) = (
+        metric(&served, "miketalk_frames_total"),
+        metric(&served, "miketalk_late_frames_total"),
+    );
+
+    say(
+        &"The face keeps talking while the daemon is attacked, and no frame of it is late. "
+            .repeat(10),
+    );
+    served.wait_for_status("the talk playing", DEADLINE, |s| s["state"] == "speaking");
+
+    let wav = dir.path().join("k.wav");
+    std::fs::write(&wav, lying_wav(2_147_483_647)).unwrap();
+    let aiff = dir.path().join("k.aiff");
+    std::fs::write(&aiff, lying_aiff()).unwrap();
+    let speech = dir.path().join("speech.wav");
+    voice(&speech, 1.89);
+    let labels = ["m", "aa", "p", "iy", "s", "t", "pau", "b", "ow"];
+    let dense = |n: usize, seconds: f64| -> String {
+        let step = seconds / n as f64;
+        (0..n)
+            .map(|i| {
+                format!(
+                    "{:.7}\t{:.7}\t{}\n",
+                    i as f64 * step,
+                    (i + 1) as f64 * step,
+                    labels[i % 9]
+                )
+            })
+            .collect()
+    };
+    // The finding's two files (a million intervals in 1.89 s and in 600 s: over the size
+    // read), two under it with more lines than 600 s can hold (300 000 in 1.89 s, 350 000
+    // in 600 s), and one that is parsed to be found too dense (50 000 in 1.89 s).
+    let files = [
+        ("dense.tsv", dense(50_000, 1.89)),
+        ("million.tsv", dense(1_000_000, 1.89)),
+        ("million600.tsv", dense(1_000_000, 600.0)),
+        ("crowded.tsv", dense(300_000, 1.89)),
+        ("crowded600.tsv", dense(350_000, 600.0)),
+    ];
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    for (name, text) in &files {
+        std::fs::write(dir.path().join(name), text).unwrap();
+    }
+    let attacks: Vec<(Vec<String>, u16, &str)> = vec![
+        (
+            vec![format!("audio=@{}", path("k.wav"))],
+            415,
+            "k.wav: its audio is at 2147483647 Hz",
+        ),
+        (
+            vec![format!("audio=@{}", path("k.aiff"))],
+            415,
+            "k.aiff: its audio is at 2147483647 Hz",
+        ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("timings=@{}", path("million.tsv")),
+            ],
+            400,
+            "million.tsv: cannot read it: it is larger than 16 MiB",
+        ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("timings=@{}", path("million600.tsv")),
+            ],
+            400,
+            "million600.tsv: cannot read it: it is larger than 16 MiB",
+        ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("timings=@{}", path("crowded.tsv")),
+            ],
+            400,
+            "crowded.tsv: it holds as many as 300000 entries, more than the 60000 intervals taken",
+        ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("timings=@{}", path("crowded600.tsv")),
+            ],
+            400,
+            "crowded600.tsv: it holds as many as 350000 entries, more than the 60000",
+        ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("timings=@{}", path("dense.tsv")),
+            ],
+            400,
+            "dense.tsv: it holds 50000 intervals in 1.89 s, more than 100 a second",
+        ),
+    ];
+    let mut peak = 0;
+    for (fields, code, expected) in &attacks {
+        let (got, reply) = served.post_form(fields);
+        let error = reply["error"].as_str().unwrap_or_default().to_owned();
+        assert_eq!(got, *code, "{fields:?}: {reply}");
+        assert!(error.contains(expected), "{fields:?}: {error:?}");
+        assert!(error.len() < 400, "an error of {} bytes", error.len());
+        peak = peak.max(tree_kib(pid, true));
+        eprintln!("{}: peak {peak} KiB", fields[fields.len() - 1]);
+    }
+    assert_eq!(
+        served.request("GET", "/healthz", b"").map(|r| r.0),
+        Some(200)
+    );
+    served.wait_for_status("the talk finished", DEADLINE, |s| s["spoken"] == 2);
+    let frames = metric(&served, "miketalk_frames_total") - frames0;
+    let late = metric(&served, "miketalk_late_frames_total") - late0;
+    let after = tree_kib(pid, false);
+    eprintln!(
+        "attacked: {late} of {frames} frames late; memory {baseline} KiB at rest, peak {peak}, {after} after"
+    );
+    assert!(frames > 500, "only {frames} frames while attacked");
+    assert!(
+        late * 1000 <= frames,
+        "{late} of {frames} frames late while attacked"
+    );
+    assert!(
+        peak <= 2 * baseline,
+        "memory rose from {baseline} to {peak} KiB"
+    );
+    assert!(
+        after <= 2 * baseline,
+        "memory stayed at {after} KiB (from {baseline})"
+    );
+}
