@@ -219,26 +219,30 @@ fn an_offer_of_many_sections_is_refused_before_it_costs_a_thread() {
     let daemon = Served::start_pipeline("whep", &[]);
     let pid = daemon.child.id();
     let threads = proc_status(pid, "Threads");
-    let head = "v=0\r\no=- 1 2 IN IP4 127.0.0.1\r\ns=-\r\nt=0 0\r\na=group:BUNDLE 0\r\n";
-    let section = |kind: &str, i: usize| match kind {
-        "video" => format!(
+    let head = "v=0\r\no=- 1 2 IN IP4 127.0.0.1\r\ns=-\r\nt=0 0\r\n\
+                a=ice-ufrag:abcd\r\na=ice-pwd:abcdefghijklmnopqrstuvwx\r\n\
+                a=fingerprint:sha-256 00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF:\
+                00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF\r\n";
+    let section = |i: usize| match i % 2 {
+        0 => format!(
             "m=video 9 UDP/TLS/RTP/SAVPF 102\r\nc=IN IP4 0.0.0.0\r\na=mid:{i}\r\n\
-             a=ice-ufrag:abcd\r\na=ice-pwd:abcdefghijklmnopqrstuvwx\r\n\
-             a=fingerprint:sha-256 00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF:00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF\r\n\
              a=setup:actpass\r\na=rtcp-mux\r\na=rtpmap:102 H264/90000\r\n\
-             a=fmtp:102 level-asymmetry-allowed=1;packetization-mode=1;profile-level-id=42e01f\r\na=recvonly\r\n"
+             a=fmtp:102 packetization-mode=1;profile-level-id=42e01f\r\na=recvonly\r\n"
         ),
         _ => format!(
             "m=audio 9 UDP/TLS/RTP/SAVPF 111\r\nc=IN IP4 0.0.0.0\r\na=mid:{i}\r\n\
-             a=ice-ufrag:abcd\r\na=ice-pwd:abcdefghijklmnopqrstuvwx\r\n\
-             a=fingerprint:sha-256 00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF:00:11:22:33:44:55:66:77:88:99:AA:BB:CC:DD:EE:FF\r\n\
              a=setup:actpass\r\na=rtcp-mux\r\na=rtpmap:111 opus/48000/2\r\na=recvonly\r\n"
         ),
     };
     let offer: String = std::iter::once(head.to_owned())
-        .chain((0..270).map(|i| section(if i % 2 == 0 { "video" } else { "audio" }, i)))
+        .chain((0..270).map(section))
         .collect();
-    assert!(offer.len() > 60_000, "an offer of {} bytes", offer.len());
+    // Under the API's 64 KiB, as the finding's 62 KB offer was.
+    assert!(
+        (40_000..65_536).contains(&offer.len()),
+        "an offer of {} bytes",
+        offer.len()
+    );
     let (code, text) = daemon
         .request_as("POST", "/v1/whep", "application/sdp", offer.as_bytes())
         .unwrap();
