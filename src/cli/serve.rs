@@ -188,6 +188,15 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     } else {
         None
     };
+    // Made (and those of killed daemons swept) before the API takes its first recording;
+    // removed when `run` returns, however the daemon stops.
+    let uploads = if server.is_some() {
+        Some(daemon::upload::Folder::make().map_err(|e| {
+            Failure::runtime(format!("can't make a folder for recordings: {e}"))
+        })?)
+    } else {
+        None
+    };
     let daemon = Daemon::start(festival, model, pipeline, settings);
     let token = Arc::new(std::sync::RwLock::new(
         args.token.as_ref().map(|t| t.as_str().to_owned()),
@@ -210,7 +219,13 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             token: Arc::clone(&token),
             whep: whep.clone(),
             cors_origins: args.cors_origin.clone(),
-            recordings: daemon::upload::Recordings::new(format.sample_rate),
+            recordings: daemon::upload::Recordings::new(
+                format.sample_rate,
+                uploads
+                    .as_ref()
+                    .map(|f| f.path().to_owned())
+                    .unwrap_or_default(),
+            ),
         };
         let stop = Arc::clone(&stop);
         std::thread::Builder::new()
@@ -242,10 +257,18 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             })
             .map_err(|e| Failure::runtime(format!("can't read standard input: {e}")))?;
     }
+    let mut busy = false;
     while !stop.load(Ordering::Relaxed) && daemon.is_running() {
         if reload.swap(false, Ordering::SeqCst) {
             reload_token(args.config.as_deref(), args.token_from_command_line, &token);
         }
+        // Once all is said, what saying it took (a long recording, its timings) is given
+        // back to the system, so that the idle daemon's size returns near its start.
+        let idle = daemon.control.idle();
+        if busy && idle {
+            daemon::trim();
+        }
+        busy = !idle;
         std::thread::sleep(Duration::from_millis(50));
     }
     if args.on_stop == OnStop::Finish {

@@ -19,6 +19,15 @@ pub use crate::live::{Phase, Refusal, Said, Snapshot};
 use crate::model::FaceModel;
 use crate::pipeline::{self, Pipeline};
 
+/// Gives the memory freed after a large job (a recording decoded, or said) back to the
+/// system: glibc keeps freed pages in its arenas, so the daemon's resident size would stay
+/// at its high-water mark while it idles.
+pub fn trim() {
+    // SAFETY: malloc_trim has no preconditions; 0 keeps no padding at the heap's top.
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    let _ = unsafe { libc::malloc_trim(0) };
+}
+
 /// The handle the control interfaces use.
 #[derive(Clone)]
 pub struct Control {

@@ -10,32 +10,55 @@
 //! its id, length and the timing file's warnings. Bad input is a 4xx with one sentence:
 //! a form that is not one, or lacks its audio, 400; timings that can't be read 400 (with
 //! the line); audio GStreamer cannot decode 415; a body over [`RECORDING_LIMIT`] or audio
-//! longer than [`LONGEST_SECONDS`] 413; more than [`UPLOADS`] recordings at once, or
+//! longer than [`LONGEST_SECONDS`] 413; a body slower than [`MIN_RATE`] 408; more than
+//! [`UPLOADS`] recordings decoded at once, bodies beyond [`BUFFERED`] bytes held at once, or
 //! `recognize` without the recognizer installed, 503.
+//!
+//! A slot is taken only once the whole body is in, so that clients which send slowly, or
+//! not at all, hold none; what bodies being read hold is bounded by the bytes that came.
+//! The files are written in a private folder named with the daemon's pid ([`Folder`]), so
+//! that one a killed daemon leaves is removed by the next.
 
+use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use http_body_util::BodyExt;
 use hyper::StatusCode;
 use hyper::body::{Bytes, Incoming};
 use hyper::header::{self, HeaderMap, HeaderValue};
 use serde_json::json;
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 use super::Said;
-use super::http::{Api, Reply, error, read_body, reply};
+use super::http::{Api, Reply, closing, error, reply};
+use crate::input::truncated;
 use crate::recording::{self, Decoding};
 
 /// The largest form taken: a 10-minute WAV at 48 kHz is 55 MiB.
 pub const RECORDING_LIMIT: usize = 64 * 1024 * 1024;
 /// The longest recording taken, in seconds.
 pub const LONGEST_SECONDS: u64 = 600;
-/// Recordings read or decoded at once; what each holds in memory is bounded by the limits
-/// above.
+/// Recordings decoded at once; what each holds in memory is bounded by the limits above.
 pub const UPLOADS: usize = 2;
+/// The bytes of bodies held at once, read or being decoded: counted as they come, so that
+/// a client which announces a large body but sends little holds little.
+pub const BUFFERED: usize = 4 * RECORDING_LIMIT;
+/// The slowest a body may come, in bytes per second on average once [`GRACE`] has passed:
+/// a client trickling bytes is cut off then, not after [`BODY_WITHIN`].
+pub const MIN_RATE: u64 = 16 * 1024;
+/// How long a body may come slower than [`MIN_RATE`] (a connection's slow start).
+pub const GRACE: Duration = Duration::from_secs(10);
 /// For a whole form's body, once its head is in.
 const BODY_WITHIN: Duration = Duration::from_secs(120);
+/// The most a value field (`phone_set`, `interrupt`…) may hold: each is a word.
+const VALUE_LIMIT: u64 = 1024;
+/// The most of a client's value echoed in a reply.
+const ECHOED: usize = 40;
+/// What the name of the daemon's folder of uploads starts with; then its pid, `-`, and
+/// random characters.
+const FOLDER_PREFIX: &str = "miketalk-upload-";
 /// For decoding one recording.
 const DECODE_WITHIN: Duration = Duration::from_secs(60);
 /// The fields a form may have.
@@ -48,20 +71,55 @@ const FIELDS: [&str; 6] = [
     "recognize",
 ];
 
-/// What the API needs to take recordings: the stream's audio rate, and the slots that
-/// bound how many are taken at once.
+/// What the API needs to take recordings: the stream's audio rate, the slots that bound
+/// how many are decoded at once, the bytes bodies may hold, and the folder for the files.
 pub struct Recordings {
     rate: u32,
     slots: Arc<Semaphore>,
+    buffered: Arc<Semaphore>,
+    folder: PathBuf,
 }
 
 impl Recordings {
-    /// Recordings for a stream whose audio runs at `rate`.
-    pub fn new(rate: u32) -> Recordings {
+    /// Recordings for a stream whose audio runs at `rate`, written under `folder` (a
+    /// [`Folder`]'s path).
+    pub fn new(rate: u32, folder: PathBuf) -> Recordings {
         Recordings {
             rate,
             slots: Arc::new(Semaphore::new(UPLOADS)),
+            buffered: Arc::new(Semaphore::new(BUFFERED)),
+            folder,
         }
+    }
+}
+
+/// The daemon's private folder for the files of the recordings it takes:
+/// `$TMPDIR/miketalk-upload-PID-XXXXXX`, mode 0700, removed when dropped (the daemon
+/// stops); those of daemons no longer running are removed when one is made.
+pub struct Folder(tempfile::TempDir);
+
+impl Folder {
+    pub fn make() -> std::io::Result<Folder> {
+        let prefix = format!("{FOLDER_PREFIX}{}-", std::process::id());
+        let dir = tempfile::Builder::new()
+            .prefix(&prefix)
+            .rand_bytes(crate::leftovers::RANDOM_LEN)
+            .permissions(std::fs::Permissions::from_mode(0o700))
+            .tempdir()?;
+        if let Some(parent) = dir.path().parent() {
+            crate::leftovers::sweep(parent, crate::leftovers::Kind::Folder, |name| {
+                crate::leftovers::pid_in(
+                    std::os::unix::ffi::OsStrExt::as_bytes(name),
+                    FOLDER_PREFIX.as_bytes(),
+                    b"",
+                )
+            });
+        }
+        Ok(Folder(dir))
+    }
+
+    pub fn path(&self) -> &Path {
+        self.0.path()
     }
 }
 
@@ -80,7 +138,7 @@ fn content_type(headers: &HeaderMap) -> Option<&str> {
         .and_then(|v| v.to_str().ok())
 }
 
-/// Says the recording a form holds: reads it, decodes it and queues it.
+/// Says the recording a form holds: reads it, then decodes it and queues it.
 pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
     let Some(boundary) = content_type(headers).and_then(|t| multer::parse_boundary(t).ok()) else {
         return error(
@@ -88,32 +146,39 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
             "the form's Content-Type has no boundary",
         );
     };
-    let Ok(slot) = Arc::clone(&api.recordings.slots).try_acquire_owned() else {
-        let mut reply = error(
-            StatusCode::SERVICE_UNAVAILABLE,
-            format!("{UPLOADS} recordings are being taken: try again shortly"),
-        );
-        reply
-            .headers_mut()
-            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
-        return super::http::closing(reply);
-    };
-    let bytes = match read_body(body, RECORDING_LIMIT, BODY_WITHIN).await {
-        Ok(b) => b,
+    let (bytes, held) = match read_form(body, &api.recordings.buffered).await {
+        Ok(read) => read,
         Err(reply) => return reply,
     };
-    let form = match Form::parse(bytes, boundary).await {
-        Ok(f) => f,
-        Err(message) => return error(StatusCode::BAD_REQUEST, message),
+    // Only now, with the whole body in: a client that never finishes sending holds no slot.
+    let Ok(slot) = Arc::clone(&api.recordings.slots).try_acquire_owned() else {
+        return busy(format!(
+            "{UPLOADS} recordings are being taken: try again shortly"
+        ));
     };
-    let interrupt = form.interrupt;
     let rate = api.recordings.rate;
+    let folder = api.recordings.folder.clone();
+    let runtime = tokio::runtime::Handle::current();
+    // Parsing a form of tens of megabytes, and all that follows, off the API's one thread,
+    // so that it keeps answering meanwhile.
     let made = tokio::task::spawn_blocking(move || {
         let _slot = slot;
-        form.ready(rate)
+        let large = bytes.len() > TRIM_OVER;
+        let made = runtime
+            .block_on(Form::parse(bytes, boundary))
+            .map_err(|message| (StatusCode::BAD_REQUEST, message))
+            .and_then(|form| {
+                let interrupt = form.interrupt;
+                form.ready(rate, &folder).map(|voiced| (voiced, interrupt))
+            });
+        drop(held);
+        if large {
+            super::trim();
+        }
+        made
     })
     .await;
-    let voiced = match made {
+    let (voiced, interrupt) = match made {
         Ok(Ok(v)) => v,
         Ok(Err((code, message))) => return error(code, message),
         Err(_) => {
@@ -144,6 +209,85 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
     }
 }
 
+/// A body over this many bytes is a large job: once it is done, the memory it took is
+/// given back to the system ([`super::trim`]).
+const TRIM_OVER: usize = 1024 * 1024;
+
+/// A 503 that says to try again in a second, closing the connection.
+fn busy(message: String) -> Reply {
+    let mut reply = error(StatusCode::SERVICE_UNAVAILABLE, message);
+    reply
+        .headers_mut()
+        .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+    closing(reply)
+}
+
+/// A form's whole body, of at most [`RECORDING_LIMIT`] bytes, in [`BODY_WITHIN`] and at
+/// [`MIN_RATE`] on average after [`GRACE`]; with the share of `buffered` its bytes hold.
+/// Or the reply that refuses it.
+async fn read_form(
+    mut body: Incoming,
+    buffered: &Arc<Semaphore>,
+) -> Result<(Vec<u8>, OwnedSemaphorePermit), Reply> {
+    let start = tokio::time::Instant::now();
+    let deadline = start + BODY_WITHIN;
+    let mut held = Arc::clone(buffered)
+        .try_acquire_many_owned(0)
+        .map_err(|_| busy("the recordings being sent fill the daemon: try again shortly".into()))?;
+    let mut bytes = Vec::new();
+    let mut seen = 0usize;
+    loop {
+        // The moment the average rate falls below MIN_RATE, if nothing more comes.
+        let slow_at = start + GRACE.max(Duration::from_secs_f64(seen as f64 / MIN_RATE as f64));
+        let frame = match tokio::time::timeout_at(slow_at.min(deadline), body.frame()).await {
+            Err(_) if slow_at < deadline => {
+                let message = format!(
+                    "the body came slower than {} KiB/s",
+                    MIN_RATE / 1024
+                );
+                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
+            }
+            Err(_) => {
+                let message = format!(
+                    "the body did not come within {} s",
+                    BODY_WITHIN.as_secs()
+                );
+                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
+            }
+            Ok(None) => break,
+            Ok(Some(Err(_))) => {
+                return Err(closing(error(
+                    StatusCode::BAD_REQUEST,
+                    "the request body could not be read",
+                )));
+            }
+            Ok(Some(Ok(frame))) => frame,
+        };
+        let Ok(data) = frame.into_data() else {
+            continue;
+        };
+        seen += data.len();
+        if seen > RECORDING_LIMIT {
+            // Read on a little, so that closing does not reset the connection before the
+            // client reads the 413.
+            let _ = super::http::read_body(body, 0, Duration::from_secs(1)).await;
+            let message = format!("the body is over {RECORDING_LIMIT} bytes");
+            return Err(closing(error(StatusCode::PAYLOAD_TOO_LARGE, message)));
+        }
+        let more = u32::try_from(data.len())
+            .ok()
+            .and_then(|n| Arc::clone(buffered).try_acquire_many_owned(n).ok());
+        let Some(more) = more else {
+            return Err(busy(
+                "the recordings being sent fill the daemon: try again shortly".into(),
+            ));
+        };
+        held.merge(more);
+        bytes.extend_from_slice(&data);
+    }
+    Ok((bytes, held))
+}
+
 /// A file the form holds: its name as sent (made safe) and its bytes.
 struct Part {
     name: String,
@@ -166,15 +310,29 @@ impl Form {
         let stream = futures_util::stream::once(async move {
             Ok::<Bytes, std::convert::Infallible>(Bytes::from(body))
         });
-        let mut multipart = multer::Multipart::new(stream, boundary);
+        let values_limit = FIELDS[2..]
+            .iter()
+            .fold(multer::SizeLimit::new(), |limit, name| {
+                limit.for_field(*name, VALUE_LIMIT)
+            });
+        let constraints = multer::Constraints::new().size_limit(values_limit);
+        let mut multipart = multer::Multipart::with_constraints(stream, boundary, constraints);
         let mut files: [Option<Part>; 2] = [None, None];
         let mut values: [Option<String>; 4] = [None, None, None, None];
-        let bad = |e: multer::Error| format!("the body is not a valid form ({e})");
+        let bad = |e: multer::Error| match e {
+            multer::Error::FieldSizeExceeded { field_name, .. } => format!(
+                "the field {} is over {}: it is one word",
+                truncated(field_name.as_deref().unwrap_or_default(), ECHOED),
+                crate::input::bytes(VALUE_LIMIT)
+            ),
+            e => truncated(&format!("the body is not a valid form ({e})"), 200),
+        };
         while let Some(field) = multipart.next_field().await.map_err(bad)? {
             let name = field.name().unwrap_or_default().to_owned();
             let Some(at) = FIELDS.iter().position(|f| *f == name) else {
                 return Err(format!(
-                    "the form has a field {name:?}: its fields are {}",
+                    "the form has a field {:?}: its fields are {}",
+                    truncated(&name, ECHOED),
                     FIELDS.join(", ")
                 ));
             };
@@ -190,6 +348,7 @@ impl Form {
             } else {
                 let text = String::from_utf8(bytes.to_vec())
                     .map_err(|_| format!("the field {name} is not UTF-8 text"))?;
+                // `name` is one of FIELDS here: safe to echo whole.
                 values[at - 2].replace(text.trim().to_owned()).is_some()
             };
             if taken {
@@ -222,19 +381,30 @@ impl Form {
     /// The recording made ready at `rate`, from files in a private temporary folder (the
     /// decoder seeks in its input; the timing reader tells a format by its file's name);
     /// or the status and sentence that refuse it, naming the files as they were sent.
-    fn ready(self, rate: u32) -> Result<recording::Voiced, (StatusCode, String)> {
+    fn ready(self, rate: u32, under: &Path) -> Result<recording::Voiced, (StatusCode, String)> {
         let failed = |e: std::io::Error| {
             (
                 StatusCode::INTERNAL_SERVER_ERROR,
                 format!("can't hold the recording: {e}"),
             )
         };
-        let folder = tempfile::tempdir().map_err(failed)?;
+        // Private: the folder 0700 and the files 0600, whatever the umask.
+        let folder = tempfile::Builder::new()
+            .prefix("form-")
+            .permissions(std::fs::Permissions::from_mode(0o700))
+            .tempdir_in(under)
+            .map_err(failed)?;
         let write = |part: &Part, under: &str| -> std::io::Result<PathBuf> {
+            use std::io::Write;
             let dir = folder.path().join(under);
-            std::fs::create_dir(&dir)?;
+            std::fs::DirBuilder::new().mode(0o700).create(&dir)?;
             let path = dir.join(&part.name);
-            std::fs::write(&path, &part.bytes)?;
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .open(&path)?
+                .write_all(&part.bytes)?;
             Ok(path)
         };
         let audio = write(&self.audio, "audio").map_err(failed)?;
@@ -244,16 +414,17 @@ impl Form {
             .map(|t| write(t, "timings"))
             .transpose()
             .map_err(failed)?;
+        // A name cut with a count is no name: the sentence that refuses it echoes the cut.
         let format = self
             .timings_format
             .as_deref()
-            .map(crate::timings::Format::from_name)
+            .map(|name| crate::timings::Format::from_name(&truncated(name, ECHOED)))
             .transpose()
             .map_err(|e| (StatusCode::BAD_REQUEST, e.to_string()))?;
         let set = self
             .phone_set
             .as_deref()
-            .map(crate::phoneme::PhoneSet::named)
+            .map(|name| crate::phoneme::PhoneSet::named(&truncated(name, ECHOED)))
             .transpose()
             .map_err(|e| (StatusCode::BAD_REQUEST, e))?;
         let decoding = Decoding {
@@ -294,7 +465,10 @@ fn switch(name: &str, value: Option<String>) -> Result<bool, String> {
     match value.as_deref() {
         None | Some("false") => Ok(false),
         Some("true") => Ok(true),
-        Some(other) => Err(format!("{name} is true or false, not {other:?}")),
+        Some(other) => Err(format!(
+            "{name} is true or false, not {:?}",
+            truncated(other, ECHOED)
+        )),
     }
 }
 
