@@ -26,6 +26,12 @@ pub fn data_dir() -> PathBuf {
     home().join(".local").join("share").join("miketalk")
 }
 
+/// The token `miketalk serve` generates when it listens beyond loopback with none
+/// configured, and reuses on later starts.
+pub fn daemon_token() -> PathBuf {
+    data_dir().join("daemon-token")
+}
+
 /// The FG-NET talking-face clip, as `scripts/fetch-franck.sh` leaves it.
 pub fn franck_clip() -> PathBuf {
     cache_dir().join("franck.mp4")

@@ -321,7 +321,7 @@ fn a_token_guards_everything_but_healthz() {
     let body = r#"{"text": "Let me in."}"#;
     write!(
         stream,
-        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer open-sesame\r\nContent-Length: {}\r\n\r\n{body}",
+        "POST /v1/say HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nAuthorization: Bearer open-sesame\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     )
     .unwrap();
@@ -333,7 +333,7 @@ fn a_token_guards_everything_but_healthz() {
     served.signal("HUP");
     let with = |token: &str| {
         let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
-        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
+        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
         let mut response = String::new();
         stream.read_to_string(&mut response).unwrap();
         response.split_whitespace().nth(1).unwrap().to_owned()
@@ -691,7 +691,7 @@ fn a_reload_with_a_bad_token_keeps_the_old_one() {
     let served = Served::start(&["--config", &config]);
     let with = |token: &str| {
         let mut stream = TcpStream::connect(("127.0.0.1", served.port)).unwrap();
-        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
+        write!(stream, "GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
         let mut response = String::new();
         stream.read_to_string(&mut response).unwrap();
         response.split_whitespace().nth(1).unwrap().to_owned()

@@ -124,7 +124,7 @@ fn exchange(port: u16, raw: &str, within: Duration) -> Option<String> {
 fn get(port: u16, path: &str, within: Duration) -> Option<String> {
     exchange(
         port,
-        &format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"),
+        &format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n"),
         within,
     )
 }
@@ -157,11 +157,17 @@ fn error_message(response: &str) -> String {
     value["error"].as_str().unwrap_or("").to_owned()
 }
 
+/// A POST of `body`, said to be JSON unless `extra_headers` say its Content-Type.
 fn post(port: u16, path: &str, extra_headers: &str, body: &str) -> String {
+    let json = if extra_headers.to_ascii_lowercase().contains("content-type:") {
+        ""
+    } else {
+        "Content-Type: application/json\r\n"
+    };
     exchange(
         port,
         &format!(
-            "POST {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n{extra_headers}Content-Length: {}\r\n\r\n{body}",
+            "POST {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{json}{extra_headers}Content-Length: {}\r\n\r\n{body}",
             body.len()
         ),
         ANSWER,
@@ -177,7 +183,7 @@ fn stalled_bodies_and_heads_do_not_hold_up_other_requests() {
     by_length
         .write_all(
             format!(
-                "POST /v1/say HTTP/1.1\r\nHost: x\r\nContent-Length: 5000\r\n\r\n{{\"text\": \"{}",
+                "POST /v1/say HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\nContent-Length: 5000\r\n\r\n{{\"text\": \"{}",
                 "a".repeat(90)
             )
             .as_bytes(),
@@ -186,11 +192,11 @@ fn stalled_bodies_and_heads_do_not_hold_up_other_requests() {
     let mut chunked = connect(port);
     chunked
         .write_all(
-            b"POST /v1/say HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n1000\r\n{\"text\": \"aaaaaaaa",
+            b"POST /v1/say HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n1000\r\n{\"text\": \"aaaaaaaa",
         )
         .unwrap();
     let mut head = connect(port);
-    head.write_all(b"GET /v1/status HTTP/1.1\r\nHost: x\r\n")
+    head.write_all(b"GET /v1/status HTTP/1.1\r\nHost: localhost\r\n")
         .unwrap();
     // The old server read bodies on its one thread: whichever request came after a
     // stalled one waited for that client. Several in a row, so that one slipping in before
@@ -217,7 +223,7 @@ fn idle_keep_alive_connections_are_closed() {
     let served = Daemon::start(&[]);
     let mut stream = connect(served.port);
     stream
-        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
         .unwrap();
     let response =
         read_response(&mut stream, Instant::now() + ANSWER).expect("a keep-alive answer");
@@ -288,7 +294,7 @@ fn beyond_the_connection_limit_a_connection_gets_503_and_is_closed() {
     let idle: Vec<TcpStream> = (0..LIMITS.connections).map(|_| connect(port)).collect();
     // Accepted in order, so this one finds every slot taken. No `Connection: close` asked:
     // the server closes it of its own accord.
-    let response = exchange(port, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", ANSWER)
+    let response = exchange(port, "GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n", ANSWER)
         .expect("an answer over the limit");
     assert_eq!(code(&response), 503, "{response}");
     assert_eq!(
@@ -362,7 +368,7 @@ fn with_token() -> (Daemon, tempfile::TempDir) {
 fn status_with(port: u16, authorization: &str) -> String {
     exchange(
         port,
-        &format!("GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\n{authorization}\r\n"),
+        &format!("GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{authorization}\r\n"),
         ANSWER,
     )
     .expect("an answer")

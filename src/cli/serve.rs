@@ -38,14 +38,33 @@ fn origin(text: &str) -> Result<String, String> {
     Ok(text.to_owned())
 }
 
+/// An `--allowed-host`: a host name or address, with a port or not, as a Host header
+/// names it.
+fn allowed_host(text: &str) -> Result<String, String> {
+    if text.is_empty()
+        || text.contains(['/', '@'])
+        || !text.bytes().all(|b| b.is_ascii_graphic())
+    {
+        return Err("an allowed host is HOST or HOST:PORT, without a scheme or path".into());
+    }
+    Ok(text.to_owned())
+}
+
 #[derive(Debug, Args)]
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
     options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
     voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, whip_url, stun, \
-    turn, ice_ip, ice_ports, max_viewers, cors_origin, token, whip_token); options on the command line win. \
-    whip_token is the bearer token the whip pipeline gives its endpoint. SIGHUP reloads \
-    the token from it. See systemd/miketalk.toml."
+    turn, ice_ip, ice_ports, max_viewers, cors_origin, allowed_host, token, whip_token); options on \
+    the command line win. whip_token is the bearer token the whip pipeline gives its endpoint. \
+    SIGHUP reloads the token from it. See systemd/miketalk.toml.\n\n\
+    Without a token, a --listen address that is not loopback gets one generated at the first \
+    start, kept (mode 0600) in the data folder ($MIKETALK_DATA, else $XDG_DATA_HOME/miketalk, \
+    else ~/.local/share/miketalk) as daemon-token, printed once, and used again on later starts.\n\n\
+    POST /v1/say takes a text as Content-Type: application/json, a recording as \
+    multipart/form-data. A POST from a web page is refused (403) unless the page is the \
+    daemon's own or of a --cors-origin; a Host header that names neither the listen address, \
+    localhost nor an --allowed-host is refused (421)."
 )]
 pub struct ServeArgs {
     /// A TOML file of options (see below); the only place for the bearer token.
@@ -96,10 +115,17 @@ pub struct ServeArgs {
     /// refused (HTTP 503).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(VIEWERS))]
     pub max_viewers: u64,
-    /// The whep pipeline: an origin (https://example.org) whose pages may use /v1/whep;
-    /// may be repeated. Any origin by default: the token, not the origin, guards it.
+    /// An origin (https://example.org) whose pages may post to /v1/say and /v1/interrupt,
+    /// besides the daemon's own page, and use /v1/whep (which any origin may use when none
+    /// is given: the token, not the origin, guards it); may be repeated.
     #[arg(long, value_name = "ORIGIN", value_parser = origin)]
     pub cors_origin: Vec<String>,
+    /// A host name (HOST, or HOST:PORT for that port only) the Host header of requests may
+    /// name besides the listen address and localhost, as behind a proxy; may be repeated.
+    /// Other names are refused (421), so that a page whose name was rebound to this
+    /// address can't reach the API.
+    #[arg(long, value_name = "HOST", value_parser = allowed_host)]
+    pub allowed_host: Vec<String>,
     /// The bearer token the whip pipeline gives its endpoint (only from the --config file).
     #[arg(skip)]
     pub whip_token: Option<Token>,
@@ -197,9 +223,19 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     } else {
         None
     };
+    // A daemon others can reach is never left open for want of a token.
+    let generated = match server.as_ref().and_then(|s| s.address()) {
+        Some(address) if args.token.is_none() && !address.ip().is_loopback() => {
+            Some(generated_token(address)?)
+        }
+        _ => None,
+    };
     let daemon = Daemon::start(festival, model, pipeline, settings);
     let token = Arc::new(std::sync::RwLock::new(
-        args.token.as_ref().map(|t| t.as_str().to_owned()),
+        args.token
+            .as_ref()
+            .map(|t| t.as_str().to_owned())
+            .or_else(|| generated.clone()),
     ));
     let reload = Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))
@@ -226,6 +262,10 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
                     .map(|f| f.path().to_owned())
                     .unwrap_or_default(),
             ),
+            listen: server
+                .address()
+                .unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
+            allowed_hosts: args.allowed_host.clone(),
         };
         let stop = Arc::clone(&stop);
         std::thread::Builder::new()
@@ -260,7 +300,12 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let mut busy = false;
     while !stop.load(Ordering::Relaxed) && daemon.is_running() {
         if reload.swap(false, Ordering::SeqCst) {
-            reload_token(args.config.as_deref(), args.token_from_command_line, &token);
+            reload_token(
+                args.config.as_deref(),
+                args.token_from_command_line,
+                generated.as_deref(),
+                &token,
+            );
         }
         // Once all is said, what saying it took (a long recording, its timings) is given
         // back to the system, so that the idle daemon's size returns near its start.
@@ -363,6 +408,7 @@ pub struct ConfigFile {
     ice_ports: Option<String>,
     max_viewers: Option<u64>,
     cors_origin: Option<Vec<String>>,
+    allowed_host: Option<Vec<String>>,
     token: Option<Token>,
     whip_token: Option<Token>,
 }
@@ -425,6 +471,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.ice_ip => args.out.ice.ice_ip, "ice_ip";
         file.max_viewers => args.max_viewers, "max_viewers";
         file.cors_origin => args.cors_origin, "cors_origin";
+        file.allowed_host => args.allowed_host, "allowed_host";
     );
     let name = path.display();
     // What the command line checks, checked again for the file's values.
@@ -445,6 +492,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         ("turn", args.out.ice.turn.clone(), super::say::turn_url),
         ("ice_ip", args.out.ice.ice_ip.clone(), super::say::ice_ip),
         ("cors_origin", args.cors_origin.clone(), origin),
+        ("allowed_host", args.allowed_host.clone(), allowed_host),
     ] {
         for value in values {
             check(key, &value, parse)?;
@@ -493,6 +541,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
 fn reload_token(
     config: Option<&std::path::Path>,
     from_command_line: bool,
+    generated: Option<&str>,
     token: &std::sync::RwLock<Option<String>>,
 ) {
     let Some(path) = config else {
@@ -514,9 +563,72 @@ fn reload_token(
         );
         return;
     }
-    *token.write().unwrap_or_else(|e| e.into_inner()) = file.token.map(|t| t.as_str().to_owned());
+    // A file without a token leaves the generated one, not none.
+    *token.write().unwrap_or_else(|e| e.into_inner()) = file
+        .token
+        .map(|t| t.as_str().to_owned())
+        .or_else(|| generated.map(str::to_owned));
     eprintln!(
         "miketalk: reloaded {} (the token; other options take a restart)",
         path.display()
     );
+}
+
+/// The token of a daemon that listens on `address`, not loopback, with none configured:
+/// the one kept in [`crate::paths::daemon_token`], or a new one made and kept there
+/// (mode 0600) and printed once, so that the operator can find it.
+fn generated_token(address: std::net::SocketAddr) -> Result<String, Failure> {
+    use std::io::{Read, Write};
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
+    let path = crate::paths::daemon_token();
+    let name = path.display();
+    let fail = |e: std::io::Error| Failure::runtime(format!("can't keep a token in {name}: {e}"));
+    if let Some(parent) = path.parent() {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(parent)
+            .map_err(fail)?;
+    }
+    let mut random = [0u8; 24];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut random))
+        .map_err(fail)?;
+    let made: String = random.iter().map(|b| format!("{b:02x}")).collect();
+    let created = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&path);
+    match created {
+        Ok(mut file) => {
+            file.write_all(format!("{made}\n").as_bytes())
+                .map_err(fail)?;
+            eprintln!(
+                "miketalk: {address} is not loopback and no token is configured: requests must \
+                 carry Authorization: Bearer {made} (generated, kept in {name})"
+            );
+            tracing::warn!("generated a token for {address}, kept in {name}");
+            Ok(made)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            let meta = std::fs::symlink_metadata(&path).map_err(fail)?;
+            // SAFETY: geteuid has no preconditions and can't fail.
+            let me = unsafe { libc::geteuid() };
+            if !meta.is_file() || meta.uid() != me || meta.mode() & 0o077 != 0 {
+                return Err(Failure::runtime(format!(
+                    "{name} must be a file of this user that only it can read (chmod 600 it)"
+                )));
+            }
+            let text = crate::input::read_limited(&path, 1024).map_err(fail)?;
+            let token = Token::parse(String::from_utf8_lossy(&text).trim())
+                .map_err(|e| Failure::runtime(format!("{name}: {e}")))?;
+            eprintln!(
+                "miketalk: {address} is not loopback and no token is configured: requests must \
+                 carry the token kept in {name}"
+            );
+            Ok(token.as_str().to_owned())
+        }
+        Err(e) => Err(fail(e)),
+    }
 }

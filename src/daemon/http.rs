@@ -14,6 +14,14 @@
 //! missing or wrong token 401 (with `WWW-Authenticate: Bearer`), an unknown path 404, a
 //! wrong method 405 (with `Allow`), a full queue 429, a stopped speaker 503, and a
 //! connection beyond `LIMITS.connections` 503 at once, then closed.
+//!
+//! What a web page of another site can make a browser send is refused, since without a
+//! token any page the user visits could otherwise speak, or post a hostile recording: a
+//! `Host` that names neither this daemon's address, `localhost` nor an allowed host 421 (a
+//! DNS-rebinding page's requests carry its own name); a `POST` whose `Origin` is neither the
+//! daemon's own nor a `--cors-origin` 403 (requests without `Origin`, as curl's, pass); a
+//! text whose `Content-Type` is not `application/json` 415 (browsers send other types
+//! across origins without asking first).
 
 use std::convert::Infallible;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -33,6 +41,7 @@ use tokio::net::TcpStream;
 use tokio::sync::Semaphore;
 
 use super::{Control, Refusal};
+use crate::input::truncated;
 use crate::webrtc::whep::Whep;
 
 /// The largest request body taken.
@@ -73,6 +82,9 @@ const STOP_POLL: Duration = Duration::from_millis(50);
 
 /// The route of a WHEP session's path, `/v1/whep/ID`.
 const WHEP_SESSION: &str = "/v1/whep/{id}";
+
+/// The most of a client's input (a path, a host, an origin, a voice) a reply echoes.
+const ECHOED: usize = 80;
 
 /// The page `GET /` serves: a WHEP player, a text box and the status, in one file.
 const PAGE: &str = include_str!("page.html");
@@ -139,10 +151,15 @@ pub struct Api {
     pub token: Arc<RwLock<Option<String>>>,
     /// The WHEP viewers, when the pipeline has a WHEP sink.
     pub whep: Option<Arc<Whep>>,
-    /// The origins whose pages may use the WHEP endpoint; empty: any.
+    /// The origins whose pages may use the WHEP endpoint (empty: any), and `/v1/say` and
+    /// `/v1/interrupt` besides the daemon's own.
     pub cors_origins: Vec<String>,
     /// What taking a recording needs.
     pub recordings: super::upload::Recordings,
+    /// The address the API listens on, which `Host` may name.
+    pub listen: std::net::SocketAddr,
+    /// The other host names `Host` may name (`--allowed-host`), each `NAME` or `NAME:PORT`.
+    pub allowed_hosts: Vec<String>,
 }
 
 /// Serves `api` on `listener` until `stop` is set.
@@ -245,6 +262,24 @@ async fn route(api: &Api, request: Request<Incoming>) -> Reply {
 }
 
 async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
+    let host = request
+        .headers()
+        .get(header::HOST)
+        .map(|h| String::from_utf8_lossy(h.as_bytes()).into_owned());
+    if let Some(host) = &host
+        && !host_allowed(host, api.listen, &api.allowed_hosts)
+    {
+        return refused(
+            request.into_body(),
+            StatusCode::MISDIRECTED_REQUEST,
+            format!(
+                "this daemon is not {:?}: name it by its address or localhost, or start it \
+                 with --allowed-host for that name",
+                truncated(host, ECHOED)
+            ),
+        )
+        .await;
+    }
     let open = matches!(path, "/healthz" | "/") || request.method() == Method::OPTIONS;
     if !open && !authorized(request.headers(), &api.token) {
         let mut reply = error(StatusCode::UNAUTHORIZED, "a valid bearer token is required");
@@ -256,6 +291,7 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
     }
     let control = &api.control;
     let route = route_of(path);
+    let foreign = foreign_origin(request.headers(), api);
     match (request.method().as_str(), route) {
         ("GET", "/") => {
             let mut reply = Response::new(Full::new(Bytes::from_static(PAGE.as_bytes())));
@@ -302,6 +338,15 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
             }
             reply(StatusCode::OK, status)
         }
+        ("POST", "/v1/interrupt" | "/v1/say") if foreign.is_some() => {
+            let origin = foreign.unwrap_or_default();
+            let message = format!(
+                "a page of {:?} may not post here: only this daemon's page and --cors-origin \
+                 ones may",
+                truncated(&origin, ECHOED)
+            );
+            refused(request.into_body(), StatusCode::FORBIDDEN, message).await
+        }
         ("POST", "/v1/interrupt") => {
             control.interrupt();
             reply(StatusCode::OK, json!({ "interrupted": true }))
@@ -309,6 +354,15 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
         ("POST", "/v1/say") if super::upload::is_form(request.headers()) => {
             let (head, body) = request.into_parts();
             super::upload::say(api, &head.headers, body).await
+        }
+        ("POST", "/v1/say") if !is_json(request.headers()) => {
+            refused(
+                request.into_body(),
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "a text is sent as Content-Type: application/json, a recording as \
+                 multipart/form-data",
+            )
+            .await
         }
         ("POST", "/v1/say") => {
             match read_body(request.into_body(), BODY_LIMIT, LIMITS.body).await {
@@ -355,13 +409,19 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
             if whep.end(id) {
                 reply(StatusCode::OK, json!({ "ended": id }))
             } else {
-                error(StatusCode::NOT_FOUND, format!("no WHEP session {id}"))
+                error(
+                    StatusCode::NOT_FOUND,
+                    format!("no WHEP session {}", truncated(id, ECHOED)),
+                )
             }
         }
         _ => {
             let allow = allowed(route);
             if allow.is_empty() {
-                return error(StatusCode::NOT_FOUND, format!("no such path {path}"));
+                return error(
+                    StatusCode::NOT_FOUND,
+                    format!("no such path {}", truncated(path, ECHOED)),
+                );
             }
             let mut reply = error(StatusCode::METHOD_NOT_ALLOWED, "method not allowed");
             reply
@@ -373,6 +433,90 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
 }
 
 const SDP: &str = "application/sdp";
+
+/// Whether the request's body is said to be JSON: browsers send `text/plain`, forms and
+/// the like across origins without a preflight, but not `application/json`.
+fn is_json(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|v| v.trim().eq_ignore_ascii_case("application/json"))
+}
+
+/// The refusal `message` with `code`, once what came of the body is read (up to a limit,
+/// for a short time): closing with it unread would reset the connection, and the reset can
+/// destroy the answer before the client reads it.
+async fn refused(body: Incoming, code: StatusCode, message: impl Into<String>) -> Reply {
+    let _ = read_body(body, 0, Duration::from_secs(1)).await;
+    closing(error(code, message))
+}
+
+/// Splits a `Host` header (or an origin's authority) into its host, lower case and without
+/// IPv6 brackets, and its port if it has one.
+fn split_host(authority: &str) -> (String, Option<&str>) {
+    let authority = authority.trim();
+    let (host, port) = match authority.strip_prefix('[') {
+        Some(rest) => match rest.split_once(']') {
+            Some((ip, after)) => (ip, after.strip_prefix(':')),
+            None => (authority, None),
+        },
+        None => match authority.rsplit_once(':') {
+            Some((host, port)) if port.bytes().all(|b| b.is_ascii_digit()) => (host, Some(port)),
+            _ => (authority, None),
+        },
+    };
+    (host.to_ascii_lowercase(), port.filter(|p| !p.is_empty()))
+}
+
+/// Whether a request's `Host` names this daemon: `localhost`, the address it listens on
+/// (any address when it listens on all of them), or one of `allowed` (`NAME`, any port,
+/// or `NAME:PORT`). A page that reached the daemon by rebinding its own name to the
+/// daemon's address sends its own name. The port is not compared for `localhost` and
+/// addresses (a tunnel or a forwarded port changes it; a rebinding page has neither).
+fn host_allowed(host: &str, listen: std::net::SocketAddr, allowed: &[String]) -> bool {
+    let (name, port) = split_host(host);
+    if name == "localhost" {
+        return true;
+    }
+    if let Ok(ip) = name.parse::<std::net::IpAddr>() {
+        return ip == listen.ip() || listen.ip().is_unspecified();
+    }
+    allowed.iter().any(|a| {
+        let (a_name, a_port) = split_host(a);
+        a_name == name && (a_port.is_none() || a_port == port)
+    })
+}
+
+/// The `Origin` of a request sent by a page that is not the daemon's own (whose
+/// authority is the one the request's `Host` names, or the listen address) nor of a
+/// `--cors-origin`; `None` for a request without `Origin`, which no browser sends across
+/// origins.
+fn foreign_origin(headers: &HeaderMap, api: &Api) -> Option<String> {
+    let origin = headers.get(header::ORIGIN)?;
+    let text = String::from_utf8_lossy(origin.as_bytes()).into_owned();
+    if api.cors_origins.iter().any(|o| o.as_bytes() == origin.as_bytes()) {
+        return None;
+    }
+    let authority = text
+        .strip_prefix("http://")
+        .map(|a| (a, "80"))
+        .or_else(|| text.strip_prefix("https://").map(|a| (a, "443")));
+    let Some((authority, default_port)) = authority else {
+        return Some(text);
+    };
+    let normal = |a: &str| {
+        let (host, port) = split_host(a);
+        (host, port.unwrap_or(default_port).to_owned())
+    };
+    let theirs = normal(authority);
+    let host = headers
+        .get(header::HOST)
+        .map(|h| String::from_utf8_lossy(h.as_bytes()).into_owned());
+    let own = host.iter().any(|h| normal(h.as_str()) == theirs)
+        || normal(api.listen.to_string().as_str()) == theirs;
+    (!own).then_some(text)
+}
 
 /// The methods `route` answers, as an `Allow` header says them; empty for no route: what
 /// tells a 405 (with `Allow`) from a 404. A new endpoint is a line here and an arm in
@@ -485,7 +629,7 @@ fn say(api: &Api, bytes: &[u8]) -> Reply {
         let voice = &api.voice;
         return error(
             StatusCode::BAD_REQUEST,
-            format!("this daemon speaks with {voice}, not {v}"),
+            format!("this daemon speaks with {voice}, not {}", truncated(v, ECHOED)),
         );
     }
     match api.control.say(body.text.as_str(), body.interrupt) {
@@ -593,8 +737,10 @@ pub(super) fn reply(code: StatusCode, body: serde_json::Value) -> Reply {
     reply
 }
 
+/// A refusal with its one sentence; cut, should any echo of input in it have been left
+/// uncut.
 pub(super) fn error(code: StatusCode, message: impl Into<String>) -> Reply {
-    reply(code, json!({ "error": message.into() }))
+    reply(code, json!({ "error": truncated(&message.into(), 1000) }))
 }
 
 /// A reply after which the connection is closed: what is left of its request is unknown.
