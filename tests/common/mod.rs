@@ -255,7 +255,12 @@ pub fn small_model() -> (
     static MODEL: OnceLock<(FaceModel, PathBuf)> = OnceLock::new();
     let (m, p) = MODEL.get_or_init(|| {
         let binary = std::env::current_exe().unwrap();
-        let name = binary.file_stem().unwrap().to_string_lossy().into_owned();
+        let mut name = binary.file_stem().unwrap().to_string_lossy().into_owned();
+        // A test run again in a namespace (netns) has a folder of its own: emptying the
+        // one of the run that started it would take the model from its other tests.
+        if std::env::var_os(netns::INSIDE).is_some() {
+            name.push_str("-netns");
+        }
         let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
             .join("small-model")
             .join(name);

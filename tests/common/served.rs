@@ -24,6 +24,8 @@ pub fn free_port() -> u16 {
 pub struct Served {
     pub child: Child,
     pub port: u16,
+    /// The address the requests go to: the one it listens on (loopback for all of them).
+    pub ip: String,
     /// What the daemon has written on stderr so far, read as it comes.
     log: Arc<Mutex<String>>,
     reader: Option<std::thread::JoinHandle<()>>,
@@ -40,6 +42,12 @@ impl Served {
         Served::spawn(None, global, "fakesink", extra)
     }
 
+    /// `miketalk serve` listening on `ip` (a free port on it), with `env` set, into
+    /// fakesink.
+    pub fn start_at(ip: &str, env: &[(&str, &std::ffi::OsStr)], extra: &[&str]) -> Served {
+        Served::spawn_at(ip, env, None, &[], "fakesink", extra)
+    }
+
     /// `miketalk serve --pipeline PIPELINE` with `extra` options, on a free port.
     pub fn start_pipeline(pipeline: &str, extra: &[&str]) -> Served {
         Served::spawn(None, &[], pipeline, extra)
@@ -52,8 +60,20 @@ impl Served {
     }
 
     fn spawn(nofile: Option<u32>, global: &[&str], pipeline: &str, extra: &[&str]) -> Served {
+        Served::spawn_at("127.0.0.1", &[], nofile, global, pipeline, extra)
+    }
+
+    fn spawn_at(
+        ip: &str,
+        env: &[(&str, &std::ffi::OsStr)],
+        nofile: Option<u32>,
+        global: &[&str],
+        pipeline: &str,
+        extra: &[&str],
+    ) -> Served {
         let port = free_port();
-        let listen = format!("127.0.0.1:{port}");
+        let listen = format!("{ip}:{port}");
+        let ip = if ip == "0.0.0.0" { "127.0.0.1" } else { ip };
         let model = small_model().to_str().unwrap();
         let mut args = global.to_vec();
         args.extend([
@@ -79,6 +99,7 @@ impl Served {
             }
         };
         let mut child = command
+            .envs(env.iter().copied())
             .args(&args)
             .stdin(Stdio::null())
             .stderr(Stdio::piped())
@@ -102,6 +123,7 @@ impl Served {
         let mut served = Served {
             child,
             port,
+            ip: ip.to_owned(),
             log,
             reader: Some(reader),
         };
@@ -195,7 +217,7 @@ impl Served {
 
     /// A request without a body, with `headers` ("Name: value"); the response's head.
     pub fn head(&self, method: &str, path: &str, headers: &[&str]) -> String {
-        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).unwrap();
+        let mut stream = TcpStream::connect((self.ip.as_str(), self.port)).unwrap();
         stream
             .set_read_timeout(Some(Duration::from_secs(10)))
             .unwrap();
@@ -220,7 +242,7 @@ impl Served {
         content_type: &str,
         body: &[u8],
     ) -> TcpStream {
-        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).unwrap();
+        let mut stream = TcpStream::connect((self.ip.as_str(), self.port)).unwrap();
         let head = format!(
             "{method} {path} HTTP/1.1\r\nHost: localhost\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\n\r\n",
             body.len()
@@ -238,7 +260,7 @@ impl Served {
         content_type: &str,
         body: &[u8],
     ) -> Option<(u16, String)> {
-        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).ok()?;
+        let mut stream = TcpStream::connect((self.ip.as_str(), self.port)).ok()?;
         stream
             .set_read_timeout(Some(Duration::from_secs(10)))
             .ok()?;
@@ -274,7 +296,7 @@ impl Served {
             curl.arg("-F").arg(field);
         }
         let o = curl
-            .arg(format!("http://127.0.0.1:{}/v1/say", self.port))
+            .arg(format!("http://{}:{}/v1/say", self.ip, self.port))
             .output()
             .expect("curl (scripts/setup.sh installs it)");
         let out = String::from_utf8_lossy(&o.stdout);
