@@ -29,7 +29,7 @@ fn say(port: u16, text: &str, interrupt: bool) -> Option<u16> {
     let body = format!(r#"{{"text": "{text}", "interrupt": {interrupt}}}"#);
     write!(
         stream,
-        "POST /v1/say HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Length: {}\r\n\r\n{body}",
+        "POST /v1/say HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     )
     .ok()?;
