@@ -150,7 +150,10 @@ fn requests_a_page_of_another_site_could_send_are_refused() {
         ),
         (
             "JSON from a rebound name",
-            vec!["Host: rebind.evil.example", "Content-Type: application/json"],
+            vec![
+                "Host: rebind.evil.example",
+                "Content-Type: application/json",
+            ],
             &text[..],
             421,
         ),
@@ -159,14 +162,28 @@ fn requests_a_page_of_another_site_could_send_are_refused() {
         assert_eq!(code, wanted, "{what}: {reply}");
         let message: serde_json::Value = serde_json::from_str(&reply).unwrap_or_default();
         assert!(
-            message["error"].as_str().is_some_and(|m| !m.is_empty() && m.len() < 300),
+            message["error"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty() && m.len() < 300),
             "{what}: {reply}"
         );
     }
-    let (code, reply) = raw(&served, "POST", "/v1/interrupt", &["Host: localhost", evil], b"");
+    let (code, reply) = raw(
+        &served,
+        "POST",
+        "/v1/interrupt",
+        &["Host: localhost", evil],
+        b"",
+    );
     assert_eq!(code, 403, "an interrupt from another origin: {reply}");
     // DNS rebinding: a page whose name now points at loopback reads the status.
-    let (code, reply) = raw(&served, "GET", "/v1/status", &["Host: rebind.evil.example:8731"], b"");
+    let (code, reply) = raw(
+        &served,
+        "GET",
+        "/v1/status",
+        &["Host: rebind.evil.example:8731"],
+        b"",
+    );
     assert_eq!(code, 421, "{reply}");
     assert!(reply.contains("--allowed-host"), "{reply}");
     assert_eq!(accepted(&served), 0, "a refused request was said");
@@ -174,10 +191,22 @@ fn requests_a_page_of_another_site_could_send_are_refused() {
     let (code, reply) = raw(&served, "GET", "/v1/status", &["Host: proxy.example"], b"");
     assert_eq!(code, 200, "{reply}");
     let friend = "Origin: https://friend.example";
-    let (code, reply) = raw(&served, "POST", "/v1/say", &[&own_host, FORM_TYPE, friend], &audio);
+    let (code, reply) = raw(
+        &served,
+        "POST",
+        "/v1/say",
+        &[&own_host, FORM_TYPE, friend],
+        &audio,
+    );
     assert_eq!(code, 202, "a form of a --cors-origin: {reply}");
     let json = "Content-Type: application/json";
-    let (code, reply) = raw(&served, "POST", "/v1/say", &[&own_host, json, &own_origin], text);
+    let (code, reply) = raw(
+        &served,
+        "POST",
+        "/v1/say",
+        &[&own_host, json, &own_origin],
+        text,
+    );
     assert_eq!(code, 202, "JSON from the daemon's own page: {reply}");
     let (code, reply) = raw(&served, "POST", "/v1/say", &["Host: localhost", json], text);
     assert_eq!(code, 202, "JSON as curl sends it: {reply}");
@@ -258,10 +287,18 @@ fn a_page_of_another_origin_cannot_make_the_daemon_speak_its_own_page_can() {
     // Each fetch has ended (an opaque answer or a refusal): the daemon has answered.
     assert_eq!(tried["plain"], "sent", "{tried}");
     assert_eq!(tried["form"], "sent", "{tried}");
-    assert_eq!(accepted(&served), 0, "a page of {other} made it speak: {tried}");
+    assert_eq!(
+        accepted(&served),
+        0,
+        "a page of {other} made it speak: {tried}"
+    );
     let tried = evil.eval(&format!("posts({url:?}, \"cors\")"));
     assert_eq!(tried["json"], "blocked", "the preflight must fail: {tried}");
-    assert_eq!(accepted(&served), 0, "a page of {other} made it speak: {tried}");
+    assert_eq!(
+        accepted(&served),
+        0,
+        "a page of {other} made it speak: {tried}"
+    );
     let status = served.json("GET", "/v1/status", "").1;
     assert_eq!(status["state"], "idle", "{status}");
     assert_eq!(status["queue"], 0, "{status}");
@@ -299,7 +336,10 @@ fn a_token_is_generated_beyond_loopback_kept_private_and_reused() {
     let token = std::fs::read_to_string(&file).expect("the token kept");
     let token = token.trim();
     assert!(token.len() >= 32, "{token:?}");
-    assert!(log.contains(&format!("Bearer {token}")), "printed once: {log}");
+    assert!(
+        log.contains(&format!("Bearer {token}")),
+        "printed once: {log}"
+    );
     let mode = std::fs::metadata(&file).unwrap().permissions().mode();
     assert_eq!(mode & 0o777, 0o600, "{mode:o}");
     assert_eq!(status(&served, None), 401);
@@ -318,7 +358,11 @@ fn a_token_is_generated_beyond_loopback_kept_private_and_reused() {
     assert!(exit.success(), "{log}");
     // Loopback needs none, and makes none.
     let other = tempfile::tempdir().unwrap();
-    let served = Served::start_at("127.0.0.1", &[("MIKETALK_DATA", other.path().as_os_str())], &[]);
+    let served = Served::start_at(
+        "127.0.0.1",
+        &[("MIKETALK_DATA", other.path().as_os_str())],
+        &[],
+    );
     assert_eq!(status(&served, None), 200);
     assert!(!other.path().join("daemon-token").exists());
     let (exit, log) = served.stop();
@@ -364,7 +408,10 @@ fn trickling_uploads_hold_no_slot_and_are_cut_off() {
         })
         .collect();
     // Their heads are in once /healthz, after them on the one API thread, answers.
-    assert_eq!(raw(&served, "GET", "/healthz", &["Host: localhost"], b"").0, 200);
+    assert_eq!(
+        raw(&served, "GET", "/healthz", &["Host: localhost"], b"").0,
+        200
+    );
     let (code, reply) = served.post_form(&[format!("audio=@{}", wav.display())]);
     assert_eq!(code, 202, "a real upload while others trickle: {reply}");
     // And those are let go once they fall below the rate, well before the 120 s a body had.
@@ -426,7 +473,10 @@ fn a_killed_daemon_leaves_no_upload_behind_and_uploads_are_private() {
         if let Some(file) = entries.iter().find(|(p, _)| p.ends_with("long.wav")) {
             break (file.clone(), entries);
         }
-        assert!(Instant::now() < deadline, "the upload was never written: {entries:?}");
+        assert!(
+            Instant::now() < deadline,
+            "the upload was never written: {entries:?}"
+        );
         std::thread::sleep(Duration::from_millis(2));
     };
     served.signal("KILL");
@@ -440,7 +490,13 @@ fn a_killed_daemon_leaves_no_upload_behind_and_uploads_are_private() {
         }
     }
     let under = file.strip_prefix(tmp.path()).unwrap();
-    let folder = under.components().next().unwrap().as_os_str().to_string_lossy().into_owned();
+    let folder = under
+        .components()
+        .next()
+        .unwrap()
+        .as_os_str()
+        .to_string_lossy()
+        .into_owned();
     assert!(folder.starts_with("miketalk-upload-"), "{under:?}: {log}");
     // The next daemon removes what the killed one left, and its own folder when it stops.
     let served = Served::start_at("127.0.0.1", &env, &[]);
@@ -448,7 +504,10 @@ fn a_killed_daemon_leaves_no_upload_behind_and_uploads_are_private() {
         .into_iter()
         .filter(|(p, _)| p.starts_with(tmp.path().join(&folder)))
         .collect();
-    assert!(left.is_empty(), "the killed daemon's upload stays: {left:?}");
+    assert!(
+        left.is_empty(),
+        "the killed daemon's upload stays: {left:?}"
+    );
     let (status, log) = served.stop();
     assert!(status.success(), "{log}");
     let left = tree(tmp.path());
@@ -464,23 +523,47 @@ fn echoes_of_input_are_cut_and_big_fields_do_not_stall_the_api() {
     let voice = format!(r#"{{"text": "hi", "voice": "{}"}}"#, "v".repeat(60_000));
     let (code, reply) = raw(&served, "POST", "/v1/say", &json, voice.as_bytes());
     assert_eq!(code, 400, "{}", &reply[..reply.len().min(300)]);
-    assert!(reply.len() < 1000, "a 60 KB voice echoed: {} bytes", reply.len());
+    assert!(
+        reply.len() < 1000,
+        "a 60 KB voice echoed: {} bytes",
+        reply.len()
+    );
     let long_set = "x".repeat(500);
-    let body = form(&[("audio", Some("k.wav"), &wav), ("phone_set", None, long_set.as_bytes())]);
-    let (code, reply) = raw(&served, "POST", "/v1/say", &["Host: localhost", FORM_TYPE], &body);
+    let body = form(&[
+        ("audio", Some("k.wav"), &wav),
+        ("phone_set", None, long_set.as_bytes()),
+    ]);
+    let (code, reply) = raw(
+        &served,
+        "POST",
+        "/v1/say",
+        &["Host: localhost", FORM_TYPE],
+        &body,
+    );
     assert_eq!(code, 400, "{reply}");
     assert!(reply.contains("more characters"), "{reply}");
     assert!(reply.len() < 1000, "{reply}");
     let path = format!("/{}", "p".repeat(4000));
     let (code, reply) = raw(&served, "GET", &path, &["Host: localhost"], b"");
     assert_eq!(code, 404, "{}", &reply[..reply.len().min(300)]);
-    assert!(reply.len() < 1000, "a 4 KB path echoed: {} bytes", reply.len());
+    assert!(
+        reply.len() < 1000,
+        "a 4 KB path echoed: {} bytes",
+        reply.len()
+    );
     // A 30 MB phone_set: refused in a sentence, while /healthz keeps answering.
     let huge = vec![b'x'; 30 << 20];
     let body = form(&[("audio", Some("k.wav"), &wav), ("phone_set", None, &huge)]);
     let port = served.port;
     let post = std::thread::spawn(move || {
-        raw_to("127.0.0.1", port, "POST", "/v1/say", &["Host: localhost", FORM_TYPE], &body)
+        raw_to(
+            "127.0.0.1",
+            port,
+            "POST",
+            "/v1/say",
+            &["Host: localhost", FORM_TYPE],
+            &body,
+        )
     });
     let mut slowest = Duration::ZERO;
     for _ in 0..10_000 {
@@ -488,14 +571,28 @@ fn echoes_of_input_are_cut_and_big_fields_do_not_stall_the_api() {
             break;
         }
         let t0 = Instant::now();
-        assert_eq!(raw(&served, "GET", "/healthz", &["Host: localhost"], b"").0, 200);
+        assert_eq!(
+            raw(&served, "GET", "/healthz", &["Host: localhost"], b"").0,
+            200
+        );
         slowest = slowest.max(t0.elapsed());
     }
     let (code, reply) = post.join().unwrap();
     assert_eq!(code, 400, "{}", &reply[..reply.len().min(300)]);
-    assert!(reply.len() < 1000, "a 30 MB phone_set echoed: {} bytes", reply.len());
-    assert!(slowest < Duration::from_secs(1), "/healthz took {slowest:?}");
+    assert!(
+        reply.len() < 1000,
+        "a 30 MB phone_set echoed: {} bytes",
+        reply.len()
+    );
+    assert!(
+        slowest < Duration::from_secs(1),
+        "/healthz took {slowest:?}"
+    );
     let (status, log) = served.stop();
     assert!(status.success(), "{log}");
-    assert!(log.len() < 100_000, "the log echoes input: {} bytes", log.len());
+    assert!(
+        log.len() < 100_000,
+        "the log echoes input: {} bytes",
+        log.len()
+    );
 }

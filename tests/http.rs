@@ -294,8 +294,12 @@ fn beyond_the_connection_limit_a_connection_gets_503_and_is_closed() {
     let idle: Vec<TcpStream> = (0..LIMITS.connections).map(|_| connect(port)).collect();
     // Accepted in order, so this one finds every slot taken. No `Connection: close` asked:
     // the server closes it of its own accord.
-    let response = exchange(port, "GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n", ANSWER)
-        .expect("an answer over the limit");
+    let response = exchange(
+        port,
+        "GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n",
+        ANSWER,
+    )
+    .expect("an answer over the limit");
     assert_eq!(code(&response), 503, "{response}");
     assert_eq!(
         header(&response, "connection").as_deref(),
@@ -368,7 +372,9 @@ fn with_token() -> (Daemon, tempfile::TempDir) {
 fn status_with(port: u16, authorization: &str) -> String {
     exchange(
         port,
-        &format!("GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{authorization}\r\n"),
+        &format!(
+            "GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{authorization}\r\n"
+        ),
         ANSWER,
     )
     .expect("an answer")
@@ -427,4 +433,3 @@ fn a_stopped_speaker_is_503_a_full_queue_429_empty_text_400() {
         assert!(!message.is_empty());
     }
 }
-

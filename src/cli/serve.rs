@@ -41,10 +41,7 @@ fn origin(text: &str) -> Result<String, String> {
 /// An `--allowed-host`: a host name or address, with a port or not, as a Host header
 /// names it.
 fn allowed_host(text: &str) -> Result<String, String> {
-    if text.is_empty()
-        || text.contains(['/', '@'])
-        || !text.bytes().all(|b| b.is_ascii_graphic())
-    {
+    if text.is_empty() || text.contains(['/', '@']) || !text.bytes().all(|b| b.is_ascii_graphic()) {
         return Err("an allowed host is HOST or HOST:PORT, without a scheme or path".into());
     }
     Ok(text.to_owned())
@@ -216,13 +213,11 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     };
     // Made (and those of killed daemons swept) before the API takes its first recording;
     // removed when `run` returns, however the daemon stops.
-    let uploads = if server.is_some() {
-        Some(daemon::upload::Folder::make().map_err(|e| {
-            Failure::runtime(format!("can't make a folder for recordings: {e}"))
-        })?)
-    } else {
-        None
-    };
+    let uploads = server
+        .as_ref()
+        .map(|_| daemon::upload::Folder::make())
+        .transpose()
+        .map_err(|e| Failure::runtime(format!("can't make a folder for recordings: {e}")))?;
     // A daemon others can reach is never left open for want of a token.
     let generated = match server.as_ref().and_then(|s| s.address()) {
         Some(address) if args.token.is_none() && !address.ip().is_loopback() => {

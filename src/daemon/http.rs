@@ -495,7 +495,11 @@ fn host_allowed(host: &str, listen: std::net::SocketAddr, allowed: &[String]) ->
 fn foreign_origin(headers: &HeaderMap, api: &Api) -> Option<String> {
     let origin = headers.get(header::ORIGIN)?;
     let text = String::from_utf8_lossy(origin.as_bytes()).into_owned();
-    if api.cors_origins.iter().any(|o| o.as_bytes() == origin.as_bytes()) {
+    if api
+        .cors_origins
+        .iter()
+        .any(|o| o.as_bytes() == origin.as_bytes())
+    {
         return None;
     }
     let authority = text
@@ -629,7 +633,10 @@ fn say(api: &Api, bytes: &[u8]) -> Reply {
         let voice = &api.voice;
         return error(
             StatusCode::BAD_REQUEST,
-            format!("this daemon speaks with {voice}, not {}", truncated(v, ECHOED)),
+            format!(
+                "this daemon speaks with {voice}, not {}",
+                truncated(v, ECHOED)
+            ),
         );
     }
     match api.control.say(body.text.as_str(), body.interrupt) {
@@ -749,4 +756,60 @@ pub(super) fn closing(mut reply: Reply) -> Reply {
         .headers_mut()
         .insert(header::CONNECTION, HeaderValue::from_static("close"));
     reply
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_host_names_the_daemon_by_its_address_localhost_or_an_allowed_name() {
+        let loopback: std::net::SocketAddr = "127.0.0.1:8731".parse().unwrap();
+        let allowed = ["proxy.example".to_owned(), "pinned.example:443".to_owned()];
+        let ok = |host: &str| host_allowed(host, loopback, &allowed);
+        for host in [
+            "127.0.0.1:8731",
+            "127.0.0.1",
+            "localhost:8731",
+            "LocalHost",
+            "proxy.example:8080",
+            "Proxy.Example",
+            "pinned.example:443",
+        ] {
+            assert!(ok(host), "{host}");
+        }
+        for host in [
+            "rebind.evil.example",
+            "rebind.evil.example:8731",
+            "127.0.0.2:8731",
+            "[::1]:8731",
+            "pinned.example:80",
+            "localhost.evil.example",
+            "",
+        ] {
+            assert!(!ok(host), "{host}");
+        }
+        let any: std::net::SocketAddr = "0.0.0.0:8731".parse().unwrap();
+        assert!(host_allowed("192.168.1.5:8731", any, &[]));
+        assert!(host_allowed("[fe80::1]:8731", any, &[]));
+        assert!(!host_allowed("rebind.evil.example:8731", any, &[]));
+        assert_eq!(split_host("[::1]:80"), ("::1".to_owned(), Some("80")));
+        assert_eq!(split_host("Example.org"), ("example.org".to_owned(), None));
+    }
+
+    #[test]
+    fn only_application_json_is_json() {
+        let mut h = HeaderMap::new();
+        assert!(!is_json(&h));
+        for (value, json) in [
+            ("application/json", true),
+            ("Application/JSON; charset=utf-8", true),
+            ("text/plain", false),
+            ("application/x-www-form-urlencoded", false),
+            ("application/jsonp", false),
+        ] {
+            h.insert(header::CONTENT_TYPE, HeaderValue::from_static(value));
+            assert_eq!(is_json(&h), json, "{value}");
+        }
+    }
 }

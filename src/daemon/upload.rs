@@ -241,17 +241,11 @@ async fn read_form(
         let slow_at = start + GRACE.max(Duration::from_secs_f64(seen as f64 / MIN_RATE as f64));
         let frame = match tokio::time::timeout_at(slow_at.min(deadline), body.frame()).await {
             Err(_) if slow_at < deadline => {
-                let message = format!(
-                    "the body came slower than {} KiB/s",
-                    MIN_RATE / 1024
-                );
+                let message = format!("the body came slower than {} KiB/s", MIN_RATE / 1024);
                 return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
             }
             Err(_) => {
-                let message = format!(
-                    "the body did not come within {} s",
-                    BODY_WITHIN.as_secs()
-                );
+                let message = format!("the body did not come within {} s", BODY_WITHIN.as_secs());
                 return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
             }
             Ok(None) => break,
