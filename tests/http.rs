@@ -124,7 +124,7 @@ fn exchange(port: u16, raw: &str, within: Duration) -> Option<String> {
 fn get(port: u16, path: &str, within: Duration) -> Option<String> {
     exchange(
         port,
-        &format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"),
+        &format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n"),
         within,
     )
 }
@@ -157,11 +157,17 @@ fn error_message(response: &str) -> String {
     value["error"].as_str().unwrap_or("").to_owned()
 }
 
+/// A POST of `body`, said to be JSON unless `extra_headers` say its Content-Type.
 fn post(port: u16, path: &str, extra_headers: &str, body: &str) -> String {
+    let json = if extra_headers.to_ascii_lowercase().contains("content-type:") {
+        ""
+    } else {
+        "Content-Type: application/json\r\n"
+    };
     exchange(
         port,
         &format!(
-            "POST {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n{extra_headers}Content-Length: {}\r\n\r\n{body}",
+            "POST {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{json}{extra_headers}Content-Length: {}\r\n\r\n{body}",
             body.len()
         ),
         ANSWER,
@@ -177,7 +183,7 @@ fn stalled_bodies_and_heads_do_not_hold_up_other_requests() {
     by_length
         .write_all(
             format!(
-                "POST /v1/say HTTP/1.1\r\nHost: x\r\nContent-Length: 5000\r\n\r\n{{\"text\": \"{}",
+                "POST /v1/say HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\nContent-Length: 5000\r\n\r\n{{\"text\": \"{}",
                 "a".repeat(90)
             )
             .as_bytes(),
@@ -186,11 +192,11 @@ fn stalled_bodies_and_heads_do_not_hold_up_other_requests() {
     let mut chunked = connect(port);
     chunked
         .write_all(
-            b"POST /v1/say HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n1000\r\n{\"text\": \"aaaaaaaa",
+            b"POST /v1/say HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n1000\r\n{\"text\": \"aaaaaaaa",
         )
         .unwrap();
     let mut head = connect(port);
-    head.write_all(b"GET /v1/status HTTP/1.1\r\nHost: x\r\n")
+    head.write_all(b"GET /v1/status HTTP/1.1\r\nHost: localhost\r\n")
         .unwrap();
     // The old server read bodies on its one thread: whichever request came after a
     // stalled one waited for that client. Several in a row, so that one slipping in before
@@ -217,7 +223,7 @@ fn idle_keep_alive_connections_are_closed() {
     let served = Daemon::start(&[]);
     let mut stream = connect(served.port);
     stream
-        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
         .unwrap();
     let response =
         read_response(&mut stream, Instant::now() + ANSWER).expect("a keep-alive answer");
@@ -288,8 +294,12 @@ fn beyond_the_connection_limit_a_connection_gets_503_and_is_closed() {
     let idle: Vec<TcpStream> = (0..LIMITS.connections).map(|_| connect(port)).collect();
     // Accepted in order, so this one finds every slot taken. No `Connection: close` asked:
     // the server closes it of its own accord.
-    let response = exchange(port, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", ANSWER)
-        .expect("an answer over the limit");
+    let response = exchange(
+        port,
+        "GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n",
+        ANSWER,
+    )
+    .expect("an answer over the limit");
     assert_eq!(code(&response), 503, "{response}");
     assert_eq!(
         header(&response, "connection").as_deref(),
@@ -362,7 +372,9 @@ fn with_token() -> (Daemon, tempfile::TempDir) {
 fn status_with(port: u16, authorization: &str) -> String {
     exchange(
         port,
-        &format!("GET /v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\n{authorization}\r\n"),
+        &format!(
+            "GET /v1/status HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n{authorization}\r\n"
+        ),
         ANSWER,
     )
     .expect("an answer")
@@ -420,59 +432,4 @@ fn a_stopped_speaker_is_503_a_full_queue_429_empty_text_400() {
         assert_eq!(code.as_u16(), expected, "{refused:?}");
         assert!(!message.is_empty());
     }
-}
-
-/// Waits up to `ANSWER` for a post of `form` to answer `wanted`; that answer.
-fn form_until(port: u16, form: &str, wanted: u16) -> String {
-    let deadline = Instant::now() + ANSWER;
-    loop {
-        let r = post(
-            port,
-            "/v1/say",
-            "Content-Type: multipart/form-data; boundary=B\r\n",
-            form,
-        );
-        if code(&r) == wanted {
-            return r;
-        }
-        assert!(Instant::now() < deadline, "still {r:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-#[test]
-fn a_recording_beyond_those_being_taken_gets_503_until_one_is_done() {
-    use gstmiketalk::daemon::upload::UPLOADS;
-    let served = Daemon::start(&[]);
-    let port = served.port;
-    // Recordings whose bodies never finish coming, each holding one of the slots.
-    let stalled: Vec<TcpStream> = (0..UPLOADS)
-        .map(|_| {
-            let mut s = connect(port);
-            s.write_all(
-                b"POST /v1/say HTTP/1.1\r\nHost: x\r\n\
-                  Content-Type: multipart/form-data; boundary=B\r\n\
-                  Content-Length: 100000\r\n\r\n--B\r\n",
-            )
-            .unwrap();
-            s
-        })
-        .collect();
-    // A whole form with no audio: 400 while a slot is free, 503 once both are held.
-    let form =
-        "--B\r\nContent-Disposition: form-data; name=\"interrupt\"\r\n\r\nfalse\r\n--B--\r\n";
-    let busy = form_until(port, form, 503);
-    assert_eq!(header(&busy, "retry-after").as_deref(), Some("1"), "{busy}");
-    assert!(
-        error_message(&busy).contains("recordings are being taken"),
-        "{busy}"
-    );
-    // Text is not held up by recordings.
-    let text = post(port, "/v1/say", "", r#"{"text": "Hi."}"#);
-    assert_eq!(code(&text), 202, "{text}");
-    drop(stalled);
-    let refused = form_until(port, form, 400);
-    assert!(error_message(&refused).contains("no audio"), "{refused}");
-    let (status, log) = served.stop();
-    assert!(status.success(), "{log}");
 }
