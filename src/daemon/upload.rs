@@ -42,8 +42,9 @@ pub const RECORDING_LIMIT: usize = 64 * 1024 * 1024;
 pub const LONGEST_SECONDS: u64 = 600;
 /// Recordings decoded at once; what each holds in memory is bounded by the limits above.
 pub const UPLOADS: usize = 2;
-/// The bytes of bodies held at once, read or being decoded: counted as they come, so that
-/// a client which announces a large body but sends little holds little.
+/// The bytes of bodies held at once on disk, read or being decoded: counted as they come,
+/// so that a client which announces a large body but sends little holds little. Memory
+/// holds a body only a chunk at a time.
 pub const BUFFERED: usize = 4 * RECORDING_LIMIT;
 /// The slowest a body may come, in bytes per second on average once [`GRACE`] has passed:
 /// a client trickling bytes is cut off then, not after [`BODY_WITHIN`].
@@ -146,7 +147,16 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
             "the form's Content-Type has no boundary",
         );
     };
-    let (bytes, held) = match read_form(body, &api.recordings.buffered).await {
+    let folder = match FormFolder::make(&api.recordings.folder) {
+        Ok(folder) => folder,
+        Err(e) => {
+            return error(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                format!("can't hold the recording: {e}"),
+            );
+        }
+    };
+    let (length, held) = match read_form(body, &api.recordings.buffered, &folder).await {
         Ok(read) => read,
         Err(reply) => return reply,
     };
@@ -157,20 +167,19 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
         ));
     };
     let rate = api.recordings.rate;
-    let folder = api.recordings.folder.clone();
     let runtime = tokio::runtime::Handle::current();
     // Parsing a form of tens of megabytes, and all that follows, off the API's one thread,
     // so that it keeps answering meanwhile.
     let made = tokio::task::spawn_blocking(move || {
         let _slot = slot;
-        let large = bytes.len() > TRIM_OVER;
+        let large = length > TRIM_OVER;
         let made = runtime
-            .block_on(Form::parse(bytes, boundary))
-            .map_err(|message| (StatusCode::BAD_REQUEST, message))
+            .block_on(Form::parse(&folder, boundary))
             .and_then(|form| {
                 let interrupt = form.interrupt;
                 form.ready(rate, &folder).map(|voiced| (voiced, interrupt))
             });
+        drop(folder);
         drop(held);
         if large {
             super::trim();
@@ -223,18 +232,27 @@ fn busy(message: String) -> Reply {
 }
 
 /// A form's whole body, of at most [`RECORDING_LIMIT`] bytes, in [`BODY_WITHIN`] and at
-/// [`MIN_RATE`] on average after [`GRACE`]; with the share of `buffered` its bytes hold.
-/// Or the reply that refuses it.
+/// [`MIN_RATE`] on average after [`GRACE`], written to `folder`'s body file as it comes (so
+/// that a body costs memory only a chunk at a time); its length, with the share of
+/// `buffered` its bytes hold. Or the reply that refuses it.
 async fn read_form(
     mut body: Incoming,
     buffered: &Arc<Semaphore>,
-) -> Result<(Vec<u8>, OwnedSemaphorePermit), Reply> {
+    folder: &FormFolder,
+) -> Result<(usize, OwnedSemaphorePermit), Reply> {
+    use std::io::Write;
+    let unheld = |e: std::io::Error| {
+        closing(error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("can't hold the recording: {e}"),
+        ))
+    };
+    let mut file = folder.create(&folder.body()).map_err(unheld)?;
     let start = tokio::time::Instant::now();
     let deadline = start + BODY_WITHIN;
     let mut held = Arc::clone(buffered)
         .try_acquire_many_owned(0)
         .map_err(|_| busy("the recordings being sent fill the daemon: try again shortly".into()))?;
-    let mut bytes = Vec::new();
     let mut seen = 0usize;
     loop {
         // The moment the average rate falls below MIN_RATE, if nothing more comes.
@@ -277,15 +295,74 @@ async fn read_form(
             ));
         };
         held.merge(more);
-        bytes.extend_from_slice(&data);
+        // A chunk at a time into the page cache: no wait worth a thread of its own.
+        file.write_all(&data).map_err(unheld)?;
     }
-    Ok((bytes, held))
+    Ok((seen, held))
 }
 
-/// A file the form holds: its name as sent (made safe) and its bytes.
+/// The private folder of one form (0700, in the daemon's): the body as it came, then each
+/// file of the form under the field's name (`audio/NAME`, `timings/NAME`), all 0600;
+/// removed when dropped.
+struct FormFolder(tempfile::TempDir);
+
+impl FormFolder {
+    fn make(under: &Path) -> std::io::Result<FormFolder> {
+        tempfile::Builder::new()
+            .prefix("form-")
+            .permissions(std::fs::Permissions::from_mode(0o700))
+            .tempdir_in(under)
+            .map(FormFolder)
+    }
+
+    fn path(&self) -> &Path {
+        self.0.path()
+    }
+
+    fn body(&self) -> PathBuf {
+        self.path().join("body")
+    }
+
+    /// A new file at `path`, 0600 whatever the umask.
+    fn create(&self, path: &Path) -> std::io::Result<std::fs::File> {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(path)
+    }
+
+    /// Where the form's file of field `field`, sent as `name`, is written.
+    fn part(&self, field: &str, name: &str) -> std::io::Result<PathBuf> {
+        let dir = self.path().join(field);
+        std::fs::DirBuilder::new().mode(0o700).create(&dir)?;
+        Ok(dir.join(name))
+    }
+}
+
+/// The body file read back a chunk at a time, as the stream the form parser takes.
+fn chunks(
+    file: std::fs::File,
+) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> + Send + 'static {
+    use std::io::Read;
+    const CHUNK: usize = 64 * 1024;
+    futures_util::stream::unfold(Some(file), |file| async move {
+        let mut file = file?;
+        let mut chunk = vec![0u8; CHUNK];
+        match file.read(&mut chunk) {
+            Ok(0) => None,
+            Ok(n) => {
+                chunk.truncate(n);
+                Some((Ok(Bytes::from(chunk)), Some(file)))
+            }
+            Err(e) => Some((Err(e), None)),
+        }
+    })
+}
+
+/// A file the form holds: where it was written, named as sent (made safe).
 struct Part {
-    name: String,
-    bytes: Bytes,
+    path: PathBuf,
 }
 
 /// What a form says.
@@ -299,11 +376,38 @@ struct Form {
 }
 
 impl Form {
-    /// The form in `body`; a sentence for what is wrong with it.
-    async fn parse(body: Vec<u8>, boundary: String) -> Result<Form, String> {
-        let stream = futures_util::stream::once(async move {
-            Ok::<Bytes, std::convert::Infallible>(Bytes::from(body))
-        });
+    /// The form in `folder`'s body, its files written beside it; the status and sentence
+    /// that refuse it.
+    async fn parse(folder: &FormFolder, boundary: String) -> Result<Form, (StatusCode, String)> {
+        let unheld = |e: std::io::Error| {
+            (
+                StatusCode::INTERNAL_SERVER_ERROR,
+                format!("can't hold the recording: {e}"),
+            )
+        };
+        let body = folder.body();
+        let stream = chunks(std::fs::File::open(&body).map_err(unheld)?);
+        let form = Form::parse_from(stream, boundary, folder).await;
+        // Its parts are written: the body's disk goes back before the decoding.
+        let _ = std::fs::remove_file(&body);
+        form
+    }
+
+    /// The form `stream` carries, its files written in `folder`; the status and sentence
+    /// that refuse it (400 for what is wrong with the form).
+    async fn parse_from(
+        stream: impl futures_util::Stream<Item = std::io::Result<Bytes>> + Send + 'static,
+        boundary: String,
+        folder: &FormFolder,
+    ) -> Result<Form, (StatusCode, String)> {
+        use std::io::Write;
+        let unheld = |e: std::io::Error| {
+            (
+                StatusCode::INTERNAL_SERVER_ERROR,
+                format!("can't hold the recording: {e}"),
+            )
+        };
+        let wrong = |message: String| (StatusCode::BAD_REQUEST, message);
         let values_limit = FIELDS[2..]
             .iter()
             .fold(multer::SizeLimit::new(), |limit, name| {
@@ -321,46 +425,56 @@ impl Form {
             ),
             e => truncated(&format!("the body is not a valid form ({e})"), 200),
         };
+        let bad = |e: multer::Error| wrong(bad(e));
         while let Some(field) = multipart.next_field().await.map_err(bad)? {
             let name = field.name().unwrap_or_default().to_owned();
             let Some(at) = FIELDS.iter().position(|f| *f == name) else {
-                return Err(format!(
+                return Err(wrong(format!(
                     "the form has a field {:?}: its fields are {}",
                     truncated(&name, ECHOED),
                     FIELDS.join(", ")
-                ));
+                )));
             };
-            let file_name = safe_name(field.file_name().unwrap_or_default(), &name);
-            let bytes = field.bytes().await.map_err(bad)?;
-            let taken = if at < 2 {
-                files[at]
-                    .replace(Part {
-                        name: file_name,
-                        bytes,
-                    })
-                    .is_some()
+            // `name` is one of FIELDS from here on: safe to echo whole.
+            let twice = || wrong(format!("the form has two fields {name}"));
+            if at < 2 {
+                if files[at].is_some() {
+                    return Err(twice());
+                }
+                let file_name = safe_name(field.file_name().unwrap_or_default(), &name);
+                let path = folder.part(&name, &file_name).map_err(unheld)?;
+                let mut file = folder.create(&path).map_err(unheld)?;
+                let mut field = field;
+                while let Some(chunk) = field.chunk().await.map_err(bad)? {
+                    file.write_all(&chunk).map_err(unheld)?;
+                }
+                files[at] = Some(Part { path });
             } else {
+                let bytes = field.bytes().await.map_err(bad)?;
                 let text = String::from_utf8(bytes.to_vec())
-                    .map_err(|_| format!("the field {name} is not UTF-8 text"))?;
-                // `name` is one of FIELDS here: safe to echo whole.
-                values[at - 2].replace(text.trim().to_owned()).is_some()
-            };
-            if taken {
-                return Err(format!("the form has two fields {name}"));
+                    .map_err(|_| wrong(format!("the field {name} is not UTF-8 text")))?;
+                if values[at - 2].replace(text.trim().to_owned()).is_some() {
+                    return Err(twice());
+                }
             }
         }
         let [audio, timings] = files;
         let [timings_format, phone_set, interrupt, recognize] = values;
-        let audio = audio.ok_or(
-            "the form has no audio: send the recording as its field audio \
-             (a text is sent as JSON)",
-        )?;
+        let audio = audio.ok_or_else(|| {
+            wrong(
+                "the form has no audio: send the recording as its field audio \
+                 (a text is sent as JSON)"
+                    .to_owned(),
+            )
+        })?;
         let (interrupt, recognize) = (
-            switch("interrupt", interrupt)?,
-            switch("recognize", recognize)?,
+            switch("interrupt", interrupt).map_err(wrong)?,
+            switch("recognize", recognize).map_err(wrong)?,
         );
         if recognize && timings.is_some() {
-            return Err("the form has both timings and recognize: the phones come from one".into());
+            return Err(wrong(
+                "the form has both timings and recognize: the phones come from one".into(),
+            ));
         }
         Ok(Form {
             audio,
@@ -372,42 +486,16 @@ impl Form {
         })
     }
 
-    /// The recording made ready at `rate`, from files in a private temporary folder (the
-    /// decoder seeks in its input; the timing reader tells a format by its file's name);
-    /// or the status and sentence that refuse it, naming the files as they were sent.
-    fn ready(self, rate: u32, under: &Path) -> Result<recording::Voiced, (StatusCode, String)> {
-        let failed = |e: std::io::Error| {
-            (
-                StatusCode::INTERNAL_SERVER_ERROR,
-                format!("can't hold the recording: {e}"),
-            )
-        };
-        // Private: the folder 0700 and the files 0600, whatever the umask.
-        let folder = tempfile::Builder::new()
-            .prefix("form-")
-            .permissions(std::fs::Permissions::from_mode(0o700))
-            .tempdir_in(under)
-            .map_err(failed)?;
-        let write = |part: &Part, under: &str| -> std::io::Result<PathBuf> {
-            use std::io::Write;
-            let dir = folder.path().join(under);
-            std::fs::DirBuilder::new().mode(0o700).create(&dir)?;
-            let path = dir.join(&part.name);
-            std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .mode(0o600)
-                .open(&path)?
-                .write_all(&part.bytes)?;
-            Ok(path)
-        };
-        let audio = write(&self.audio, "audio").map_err(failed)?;
-        let timings = self
-            .timings
-            .as_ref()
-            .map(|t| write(t, "timings"))
-            .transpose()
-            .map_err(failed)?;
+    /// The recording made ready at `rate`, from the form's files in its private folder
+    /// (the decoder seeks in its input; the timing reader tells a format by its file's
+    /// name); or the status and sentence that refuse it, naming the files as they were sent.
+    fn ready(
+        self,
+        rate: u32,
+        folder: &FormFolder,
+    ) -> Result<recording::Voiced, (StatusCode, String)> {
+        let audio = self.audio.path.clone();
+        let timings = self.timings.as_ref().map(|t| t.path.clone());
         // A name cut with a count is no name: the sentence that refuses it echoes the cut.
         let format = self
             .timings_format
