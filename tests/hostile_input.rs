@@ -905,3 +905,33 @@ fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
         "memory stayed at {after} KiB (from {baseline})"
     );
 }
+
+#[test]
+fn a_config_that_is_a_fifo_or_a_device_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("miketalk.toml");
+    mkfifo(&fifo);
+    for (config, expected) in [
+        (fifo.as_path(), "it is a FIFO, not a regular file"),
+        (Path::new("/dev/zero"), "it is a device, not a regular file"),
+    ] {
+        let started = Instant::now();
+        let o = run_bounded(
+            &[
+                "serve",
+                "--config",
+                config.to_str().unwrap(),
+                "--model",
+                model(),
+            ],
+            dir.path(),
+            &[],
+        );
+        common::fails_with(&o, expected);
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{config:?} took {:?}",
+            started.elapsed()
+        );
+    }
+}

@@ -411,7 +411,10 @@ pub struct ConfigFile {
 impl ConfigFile {
     pub fn load(path: &std::path::Path) -> Result<ConfigFile, String> {
         let name = path.display();
-        let text = std::fs::read_to_string(path).map_err(|e| format!("can't read {name}: {e}"))?;
+        // Regular and small: a FIFO or a device as the config would hang the start.
+        let bytes = crate::input::read_limited(path, 1 << 20)
+            .map_err(|e| format!("can't read {name}: {}", crate::cli::input::io_reason(&e)))?;
+        let text = String::from_utf8(bytes).map_err(|_| format!("{name} is not UTF-8 text"))?;
         toml::from_str(&text).map_err(|e| {
             let line = e
                 .span()
