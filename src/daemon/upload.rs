@@ -599,6 +599,7 @@ fn safe_name(sent: &str, field: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
 
     #[test]
     fn names_as_sent_are_one_safe_component() {
@@ -627,6 +628,26 @@ mod tests {
         assert!(!is_form(&h));
     }
 
+    /// The form `body` makes, parsed from a folder of its own as the daemon does; the
+    /// folder is kept for the parts' files.
+    fn parse(body: Vec<u8>) -> (Result<Form, String>, tempfile::TempDir) {
+        let under = tempfile::tempdir().unwrap();
+        let folder = FormFolder::make(under.path()).unwrap();
+        folder
+            .create(&folder.body())
+            .unwrap()
+            .write_all(&body)
+            .unwrap();
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        let form = runtime.block_on(Form::parse(&folder, "B".into()));
+        // The body is gone once its parts are written.
+        assert!(!folder.body().exists());
+        std::mem::forget(folder);
+        (form.map_err(|(_, message)| message), under)
+    }
+
     fn form(parts: &[(&str, Option<&str>, &str)]) -> Result<Form, String> {
         let mut body = String::new();
         for (name, file, value) in parts {
@@ -641,10 +662,10 @@ mod tests {
             body.push_str("\r\n");
         }
         body.push_str("--B--\r\n");
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .build()
-            .unwrap();
-        runtime.block_on(Form::parse(body.into_bytes(), "B".into()))
+        let (form, under) = parse(body.into_bytes());
+        // Held by the form's paths, read in the test.
+        std::mem::forget(under);
+        form
     }
 
     #[test]
@@ -655,8 +676,14 @@ mod tests {
             ("interrupt", None, "true"),
         ])
         .unwrap();
-        assert_eq!(f.audio.name, "a.wav");
-        assert_eq!(f.timings.as_ref().map(|t| t.name.as_str()), Some("a.lab"));
+        let name = |p: &Part| p.path.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(name(&f.audio), "a.wav");
+        assert_eq!(std::fs::read(&f.audio.path).unwrap(), b"RIFF");
+        assert_eq!(f.timings.as_ref().map(name).as_deref(), Some("a.lab"));
+        assert_eq!(
+            std::fs::read_to_string(&f.timings.as_ref().unwrap().path).unwrap(),
+            "0 1 m"
+        );
         assert!(f.interrupt);
         let e = |parts: &[(&str, Option<&str>, &str)]| form(parts).err().unwrap();
         assert!(e(&[("timings", Some("a.lab"), "x")]).contains("no audio"));
@@ -671,10 +698,7 @@ mod tests {
             ])
             .contains("both timings and recognize")
         );
-        let broken = tokio::runtime::Builder::new_current_thread()
-            .build()
-            .unwrap()
-            .block_on(Form::parse(b"--B\r\nnot a part".to_vec(), "B".into()));
+        let (broken, _under) = parse(b"--B\r\nnot a part".to_vec());
         assert!(broken.err().unwrap().contains("not a valid form"));
     }
 }

@@ -399,7 +399,10 @@ fn seconds(field: &str, at: At) -> Result<f64, Error> {
     let value: f64 = field.trim().parse().map_err(|_| {
         Error::at(
             at,
-            ErrorKind::BadTime(format!("the time {:?} is not a number", field.trim())),
+            ErrorKind::BadTime(format!(
+                "the time {:?} is not a number",
+                crate::input::truncated(field.trim(), 20)
+            )),
         )
     })?;
     checked(value, at)
@@ -415,10 +418,23 @@ fn checked(value: f64, at: At) -> Result<f64, Error> {
     } else if value < 0.0 {
         Err(Error::at(
             at,
-            ErrorKind::BadTime(format!("the time {value} is negative")),
+            ErrorKind::BadTime(format!("the time {} is negative", shown(value))),
         ))
     } else {
         Ok(value)
+    }
+}
+
+/// The latest time a file may give, in seconds (eleven days): so that every time a
+/// sentence prints is a few digits.
+const LATEST: f64 = 1e6;
+
+/// A time from a file for a sentence, in a few characters whatever its size.
+fn shown(value: f64) -> String {
+    if value.abs() < LATEST {
+        format!("{value}")
+    } else {
+        format!("{value:e}")
     }
 }
 
@@ -494,6 +510,20 @@ fn finish(
         }));
     }
     for m in &marks {
+        // In seconds here, whatever unit the file counts in.
+        if let Some(late) = [Some(m.start), m.end]
+            .into_iter()
+            .flatten()
+            .find(|&t| t > LATEST)
+        {
+            return Err(Error::at(
+                m.at,
+                ErrorKind::BadTime(format!(
+                    "the time {} s is past {LATEST} s, later than any recording",
+                    shown(late)
+                )),
+            ));
+        }
         if let Some(end) = m.end.filter(|&end| end < m.start) {
             return Err(Error::at(
                 m.at,
@@ -995,6 +1025,22 @@ mod tests {
             .find(|w| w.starts_with("unknown"))
             .unwrap();
         assert!(warning.ends_with(" and 40 more"), "{warning}");
+    }
+
+    #[test]
+    fn huge_times_are_refused_in_a_few_characters() {
+        let huge = format!("0 1{} m\n", "0".repeat(300));
+        assert_eq!(
+            error(&huge, Format::Tsv),
+            "line 1: the time 1e300 s is past 1000000 s, later than any recording"
+        );
+        assert_eq!(
+            error(&format!("0 {} m\n", "x".repeat(5000)), Format::Tsv),
+            format!(
+                "line 1: the time \"{}… and 4980 more characters\" is not a number",
+                "x".repeat(20)
+            )
+        );
     }
 
     #[test]
