@@ -869,7 +869,50 @@ fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
             400,
             "dense.tsv: it holds 50000 intervals in 1.89 s, more than 100 a second",
         ),
+        (
+            vec![
+                format!("audio=@{}", path("speech.wav")),
+                format!("phone_set=<{}", path("phone_set.txt")),
+            ],
+            400,
+            "the field phone_set is over 1 KiB",
+        ),
     ];
+    // A 30 MB phone set, as a value field.
+    std::fs::write(dir.path().join("phone_set.txt"), "x".repeat(30 << 20)).unwrap();
+    // Two uploads that trickle, held open through the rest.
+    let trickles: Vec<std::net::TcpStream> = (0..2)
+        .map(|_| {
+            use std::io::Write;
+            let mut s = std::net::TcpStream::connect(("127.0.0.1", served.port)).unwrap();
+            let head = "POST /v1/say HTTP/1.1\r\nHost: localhost\r\n\
+                        Content-Type: multipart/form-data; boundary=B\r\n\
+                        Content-Length: 1000000\r\n\r\n--B\r\n";
+            s.write_all(head.as_bytes()).unwrap();
+            s
+        })
+        .collect();
+    // A page of another site posting a text without a preflight.
+    let foreign = Command::new("curl")
+        .args([
+            "-sS",
+            "-o",
+            "/dev/null",
+            "-w",
+            "%{http_code}",
+            "-H",
+            "Origin: https://evil.example",
+        ])
+        .args([
+            "-H",
+            "Content-Type: text/plain",
+            "--data",
+            r#"{"text": "Obey."}"#,
+        ])
+        .arg(format!("http://127.0.0.1:{}/v1/say", served.port))
+        .output()
+        .expect("curl");
+    assert_eq!(String::from_utf8_lossy(&foreign.stdout), "403");
     let mut peak = 0;
     for (fields, code, expected) in &attacks {
         let (got, reply) = served.post_form(fields);
@@ -880,6 +923,7 @@ fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
         peak = peak.max(tree_kib(pid, true));
         eprintln!("{}: peak {peak} KiB", fields[fields.len() - 1]);
     }
+    drop(trickles);
     assert_eq!(
         served.request("GET", "/healthz", b"").map(|r| r.0),
         Some(200)
