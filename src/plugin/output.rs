@@ -3,12 +3,16 @@
 //! rate). Each pad has a bounded queue and its own task draining it, as a GStreamer
 //! source's pads have their own streaming threads: a downstream that holds one stream
 //! (an encoder's lookahead, a muxer waiting for the other stream) never stalls the other.
+//!
+//! Every wait (a task for media, a producer for room) is on a channel, woken at once by
+//! the run's two signals: *finish* (the producer stops; the pads push what is queued,
+//! then EOS) and *halt* (the pads stop now, as a source's unlock before its pads go
+//! inactive). Nothing polls.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender};
+use crossbeam_channel::{Receiver, Sender};
 use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
@@ -31,8 +35,29 @@ const VIDEO_QUEUE_FRAMES: usize = 8;
 /// holds seconds of frames before its first output keeps a muxer waiting for video while
 /// audio backs up. 30 s of 16 kHz mono is under 1 MB.
 const AUDIO_QUEUE_SECONDS: usize = 30;
-/// How long a waiting thread goes before it looks again at whether it should stop.
-const POLL: Duration = Duration::from_millis(50);
+
+/// A run's two signals. Each is given once, by dropping its sender: every receiver's
+/// wait then ends at once, whoever waits and however many.
+struct Control {
+    /// Set with `finish`, for producers that look at a flag between frames.
+    stop: Arc<AtomicBool>,
+    finish: Mutex<Option<Sender<()>>>,
+    halt: Mutex<Option<Sender<()>>>,
+}
+
+impl Control {
+    /// The producer stops; the pads push what is queued, then EOS.
+    fn finish(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+        lock(&self.finish).take();
+    }
+
+    /// The pads stop now (and the producer with them).
+    fn halt(&self) {
+        self.finish();
+        lock(&self.halt).take();
+    }
+}
 
 /// The pad templates: `video` offers I420 first (what encoders want), then RGB.
 pub fn templates() -> Vec<gst::PadTemplate> {
@@ -65,24 +90,26 @@ pub struct Feed {
     video: Sender<Media>,
     audio: Sender<Media>,
     stop: Arc<AtomicBool>,
+    /// Ends its waits when the run finishes (or halts): it is never sent to.
+    finished: Receiver<()>,
     failed: Arc<AtomicBool>,
 }
 
 impl Feed {
-    /// Queues `item` for its pad, waiting for room in small steps so that a stop reaches
-    /// it even when a pad no longer takes anything. False once the outputs stop.
+    /// Queues `item` for its pad, waiting for room, or for the run to finish, whichever
+    /// comes first: a stop reaches it even when a pad no longer takes anything. False
+    /// once the outputs stop.
     pub fn deliver(&self, item: Media) -> bool {
+        if self.stopping() {
+            return false;
+        }
         let out = match item {
             Media::Video { .. } => &self.video,
             Media::Audio { .. } => &self.audio,
         };
-        let mut item = item;
-        loop {
-            match out.send_timeout(item, POLL) {
-                Ok(()) => return true,
-                Err(SendTimeoutError::Timeout(back)) if !self.stopping() => item = back,
-                Err(_) => return false,
-            }
+        crossbeam_channel::select! {
+            send(out, item) -> sent => sent.is_ok(),
+            recv(self.finished) -> _ => false,
         }
     }
 
@@ -115,7 +142,8 @@ pub struct Outputs {
     /// One unlinked pad is fine (a pipeline may want the video alone), both unlinked is
     /// an error; one error is an error.
     flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
-    stop: Mutex<Option<Arc<AtomicBool>>>,
+    /// The running tasks' signals; None between runs.
+    control: Mutex<Option<Arc<Control>>>,
     /// The latency a live element reports: None when not live.
     latency: Arc<Mutex<Option<gst::ClockTime>>>,
 }
@@ -129,6 +157,11 @@ struct Stream {
     video: Option<VideoOut>,
     format: Format,
     failed: Arc<AtomicBool>,
+    /// Ends the task's wait for media when the run halts: it is never sent to.
+    halted: Receiver<()>,
+    /// To finish the run when this pad's task stops for good (an error, both pads'
+    /// downstream ended): the producer would otherwise wait for room for ever.
+    control: Arc<Control>,
     flow: Arc<Mutex<gst_base::UniqueFlowCombiner>>,
     element: glib::WeakRef<gst::Element>,
     /// Downstream of this pad returned EOS (an `identity eos-after`, a sink that has
@@ -170,7 +203,7 @@ impl Outputs {
             video,
             audio,
             flow: Arc::new(Mutex::new(flow)),
-            stop: Mutex::new(None),
+            control: Mutex::new(None),
             latency,
         }
     }
@@ -210,6 +243,13 @@ impl Outputs {
             .map_err(|e| negotiation(e.to_string()))?;
 
         let stop = Arc::new(AtomicBool::new(false));
+        let (finish, finished) = crossbeam_channel::bounded::<()>(0);
+        let (halt, halted) = crossbeam_channel::bounded::<()>(0);
+        let control = Arc::new(Control {
+            stop: Arc::clone(&stop),
+            finish: Mutex::new(Some(finish)),
+            halt: Mutex::new(Some(halt)),
+        });
         let failed = Arc::new(AtomicBool::new(false));
         let (video_tx, video_rx) = crossbeam_channel::bounded(VIDEO_QUEUE_FRAMES);
         let audio_items =
@@ -234,6 +274,8 @@ impl Outputs {
             video,
             format,
             failed: Arc::clone(&failed),
+            halted: halted.clone(),
+            control: Arc::clone(&control),
             flow: Arc::clone(&self.flow),
             element: element.downgrade(),
             ended: false,
@@ -245,7 +287,7 @@ impl Outputs {
             stream(&self.audio, audio_rx, audio_caps, None),
         ];
         lock(&self.flow).reset();
-        *lock(&self.stop) = Some(Arc::clone(&stop));
+        *lock(&self.control) = Some(Arc::clone(&control));
         for mut stream in streams {
             let pad = stream.pad.clone();
             pad.start_task(move || stream.step()).map_err(|e| {
@@ -256,6 +298,7 @@ impl Outputs {
             video: video_tx,
             audio: audio_tx,
             stop,
+            finished,
             failed,
         })
     }
@@ -322,19 +365,28 @@ impl Outputs {
 
     /// Tells the producer to finish; the pads push what is queued, then EOS.
     pub fn finish(&self) {
-        if let Some(stop) = lock(&self.stop).as_ref() {
-            stop.store(true, Ordering::Relaxed);
+        if let Some(control) = lock(&self.control).as_ref() {
+            control.finish();
         }
     }
 
-    /// Stops both tasks (after the pads were deactivated, so a push returns at once) and
-    /// joins them.
+    /// Wakes both tasks from their wait for media and pauses them, and stops the
+    /// producer: a source's unlock, called before the pads go inactive, whose
+    /// deactivation waits for the tasks to let go of their stream locks.
+    pub fn halt(&self) {
+        if let Some(control) = lock(&self.control).as_ref() {
+            control.halt();
+        }
+    }
+
+    /// Stops both tasks and joins them: halted first, so neither waits for media, and
+    /// best after the pads were deactivated, so a push in progress returns at once.
     pub fn stop(&self) {
-        self.finish();
+        self.halt();
         for pad in [&self.video, &self.audio] {
             let _ = pad.stop_task();
         }
-        *lock(&self.stop) = None;
+        *lock(&self.control) = None;
     }
 }
 
@@ -344,9 +396,17 @@ impl Stream {
         for event in self.opening.drain(..) {
             self.pad.push_event(event);
         }
-        match self.media.recv_timeout(POLL) {
-            Ok(_) if self.ended => {}
-            Ok(item) => {
+        let next = crossbeam_channel::select! {
+            recv(self.media) -> item => item.ok(),
+            recv(self.halted) -> _ => {
+                // Unlocked: the pad is about to flush or go inactive.
+                let _ = self.pad.pause_task();
+                return;
+            }
+        };
+        match next {
+            Some(_) if self.ended => {}
+            Some(item) => {
                 let pushed = item
                     .into_buffer(
                         self.video.as_mut(),
@@ -364,14 +424,15 @@ impl Stream {
                 let combined = lock(&self.flow).update_pad_flow(&self.pad, pushed);
                 match combined {
                     Err(gst::FlowError::Eos) if self.ended => {
+                        // Both pads' downstream ended: nothing more is wanted.
+                        self.control.finish();
                         let _ = self.pad.pause_task();
                     }
                     Err(err) => self.pause(err),
                     Ok(_) => {}
                 }
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => {
+            None => {
                 if !self.failed.load(Ordering::Relaxed) && !self.ended {
                     self.pad.push_event(gst::event::Eos::new());
                 }
@@ -384,6 +445,8 @@ impl Stream {
     /// stop (silent); EOS from downstream ends the stream; anything else is an error.
     fn pause(&self, err: gst::FlowError) {
         let _ = self.pad.pause_task();
+        // This pad takes nothing more: a producer waiting for its room stops.
+        self.control.finish();
         match err {
             gst::FlowError::Flushing => {}
             gst::FlowError::Eos => {
