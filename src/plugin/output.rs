@@ -183,12 +183,29 @@ impl Outputs {
             gst::Pad::builder_from_template(&templ)
                 .name(name)
                 .flags(gst::PadFlags::FIXED_CAPS)
+                .event_function(|pad, parent, event| match event.view() {
+                    // The face is rendered in one pass from its start: neither element
+                    // can go to another position, so it says so rather than answer a
+                    // seek it would ignore (the default answers TRUE, or passes the
+                    // seek upstream, where a filter's text has no times to seek in).
+                    gst::EventView::Seek(_) => {
+                        gst::debug!(gst::CAT_RUST, obj = pad, "refusing a seek: not seekable");
+                        false
+                    }
+                    _ => gst::Pad::event_default(pad, parent, event),
+                })
                 .query_function(move |pad, parent, query| match query.view_mut() {
                     gst::QueryViewMut::Latency(q) => {
                         match *lock(&latency) {
                             Some(min) => q.set(true, min, Some(min)),
                             None => q.set(false, gst::ClockTime::ZERO, gst::ClockTime::NONE),
                         }
+                        true
+                    }
+                    // Seeks are refused (see the event function): say so before one is tried.
+                    gst::QueryViewMut::Seeking(q) => {
+                        let none = gst::GenericFormattedValue::none_for_format(q.format());
+                        q.set(false, none, none);
                         true
                     }
                     _ => gst::Pad::query_default(pad, parent, query),
