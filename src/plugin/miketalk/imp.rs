@@ -1,13 +1,21 @@
 //! The workings of the `miketalk` filter: its settings, the set-up on READY→PAUSED (the
-//! model, Festival, the two output pads), and the chain function that speaks each piece
-//! of text as it arrives, on upstream's streaming thread, into the output pads' queues.
+//! model, Festival, the two output pads), the chain function that queues each piece of
+//! text as it arrives, and the run's render thread that speaks them into the output
+//! pads' queues.
 //!
 //! Text with a PTS is a unit of its own, spoken from that time (or from the end of what
 //! came before, if that is later), the face resting in the gap. Text without one (a file
 //! read in blocks) is gathered and spoken sentence by sentence; what is left at EOS is
 //! spoken then.
+//!
+//! The speaking is on a thread of the element's, not upstream's streaming thread: a chain
+//! that rendered would hold upstream's stream lock for as long as the speech takes (for
+//! ever while the sinks preroll), and an EOS the application sends the pipeline (which
+//! goes to the upstream source, and takes that lock) would block with it.
 
-use std::sync::{Arc, LazyLock, Mutex};
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, LazyLock, Mutex};
+use std::thread::JoinHandle;
 
 use gstreamer as gst;
 use gstreamer::glib;
@@ -32,7 +40,11 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
     )
 });
 
-/// One run, from READY→PAUSED to PAUSED→READY.
+/// Text the most the chain may queue ahead of the speaking before it waits: a chain never
+/// waits for the speech itself, only for room, so a file is read while it is spoken.
+const MAX_QUEUED_BYTES: usize = MAX_TEXT_BYTES;
+
+/// What the render thread owns for one run, from READY→PAUSED to PAUSED→READY.
 struct State {
     model: Arc<FaceModel>,
     festival: Festival,
@@ -40,20 +52,157 @@ struct State {
     coarticulation: Coarticulation,
     /// Blinks and head motion, on one schedule across the utterances.
     life: crate::life::Life,
-    /// None once the output has ended (EOS).
-    feed: Option<Feed>,
-    /// Text without timestamps, waiting for the end of its sentence.
-    pending: Vec<u8>,
+    /// Dropped when the output ends: the pads push what is queued, then EOS.
+    feed: Feed,
     /// The frame the next utterance may start at: the end of what was spoken.
     next_frame: u64,
     utterances: u64,
+}
+
+/// A piece of text to speak, and the time to speak it from, if it has one.
+struct Piece {
+    text: Vec<u8>,
+    at: Option<gst::ClockTime>,
+}
+
+/// What the render thread is given next.
+enum Next {
+    Speak(Piece),
+    /// Upstream's EOS, after everything before it.
+    End,
+    /// The run stops: quit now.
+    Stop,
+}
+
+/// The text between upstream's streaming thread (the chain, the EOS) and the render
+/// thread, and the state of both.
+#[derive(Default)]
+struct Queue {
+    pieces: VecDeque<Piece>,
+    bytes: usize,
+    /// Upstream's EOS came: what is queued is the last.
+    ended: bool,
+    /// From flush-start to flush-stop, or once the run stops: the chain returns Flushing.
+    flushing: bool,
+    /// The run stops (PAUSED→READY): the render thread quits.
+    stopping: bool,
+    /// The render thread takes nothing more, and what the chain returns from now on:
+    /// EOS (the output ended) or an error (posted).
+    done: Option<gst::FlowError>,
+}
+
+/// The [`Queue`] and the condition both sides wait on: every change wakes them all.
+#[derive(Default)]
+struct Texts {
+    queue: Mutex<Queue>,
+    changed: Condvar,
+}
+
+impl Texts {
+    fn update(&self, f: impl FnOnce(&mut Queue)) {
+        f(&mut lock(&self.queue));
+        self.changed.notify_all();
+    }
+
+    /// Queues `piece`, waiting for room (but not for the speech): Flushing if a flush or
+    /// a stop came meanwhile, EOS or an error once the render thread is done.
+    fn put(&self, piece: Piece) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let mut q = lock(&self.queue);
+        loop {
+            if q.flushing {
+                return Err(gst::FlowError::Flushing);
+            }
+            if let Some(done) = q.done {
+                return Err(done);
+            }
+            if q.pieces.is_empty() || q.bytes + piece.text.len() <= MAX_QUEUED_BYTES {
+                break;
+            }
+            q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
+        }
+        q.bytes += piece.text.len();
+        q.pieces.push_back(piece);
+        drop(q);
+        self.changed.notify_all();
+        Ok(gst::FlowSuccess::Ok)
+    }
+
+    /// Upstream's EOS, after `last` (the text left without a sentence end): never waits,
+    /// so an EOS never blocks upstream's streaming thread.
+    fn end(&self, last: Option<Piece>) {
+        self.update(|q| {
+            if let Some(piece) = last {
+                q.bytes += piece.text.len();
+                q.pieces.push_back(piece);
+            }
+            q.ended = true;
+        });
+    }
+
+    /// The render thread's wait for its next piece, the end, or a stop.
+    fn next(&self) -> Next {
+        let mut q = lock(&self.queue);
+        loop {
+            if q.stopping {
+                return Next::Stop;
+            }
+            if let Some(piece) = q.pieces.pop_front() {
+                q.bytes -= piece.text.len();
+                drop(q);
+                self.changed.notify_all();
+                return Next::Speak(piece);
+            }
+            if q.ended {
+                return Next::End;
+            }
+            q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
+    /// The render thread is done, for `why`: what is queued is dropped.
+    fn done(&self, why: gst::FlowError) {
+        self.update(|q| {
+            q.done.get_or_insert(why);
+            q.pieces.clear();
+            q.bytes = 0;
+        });
+    }
+
+    /// A flush starts (text not spoken yet is dropped: what is spoken stays spoken, the
+    /// output cannot go back) or stops (text is taken again).
+    fn flush(&self, starting: bool) {
+        self.update(|q| {
+            q.flushing = starting;
+            if starting {
+                q.pieces.clear();
+                q.bytes = 0;
+            }
+        });
+    }
+
+    /// The unlock of PAUSED→READY: the chain and the render thread stop waiting and quit.
+    fn stop(&self) {
+        self.update(|q| {
+            q.stopping = true;
+            q.flushing = true;
+        });
+    }
+}
+
+/// One run: its text queue and its render thread.
+struct Run {
+    texts: Arc<Texts>,
+    render: JoinHandle<()>,
 }
 
 pub struct Miketalk {
     sink: gst::Pad,
     outputs: Outputs,
     settings: Mutex<FaceSettings>,
-    state: Mutex<Option<State>>,
+    /// Text without timestamps, waiting for the end of its sentence (upstream's
+    /// streaming thread's).
+    pending: Mutex<Vec<u8>>,
+    run: Mutex<Option<Run>>,
 }
 
 #[glib::object_subclass]
@@ -86,7 +235,8 @@ impl ObjectSubclass for Miketalk {
             sink,
             outputs: Outputs::new(|name| klass.pad_template(name)),
             settings: Mutex::new(FaceSettings::default()),
-            state: Mutex::new(None),
+            pending: Mutex::new(Vec::new()),
+            run: Mutex::new(None),
         }
     }
 }
@@ -173,44 +323,28 @@ impl ElementImpl for Miketalk {
             _ => None,
         };
         if transition == gst::StateChange::PausedToReady {
-            // A chain waiting for room in a queue gives up, so the pads can deactivate.
-            self.outputs.finish();
+            // Unlock first: the chain and the render thread stop waiting, and the pad
+            // tasks let go of their stream locks, which deactivating the pads waits for.
+            if let Some(run) = lock(&self.run).as_ref() {
+                run.texts.stop();
+            }
+            self.outputs.halt();
         }
         let success = self.parent_change_state(transition)?;
         match transition {
             gst::StateChange::ReadyToPaused => {
                 let face = face.expect("prepared above");
-                match self.outputs.start(&*self.obj(), face.format) {
-                    Ok(feed) => {
-                        // One lock of the settings: a guard in the literal would live to
-                        // its end, and a second one would wait on it for ever.
-                        let (coarticulation, life) = {
-                            let settings = lock(&self.settings);
-                            (settings.coarticulation, settings.life(0))
-                        };
-                        *lock(&self.state) = Some(State {
-                            model: face.model,
-                            festival: face.festival,
-                            format: face.format,
-                            coarticulation,
-                            life,
-                            feed: Some(feed),
-                            pending: Vec::new(),
-                            next_frame: 0,
-                            utterances: 0,
-                        });
+                if let Err(e) = self.start(face) {
+                    self.post_error_message(e);
+                    self.stop();
+                    // Back to READY as if the change had not begun: inactive pads.
+                    for pad in [&self.sink, &self.outputs.video, &self.outputs.audio] {
+                        let _ = pad.set_active(false);
                     }
-                    Err(e) => {
-                        self.post_error_message(e);
-                        self.outputs.stop();
-                        return Err(gst::StateChangeError);
-                    }
+                    return Err(gst::StateChangeError);
                 }
             }
-            gst::StateChange::PausedToReady => {
-                self.outputs.stop();
-                *lock(&self.state) = None;
-            }
+            gst::StateChange::PausedToReady => self.stop(),
             _ => {}
         }
         Ok(success)
@@ -218,43 +352,110 @@ impl ElementImpl for Miketalk {
 }
 
 impl Miketalk {
+    /// Starts the run: both pads' tasks and the render thread.
+    fn start(&self, face: Face) -> Result<(), gst::ErrorMessage> {
+        let feed = self.outputs.start(&*self.obj(), face.format)?;
+        // One lock of the settings: a guard in the literal would live to its end, and a
+        // second one would wait on it for ever.
+        let (coarticulation, life) = {
+            let settings = lock(&self.settings);
+            (settings.coarticulation, settings.life(0))
+        };
+        let state = State {
+            model: face.model,
+            festival: face.festival,
+            format: face.format,
+            coarticulation,
+            life,
+            feed,
+            next_frame: 0,
+            utterances: 0,
+        };
+        lock(&self.pending).clear();
+        let texts = Arc::new(Texts::default());
+        let weak = self.obj().downgrade();
+        let render = std::thread::Builder::new()
+            .name("miketalk-render".into())
+            .spawn({
+                let texts = Arc::clone(&texts);
+                move || render_run(weak, state, texts)
+            })
+            .map_err(|e| {
+                gst::error_msg!(
+                    gst::CoreError::Thread,
+                    ("miketalk can't start its render thread: {e}")
+                )
+            })?;
+        *lock(&self.run) = Some(Run { texts, render });
+        Ok(())
+    }
+
+    /// Stops the run: the render thread and both pad tasks, woken and joined.
+    fn stop(&self) {
+        let run = lock(&self.run).take();
+        if let Some(run) = &run {
+            run.texts.stop();
+        }
+        self.outputs.stop();
+        if let Some(run) = run
+            && run.render.join().is_err()
+        {
+            gst::error!(CAT, imp = self, "the render thread panicked");
+        }
+        lock(&self.pending).clear();
+    }
+
+    /// The run's text queue, if it runs.
+    fn texts(&self) -> Option<Arc<Texts>> {
+        lock(&self.run).as_ref().map(|r| Arc::clone(&r.texts))
+    }
+
     fn chain(
         &self,
         _pad: &gst::Pad,
         buffer: gst::Buffer,
     ) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let texts = self.texts().ok_or(gst::FlowError::Flushing)?;
         let map = buffer.map_readable().map_err(|_| {
-            gst::element_imp_error!(self, gst::StreamError::Decode, ("can't read a text buffer"));
-            gst::FlowError::Error
-        })?;
-        let mut guard = lock(&self.state);
-        let state = guard.as_mut().ok_or(gst::FlowError::Flushing)?;
-        if state.feed.is_none() {
-            return Err(gst::FlowError::Eos);
-        }
-        if state.pending.len() + map.len() > MAX_TEXT_BYTES {
             gst::element_imp_error!(
                 self,
-                gst::StreamError::Format,
-                ("more than 1 MiB of text came without a sentence end: split it into sentences")
+                gst::StreamError::Decode,
+                ("miketalk can't read a text buffer")
             );
-            return Err(gst::FlowError::Error);
-        }
-        state.pending.extend_from_slice(&map);
-        let (text, at) = match buffer.pts() {
-            // A unit of its own, at its time.
-            Some(pts) => (std::mem::take(&mut state.pending), Some(pts)),
-            // Whole sentences, up to the last sentence end seen.
-            None => match last_sentence_end(&state.pending) {
-                Some(end) => {
-                    let rest = state.pending.split_off(end);
-                    (std::mem::replace(&mut state.pending, rest), None)
-                }
-                None => return Ok(gst::FlowSuccess::Ok),
-            },
+            gst::FlowError::Error
+        })?;
+        let piece = {
+            let mut pending = lock(&self.pending);
+            if pending.len() + map.len() > MAX_TEXT_BYTES {
+                gst::element_imp_error!(
+                    self,
+                    gst::StreamError::Format,
+                    ("more than 1 MiB of text came without a sentence end: split it into sentences")
+                );
+                return Err(gst::FlowError::Error);
+            }
+            pending.extend_from_slice(&map);
+            match buffer.pts() {
+                // A unit of its own, at its time.
+                Some(pts) => Piece {
+                    text: std::mem::take(&mut *pending),
+                    at: Some(pts),
+                },
+                // Whole sentences, up to the last sentence end seen.
+                None => match last_sentence_end(&pending) {
+                    Some(end) => {
+                        let rest = pending.split_off(end);
+                        Piece {
+                            text: std::mem::replace(&mut *pending, rest),
+                            at: None,
+                        }
+                    }
+                    None => return Ok(gst::FlowSuccess::Ok),
+                },
+            }
         };
         drop(map);
-        self.speak(state, &text, at)
+        texts.put(piece)
     }
 
     fn sink_event(&self, pad: &gst::Pad, event: gst::Event) -> bool {
@@ -266,28 +467,26 @@ impl Miketalk {
                 .structure(0)
                 .is_some_and(|s| s.name() == "text/x-raw"),
             gst::EventView::Eos(_) => {
-                let mut guard = lock(&self.state);
-                if let Some(state) = guard.as_mut() {
-                    let text = std::mem::take(&mut state.pending);
-                    if self.speak(state, &text, None).is_ok() {
-                        if state.utterances == 0 {
-                            gst::element_imp_error!(
-                                self,
-                                gst::StreamError::Format,
-                                ("the text stream ended without anything to speak: {UNSPEAKABLE}")
-                            );
-                            if let Some(feed) = &state.feed {
-                                feed.fail();
-                            }
-                        }
-                        // The pads push what is queued, then EOS.
-                        state.feed = None;
-                    }
+                // The render thread speaks what is left, then the pads push their EOS.
+                let text = std::mem::take(&mut *lock(&self.pending));
+                if let Some(texts) = self.texts() {
+                    texts.end((!text.is_empty()).then_some(Piece { text, at: None }));
                 }
                 true
             }
+            // Not forwarded: the output pads' streams cannot go back (their seeks are
+            // refused), so a flush only drops the text not yet spoken and frees the chain.
             gst::EventView::FlushStart(_) => {
-                self.outputs.finish();
+                if let Some(texts) = self.texts() {
+                    texts.flush(true);
+                }
+                true
+            }
+            gst::EventView::FlushStop(_) => {
+                lock(&self.pending).clear();
+                if let Some(texts) = self.texts() {
+                    texts.flush(false);
+                }
                 true
             }
             _ => true,
@@ -309,7 +508,7 @@ impl Miketalk {
         if !festival::scheme::is_speakable(text) {
             return Ok(gst::FlowSuccess::Ok);
         }
-        let feed = state.feed.as_ref().ok_or(gst::FlowError::Eos)?;
+        let feed = &state.feed;
         let (fps, rate) = (
             u64::from(state.format.fps),
             u64::from(state.format.sample_rate),
@@ -407,6 +606,47 @@ impl Miketalk {
         );
         Ok(gst::FlowSuccess::Ok)
     }
+}
+
+/// The render thread of one run: speaks each piece of text the chain queues, in turn,
+/// until upstream's EOS (then the pads push what is queued and their EOS), an error
+/// (posted, and the pads end without EOS) or the run's stop.
+fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: Arc<Texts>) {
+    let ended = loop {
+        let piece = match texts.next() {
+            Next::Speak(piece) => piece,
+            Next::End => break Ok(()),
+            Next::Stop => return,
+        };
+        // The element is held only while it speaks, never while the thread waits.
+        let Some(element) = element.upgrade() else {
+            return;
+        };
+        match element.imp().speak(&mut state, &piece.text, piece.at) {
+            Ok(_) => {}
+            // A stop, or both pads' downstream took nothing more (EOS or an error there,
+            // which the pad posted): the speech was cut.
+            Err(gst::FlowError::Flushing) => break Err(gst::FlowError::Eos),
+            Err(e) => {
+                state.feed.fail();
+                break Err(e);
+            }
+        }
+    };
+    if ended.is_ok()
+        && state.utterances == 0
+        && let Some(element) = element.upgrade()
+    {
+        gst::element_error!(
+            element,
+            gst::StreamError::Format,
+            ("the text stream ended without anything to speak: {UNSPEAKABLE}")
+        );
+        state.feed.fail();
+    }
+    // The queues close here, after a failure is marked: the pads see the end after it.
+    drop(state);
+    texts.done(ended.err().unwrap_or(gst::FlowError::Eos));
 }
 
 /// Where the text up to its last complete sentence ends: after a `.`, `!`, `?` or `;`
