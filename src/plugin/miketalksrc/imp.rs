@@ -2,7 +2,6 @@
 //! the model, the speech engine), and the producer feeding the two pads (see `plugin::output`):
 //! one text rendered to the end (not live), or the live face taking texts as they come.
 
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, LazyLock, Mutex};
 use std::thread::JoinHandle;
@@ -14,6 +13,7 @@ use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
 use crate::festival::{self, Festival};
+use crate::input;
 use crate::lipsync::Lipsync;
 use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::model::FaceModel;
@@ -413,7 +413,9 @@ impl ElementImpl for MiketalkSrc {
             _ => None,
         };
         if transition == gst::StateChange::PausedToReady {
-            self.outputs.finish();
+            // Unlock first: the producer stops, and the pad tasks let go of their stream
+            // locks, which deactivating the pads waits for.
+            self.outputs.halt();
         }
         let mut success = self.parent_change_state(transition)?;
         match transition {
@@ -641,6 +643,11 @@ impl MiketalkSrc {
         let utterance = match (provided, &settings.audio_location) {
             (Some(u), _) => u,
             (None, Some(audio)) => {
+                // The readers' own checks aside, the element refuses what would hang it.
+                check_file("audio-location", audio)?;
+                if let Some(timings) = &settings.timings_location {
+                    check_file("timings-location", timings)?;
+                }
                 let input = |e: &dyn std::fmt::Display| {
                     gst::error_msg!(gst::ResourceError::Settings, ("{e}"))
                 };
@@ -818,23 +825,33 @@ fn read_text(settings: &Settings) -> Result<Option<String>, gst::ErrorMessage> {
     Ok(Some(text))
 }
 
+/// The text file at `path`: a regular file (a FIFO or a device is refused, and never
+/// blocks the state change), at most [`MAX_TEXT_BYTES`], UTF-8.
 fn read_file(path: &Path) -> Result<String, gst::ErrorMessage> {
-    let limit = MAX_TEXT_BYTES >> 20;
     let name = path.display();
-    let file = std::fs::File::open(path)
-        .map_err(|e| gst::error_msg!(gst::ResourceError::OpenRead, ("can't open {name}: {e}")))?;
-    let mut bytes = Vec::new();
-    file.take(MAX_TEXT_BYTES as u64 + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| gst::error_msg!(gst::ResourceError::Read, ("can't read {name}: {e}")))?;
-    if bytes.len() > MAX_TEXT_BYTES {
-        return Err(gst::error_msg!(
-            gst::ResourceError::Settings,
-            ("{name} is larger than {limit} MiB: split it into smaller parts")
-        ));
-    }
-    String::from_utf8(bytes)
-        .map_err(|_| gst::error_msg!(gst::ResourceError::Read, ("{name} is not UTF-8 text")))
+    let bytes = input::read_limited(path, MAX_TEXT_BYTES as u64).map_err(|e| {
+        gst::error_msg!(
+            gst::ResourceError::OpenRead,
+            ("miketalksrc can't read the text file {name}: {e}")
+        )
+    })?;
+    String::from_utf8(bytes).map_err(|_| {
+        gst::error_msg!(
+            gst::ResourceError::Read,
+            ("miketalksrc can't read the text file {name}: it is not UTF-8 text")
+        )
+    })
+}
+
+/// Checks that `path`, given as `property`, names a regular file before a reader opens
+/// it: a FIFO or a device is refused with the element's error, not waited on.
+fn check_file(property: &str, path: &Path) -> Result<(), gst::ErrorMessage> {
+    input::check_regular(path).map(|_| ()).map_err(|e| {
+        gst::error_msg!(
+            gst::ResourceError::OpenRead,
+            ("miketalksrc can't read {property} {}: {e}", path.display())
+        )
+    })
 }
 
 /// Renders the one text into `feed`, telling the bus its start, progress and end; a
