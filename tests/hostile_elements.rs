@@ -252,7 +252,12 @@ fn refuses_seeks(pipeline: &gst::Pipeline, element: &str) {
         gst::SeekType::None,
         gst::ClockTime::NONE,
     );
-    assert!(!pad.send_event(seek), "{element}'s video pad took a seek");
+    assert!(
+        !pad.send_event(seek.clone()),
+        "{element}'s video pad took a seek"
+    );
+    let element = pipeline.by_name(element).unwrap();
+    assert!(!element.send_event(seek), "{} took a seek", element.name());
     let (changed, _) = set_state(pipeline, gst::State::Null);
     changed.unwrap();
 }

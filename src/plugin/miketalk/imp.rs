@@ -304,6 +304,18 @@ impl ElementImpl for Miketalk {
         TEMPLATES.as_ref()
     }
 
+    fn send_event(&self, event: gst::Event) -> bool {
+        match event.view() {
+            // Refused as on the src pads: the default would pass it to upstream's text,
+            // whose position says nothing of the face's.
+            gst::EventView::Seek(_) => {
+                gst::debug!(CAT, imp = self, "refusing a seek: not seekable");
+                false
+            }
+            _ => self.parent_send_event(event),
+        }
+    }
+
     fn change_state(
         &self,
         transition: gst::StateChange,

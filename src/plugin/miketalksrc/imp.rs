@@ -392,7 +392,8 @@ impl ElementImpl for MiketalkSrc {
                 self.outputs.finish();
                 true
             }
-            _ => false,
+            // A seek goes to a src pad, which refuses it: the face cannot go back.
+            _ => self.parent_send_event(event),
         }
     }
 
