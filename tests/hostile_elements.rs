@@ -221,6 +221,41 @@ fn stopping_a_prerolled_or_playing_filter_returns_promptly() {
     }
 }
 
+#[test]
+fn stopping_a_filter_waiting_for_more_text_returns_promptly() {
+    // Text that comes when it comes (subtitles, a chat): no EOS after the first piece.
+    let pipeline = pipeline(&format!(
+        "appsrc name=text format=time caps=text/x-raw,format=utf8 ! miketalk name=m \
+         model=\"{}\" m.video ! fakesink m.audio ! fakesink",
+        small_model_path()
+    ));
+    let bus = pipeline.bus().unwrap();
+    let (changed, _) = set_state(&pipeline, gst::State::Playing);
+    changed.unwrap();
+    let mut buffer = gst::Buffer::from_slice(b"Mama made a pie for Bob.".to_vec());
+    buffer.get_mut().unwrap().set_pts(gst::ClockTime::ZERO);
+    let pushed = pipeline
+        .by_name("text")
+        .unwrap()
+        .emit_by_name::<gst::FlowReturn>("push-buffer", &[&buffer]);
+    assert_eq!(pushed, gst::FlowReturn::Ok);
+    // Spoken: the pad tasks have nothing left but to wait for the next text.
+    loop {
+        let msg = next(&bus, &[gst::MessageType::Element, gst::MessageType::Error]);
+        no_error(&msg);
+        if msg
+            .structure()
+            .is_some_and(|s| s.name() == "miketalk-utterance-end")
+        {
+            break;
+        }
+    }
+    let (changed, took) = set_state(&pipeline, gst::State::Null);
+    changed.unwrap();
+    eprintln!("a filter waiting for text went to NULL in {took:?}");
+    assert!(took < Duration::from_secs(10), "{took:?}");
+}
+
 /// Asserts that the prerolled `pipeline` refuses a flushing seek, on the pipeline and on
 /// `element`'s video pad, and says it is not seekable.
 fn refuses_seeks(pipeline: &gst::Pipeline, element: &str) {
