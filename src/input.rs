@@ -35,9 +35,14 @@ fn refused(what: &str) -> io::Error {
 /// a FIFO with no writer cannot hang it, nor a signal wait on it), and what was opened is
 /// checked to be a regular file, so a FIFO or device swapped in after a check is refused.
 pub fn open_regular(path: &Path) -> io::Result<File> {
+    // Refused before the open where it can be: opening some devices does something (a
+    // watchdog arms, a serial line's DTR rises).
+    if let Some(what) = not_regular(&std::fs::metadata(path)?) {
+        return Err(refused(what));
+    }
     let file = OpenOptions::new()
         .read(true)
-        .custom_flags(libc::O_NONBLOCK | libc::O_CLOEXEC)
+        .custom_flags(libc::O_NONBLOCK | libc::O_CLOEXEC | libc::O_NOCTTY)
         .open(path)?;
     let meta = file.metadata()?;
     if let Some(what) = not_regular(&meta) {

@@ -145,7 +145,10 @@ fn bad_input_gets_one_line_and_exit_2() {
             vec!["phonemes", "--file", "/no/such/file.txt"],
             "No such file",
         ),
-        (vec!["phonemes", "--file", folder], "directory"),
+        (
+            vec!["phonemes", "--file", folder],
+            "it is a folder, not a regular file",
+        ),
         (vec!["phonemes", "?!... ()"], "nothing Festival can speak"),
         (vec!["phonemes", "--voice", "nobody", "hi"], "not installed"),
         (

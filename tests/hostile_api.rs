@@ -336,10 +336,16 @@ fn a_token_is_generated_beyond_loopback_kept_private_and_reused() {
     let token = std::fs::read_to_string(&file).expect("the token kept");
     let token = token.trim();
     assert!(token.len() >= 32, "{token:?}");
-    assert!(
-        log.contains(&format!("Bearer {token}")),
-        "printed once: {log}"
-    );
+    // Named by its file, never written in the log (the journal has readers of its own).
+    assert!(!log.contains(token), "the token is in the log: {log}");
+    assert!(log.contains("daemon-token"), "{log}");
+    let leftovers: Vec<_> = std::fs::read_dir(data.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".daemon-token"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
     let mode = std::fs::metadata(&file).unwrap().permissions().mode();
     assert_eq!(mode & 0o777, 0o600, "{mode:o}");
     assert_eq!(status(&served, None), 401);

@@ -421,6 +421,20 @@ fn cors_answers_any_origin_by_default_and_only_the_listed_ones_when_narrowed() {
             .contains("access-control-allow-origin"),
         "{other}"
     );
+    // Without a token the origin is all that guards the stream: an offer from a page of
+    // another site is refused before it is read, a listed one's is read (and this empty
+    // one refused as no SDP).
+    let offer = |origin: &str| {
+        daemon.head(
+            "POST",
+            "/v1/whep",
+            &[origin, "Content-Type: application/sdp", "Content-Length: 0"],
+        )
+    };
+    let foreign = offer("Origin: https://elsewhere.example");
+    assert!(foreign.starts_with("HTTP/1.1 403"), "{foreign}");
+    let listed = offer("Origin: https://player.example");
+    assert!(listed.starts_with("HTTP/1.1 400"), "{listed}");
     // CORS is the WHEP endpoint's only: the control API stays same-origin.
     let say = daemon.head("OPTIONS", "/v1/say", &["Origin: https://player.example"]);
     assert!(say.starts_with("HTTP/1.1 405"), "{say}");

@@ -23,8 +23,14 @@ pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
         (None, Some(p)) => {
             let name = p.display().to_string();
             // A FIFO or a device could block the open or never end: `--file -` reads a pipe.
-            let file = crate::input::open_regular(p)
-                .map_err(|e| Failure::input(format!("can't read {name}: {}", io_reason(&e))))?;
+            let file = crate::input::open_regular(p).map_err(|e| {
+                let hint = if e.kind() == std::io::ErrorKind::InvalidInput {
+                    " (--file - reads standard input)"
+                } else {
+                    ""
+                };
+                Failure::input(format!("can't read {name}: {}{hint}", io_reason(&e)))
+            })?;
             (read_limited(file, &name)?, name)
         }
         _ => {

@@ -57,7 +57,7 @@ fn allowed_host(text: &str) -> Result<String, String> {
     SIGHUP reloads the token from it. See systemd/miketalk.toml.\n\n\
     Without a token, a --listen address that is not loopback gets one generated at the first \
     start, kept (mode 0600) in the data folder ($MIKETALK_DATA, else $XDG_DATA_HOME/miketalk, \
-    else ~/.local/share/miketalk) as daemon-token, printed once, and used again on later starts.\n\n\
+    else ~/.local/share/miketalk) as daemon-token, named once, and used again on later starts.\n\n\
     POST /v1/say takes a text as Content-Type: application/json, a recording as \
     multipart/form-data. A POST from a web page is refused (403) unless the page is the \
     daemon's own or of a --cors-origin; a Host header that names neither the listen address, \
@@ -112,9 +112,9 @@ pub struct ServeArgs {
     /// refused (HTTP 503).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(VIEWERS))]
     pub max_viewers: u64,
-    /// An origin (https://example.org) whose pages may post to /v1/say and /v1/interrupt,
-    /// besides the daemon's own page, and use /v1/whep (which any origin may use when none
-    /// is given: the token, not the origin, guards it); may be repeated.
+    /// An origin (https://example.org) whose pages may post recordings (forms) to /v1/say
+    /// and to /v1/interrupt, besides the daemon's own page, and use /v1/whep (which pages of
+    /// any origin may use when none is given and a token guards it); may be repeated.
     #[arg(long, value_name = "ORIGIN", value_parser = origin)]
     pub cors_origin: Vec<String>,
     /// A host name (HOST, or HOST:PORT for that port only) the Host header of requests may
@@ -219,6 +219,10 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         .transpose()
         .map_err(|e| Failure::runtime(format!("can't make a folder for recordings: {e}")))?;
     // A daemon others can reach is never left open for want of a token.
+    let exposed = server
+        .as_ref()
+        .and_then(|s| s.address())
+        .is_some_and(|a| !a.ip().is_loopback());
     let generated = match server.as_ref().and_then(|s| s.address()) {
         Some(address) if args.token.is_none() && !address.ip().is_loopback() => {
             Some(generated_token(address)?)
@@ -298,7 +302,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             reload_token(
                 args.config.as_deref(),
                 args.token_from_command_line,
-                generated.as_deref(),
+                (generated.as_deref(), exposed),
                 &token,
             );
         }
@@ -539,7 +543,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
 fn reload_token(
     config: Option<&std::path::Path>,
     from_command_line: bool,
-    generated: Option<&str>,
+    (generated, exposed): (Option<&str>, bool),
     token: &std::sync::RwLock<Option<String>>,
 ) {
     let Some(path) = config else {
@@ -561,11 +565,21 @@ fn reload_token(
         );
         return;
     }
-    // A file without a token leaves the generated one, not none.
-    *token.write().unwrap_or_else(|e| e.into_inner()) = file
+    // A file without a token leaves the generated one, not none; and a daemon others can
+    // reach keeps the one it runs with rather than be left open.
+    let next = file
         .token
         .map(|t| t.as_str().to_owned())
         .or_else(|| generated.map(str::to_owned));
+    if next.is_none() && exposed {
+        eprintln!(
+            "miketalk: reloaded {}: it has no token, and this daemon listens beyond loopback: \
+             the running token stays",
+            path.display()
+        );
+        return;
+    }
+    *token.write().unwrap_or_else(|e| e.into_inner()) = next;
     eprintln!(
         "miketalk: reloaded {} (the token; other options take a restart)",
         path.display()
@@ -577,7 +591,7 @@ fn reload_token(
 /// (mode 0600) and printed once, so that the operator can find it.
 fn generated_token(address: std::net::SocketAddr) -> Result<String, Failure> {
     use std::io::{Read, Write};
-    use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
     let path = crate::paths::daemon_token();
     let name = path.display();
     let fail = |e: std::io::Error| Failure::runtime(format!("can't keep a token in {name}: {e}"));
@@ -593,18 +607,25 @@ fn generated_token(address: std::net::SocketAddr) -> Result<String, Failure> {
         .and_then(|mut f| f.read_exact(&mut random))
         .map_err(fail)?;
     let made: String = random.iter().map(|b| format!("{b:02x}")).collect();
-    let created = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(&path);
-    match created {
-        Ok(mut file) => {
-            file.write_all(format!("{made}\n").as_bytes())
-                .map_err(fail)?;
+    // Written whole beside it, then linked into place: a kill or a full disk midway leaves
+    // no empty token file for every later start to trip on, and the link refuses to
+    // replace one another start made meanwhile.
+    let parent = path.parent().unwrap_or(std::path::Path::new("."));
+    let mut whole = tempfile::Builder::new()
+        .prefix(".daemon-token-")
+        .permissions(std::fs::Permissions::from_mode(0o600))
+        .tempfile_in(parent)
+        .map_err(fail)?;
+    whole
+        .write_all(format!("{made}\n").as_bytes())
+        .and_then(|()| whole.as_file().sync_all())
+        .map_err(fail)?;
+    match std::fs::hard_link(whole.path(), &path) {
+        Ok(()) => {
+            // The token itself stays out of the log (the journal has readers of its own).
             eprintln!(
                 "miketalk: {address} is not loopback and no token is configured: requests must \
-                 carry Authorization: Bearer {made} (generated, kept in {name})"
+                 carry Authorization: Bearer with the token generated and kept in {name}"
             );
             tracing::warn!("generated a token for {address}, kept in {name}");
             Ok(made)

@@ -7,7 +7,8 @@
 //! page (neither needs the token). With a WHEP sink (`--pipeline whep`): `POST /v1/whep`
 //! (an SDP offer in, 201 with the answer and a `Location` out) and `DELETE` on that
 //! location; these answer CORS preflights and send CORS headers, so that WHEP players on
-//! other origins may connect (the token, not the origin, guards them). The query string is
+//! other origins may connect where a token guards them (without one, only the daemon's page
+//! and `--cors-origin` ones may). The query string is
 //! ignored everywhere. Bad input gets a 4xx with a JSON
 //! `{"error"}` and the stream plays on: a body over the limit 413, a body not in within
 //! its time 408, invalid JSON or UTF-8 or a body not a JSON object 400, empty text 400, a
@@ -338,7 +339,12 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
             }
             reply(StatusCode::OK, status)
         }
-        ("POST", "/v1/interrupt" | "/v1/say") if foreign.is_some() => {
+        // Without a token nothing else guards the stream: a page of another site may not
+        // open viewers on it either (watching it, or filling --max-viewers).
+        ("POST", "/v1/interrupt" | "/v1/say") | ("POST", "/v1/whep") | ("DELETE", WHEP_SESSION)
+            if foreign.is_some()
+                && (route != "/v1/whep" && route != WHEP_SESSION || !has_token(&api.token)) =>
+        {
             let origin = foreign.unwrap_or_default();
             let message = format!(
                 "a page of {:?} may not post here: only this daemon's page and --cors-origin \
@@ -706,6 +712,11 @@ pub(super) async fn read_body(
         return Err(closing(error(StatusCode::PAYLOAD_TOO_LARGE, message)));
     }
     Ok(bytes)
+}
+
+/// Whether a token guards the API.
+fn has_token(token: &RwLock<Option<String>>) -> bool {
+    token.read().unwrap_or_else(|e| e.into_inner()).is_some()
 }
 
 fn authorized(headers: &HeaderMap, token: &RwLock<Option<String>>) -> bool {

@@ -308,11 +308,22 @@ struct FormFolder(tempfile::TempDir);
 
 impl FormFolder {
     fn make(under: &Path) -> std::io::Result<FormFolder> {
-        tempfile::Builder::new()
-            .prefix("form-")
-            .permissions(std::fs::Permissions::from_mode(0o700))
-            .tempdir_in(under)
-            .map(FormFolder)
+        let make = || {
+            tempfile::Builder::new()
+                .prefix("form-")
+                .permissions(std::fs::Permissions::from_mode(0o700))
+                .tempdir_in(under)
+                .map(FormFolder)
+        };
+        match make() {
+            // A cleaner of old files in $TMPDIR (systemd-tmpfiles) may have removed the
+            // daemon's folder while it idled: made again, as private.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                std::fs::DirBuilder::new().mode(0o700).create(under)?;
+                make()
+            }
+            made => made,
+        }
     }
 
     fn path(&self) -> &Path {

@@ -382,11 +382,13 @@ fn from_text(
 }
 
 /// At least as many intervals as `text` can hold in `format`, counted without parsing it:
-/// its lines (a TextGrid's interval takes three), or for JSON its objects and values.
+/// its lines, or for JSON its objects and values; for a TextGrid, whose reader takes its
+/// words wherever the lines break, its quoted labels or its words (eleven an interval in
+/// the long form), whichever says more.
 fn most_intervals(text: &str, format: Format) -> usize {
     let count = |of: &[u8]| text.bytes().filter(|b| of.contains(b)).count();
     match format {
-        Format::TextGrid => count(b"\n") / 3,
+        Format::TextGrid => (count(b"\"") / 2).max(text.split_ascii_whitespace().count() / 11),
         // An entry has at least two fields, a time and a value.
         Format::Polly | Format::Azure => count(b"{,") / 2,
         Format::Rhubarb if text.trim_start().starts_with(['{', '[']) => count(b"{,") / 2,
@@ -1001,6 +1003,15 @@ mod tests {
             error(&dense, Format::Tsv),
             "it holds 250 intervals in 2.00 s, more than 100 a second: no speech is that dense"
         );
+        // A TextGrid on one line: counted by its labels, not its lines.
+        let one_line = format!(
+            "File type = \"ooTextFile\" \"TextGrid\" 0 1 <exists> 1 \"IntervalTier\" \"phones\" \
+             0 1 {n} {}",
+            "0 0.00001 \"\" ".repeat(MOST_INTERVALS + 1),
+            n = MOST_INTERVALS + 1
+        );
+        let e = error(&one_line, Format::TextGrid);
+        assert!(e.starts_with("it holds as many as "), "{e}");
         let many = "0 0 m\n".repeat(MOST_INTERVALS + 1);
         assert_eq!(
             error(&many, Format::Tsv),

@@ -41,8 +41,10 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 });
 
 /// Text the most the chain may queue ahead of the speaking before it waits: a chain never
-/// waits for the speech itself, only for room, so a file is read while it is spoken.
-const MAX_QUEUED_BYTES: usize = MAX_TEXT_BYTES;
+/// waits for the speech itself, only for room, so a file is read while it is spoken. A few
+/// of filesrc's blocks: an EOS from the application waits behind no more than this (a
+/// megabyte would be hours of speech).
+const MAX_QUEUED_BYTES: usize = 64 * 1024;
 
 /// What the render thread owns for one run, from READY→PAUSED to PAUSED→READY.
 struct State {
