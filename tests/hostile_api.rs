@@ -362,6 +362,20 @@ fn a_token_is_generated_beyond_loopback_kept_private_and_reused() {
     assert!(served.log().contains("daemon-token"), "{}", served.log());
     let (exit, log) = served.stop();
     assert!(exit.success(), "{log}");
+    // A configured token, then a reload of a config without one: beyond loopback the
+    // running token stays rather than the daemon be left open.
+    let config = data.path().join("miketalk.toml");
+    std::fs::write(&config, "token = \"configured-token\"\n").unwrap();
+    let config_arg = config.to_str().unwrap();
+    let served = Served::start_at("0.0.0.0", &env, &["--config", config_arg]);
+    assert_eq!(status(&served, Some("configured-token")), 200);
+    std::fs::write(&config, "# the token is gone\n").unwrap();
+    served.signal("HUP");
+    served.wait_for_log("the running token stays", ANSWER);
+    assert_eq!(status(&served, None), 401);
+    assert_eq!(status(&served, Some("configured-token")), 200);
+    let (exit, log) = served.stop();
+    assert!(exit.success(), "{log}");
     // Loopback needs none, and makes none.
     let other = tempfile::tempdir().unwrap();
     let served = Served::start_at(
