@@ -218,6 +218,10 @@ fn an_offer_of_many_sections_is_refused_before_it_costs_a_thread() {
     }
     let daemon = Served::start_pipeline("whep", &[]);
     let pid = daemon.child.id();
+    // Counted once the stream runs, when the pipeline's own threads are all up.
+    daemon.wait_for_status("the stream running", Duration::from_secs(60), |s| {
+        s["frames"].as_u64().unwrap_or(0) >= 25
+    });
     let threads = proc_status(pid, "Threads");
     let head = "v=0\r\no=- 1 2 IN IP4 127.0.0.1\r\ns=-\r\nt=0 0\r\n\
                 a=ice-ufrag:abcd\r\na=ice-pwd:abcdefghijklmnopqrstuvwx\r\n\
@@ -253,8 +257,10 @@ fn an_offer_of_many_sections_is_refused_before_it_costs_a_thread() {
     );
     let status = daemon.json("GET", "/v1/status", "").1;
     let after = proc_status(pid, "Threads");
+    eprintln!("threads: {threads} before the offer, {after} after");
+    // The finding's offer took 815 more; a thread or two of a pool may start meanwhile.
     assert!(
-        after <= threads + 2.0,
+        after <= threads + 4.0,
         "threads went from {threads} to {after} for a refused offer"
     );
     assert_eq!(
