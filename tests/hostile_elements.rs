@@ -43,7 +43,10 @@ fn within<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static)
 fn set_state(
     pipeline: &gst::Pipeline,
     state: gst::State,
-) -> (Result<gst::StateChangeSuccess, gst::StateChangeError>, Duration) {
+) -> (
+    Result<gst::StateChangeSuccess, gst::StateChangeError>,
+    Duration,
+) {
     let pipeline = pipeline.clone();
     within(&format!("setting the pipeline to {state:?}"), move || {
         let started = Instant::now();
@@ -64,7 +67,11 @@ fn next(bus: &gst::Bus, types: &[gst::MessageType]) -> gst::Message {
 /// Fails the test with `msg` if it is an error.
 fn no_error(msg: &gst::Message) {
     if let gst::MessageView::Error(e) = msg.view() {
-        panic!("an error from {:?}: {}", e.src().map(|s| s.name()), e.error());
+        panic!(
+            "an error from {:?}: {}",
+            e.src().map(|s| s.name()),
+            e.error()
+        );
     }
 }
 
@@ -113,7 +120,10 @@ fn the_filter_reaches_null_promptly_after_a_stream_error() {
     let gst::MessageView::Error(err) = msg.view() else {
         panic!("not an error: {msg:?}");
     };
-    assert_eq!(err.src().map(|s| s.name().to_string()).as_deref(), Some("m"));
+    assert_eq!(
+        err.src().map(|s| s.name().to_string()).as_deref(),
+        Some("m")
+    );
     assert!(err.error().to_string().contains("not UTF-8"), "{err:?}");
     // What gst-launch does after an error: the whole way down, with the pad tasks that
     // fed the error's stream still there. (gst-launch itself is not run: 1.22 quits its
@@ -162,7 +172,10 @@ fn stopping_a_prerolled_or_playing_filter_returns_promptly() {
         let (changed, took) = set_state(&pipeline, gst::State::Null);
         changed.unwrap();
         eprintln!("{target:?} → NULL in {took:?}");
-        assert!(took < Duration::from_secs(10), "{target:?} → NULL: {took:?}");
+        assert!(
+            took < Duration::from_secs(10),
+            "{target:?} → NULL: {took:?}"
+        );
     }
 }
 
@@ -320,7 +333,10 @@ fn refuses(factory: &str, name: &str, props: &[(&str, String)], expected: &str) 
     let gst::MessageView::Error(err) = msg.view() else {
         unreachable!()
     };
-    assert_eq!(err.src().map(|s| s.name().to_string()).as_deref(), Some(name));
+    assert_eq!(
+        err.src().map(|s| s.name().to_string()).as_deref(),
+        Some(name)
+    );
     let message = err.error().to_string();
     assert!(
         message.contains(expected),
