@@ -672,6 +672,32 @@ pub fn refusal(refused: &Refusal) -> (StatusCode, &'static str) {
     }
 }
 
+/// The body's next data by `until` (frames without data, trailers, are passed over);
+/// `None` at its end. Or the reply that ends the request: 408 saying `late()` when nothing
+/// came in time, 400 when it could not be read.
+pub(super) async fn next_data(
+    body: &mut Incoming,
+    until: tokio::time::Instant,
+    late: impl FnOnce() -> String,
+) -> Result<Option<Bytes>, Reply> {
+    loop {
+        let frame = match tokio::time::timeout_at(until, body.frame()).await {
+            Err(_) => return Err(closing(error(StatusCode::REQUEST_TIMEOUT, late()))),
+            Ok(None) => return Ok(None),
+            Ok(Some(Err(_))) => {
+                return Err(closing(error(
+                    StatusCode::BAD_REQUEST,
+                    "the request body could not be read",
+                )));
+            }
+            Ok(Some(Ok(frame))) => frame,
+        };
+        if let Ok(data) = frame.into_data() {
+            return Ok(Some(data));
+        }
+    }
+}
+
 /// The whole body, of at most `limit` bytes, in `within` from now; or the reply that
 /// refuses it.
 pub(super) async fn read_body(
@@ -682,24 +708,8 @@ pub(super) async fn read_body(
     let deadline = tokio::time::Instant::now() + within;
     let mut bytes = Vec::new();
     let mut seen = 0;
-    loop {
-        let frame = match tokio::time::timeout_at(deadline, body.frame()).await {
-            Err(_) => {
-                let message = format!("the body did not come within {} s", within.as_secs());
-                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
-            }
-            Ok(None) => break,
-            Ok(Some(Err(_))) => {
-                return Err(closing(error(
-                    StatusCode::BAD_REQUEST,
-                    "the request body could not be read",
-                )));
-            }
-            Ok(Some(Ok(frame))) => frame,
-        };
-        let Ok(data) = frame.into_data() else {
-            continue;
-        };
+    let late = || format!("the body did not come within {} s", within.as_secs());
+    while let Some(data) = next_data(&mut body, deadline, late).await? {
         seen += data.len();
         if seen <= limit {
             bytes.extend_from_slice(&data);

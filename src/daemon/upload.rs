@@ -24,7 +24,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
-use http_body_util::BodyExt;
 use hyper::StatusCode;
 use hyper::body::{Bytes, Incoming};
 use hyper::header::{self, HeaderMap, HeaderValue};
@@ -257,26 +256,16 @@ async fn read_form(
     loop {
         // The moment the average rate falls below MIN_RATE, if nothing more comes.
         let slow_at = start + GRACE.max(Duration::from_secs_f64(seen as f64 / MIN_RATE as f64));
-        let frame = match tokio::time::timeout_at(slow_at.min(deadline), body.frame()).await {
-            Err(_) if slow_at < deadline => {
-                let message = format!("the body came slower than {} KiB/s", MIN_RATE / 1024);
-                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
+        let late = || {
+            if slow_at < deadline {
+                format!("the body came slower than {} KiB/s", MIN_RATE / 1024)
+            } else {
+                format!("the body did not come within {} s", BODY_WITHIN.as_secs())
             }
-            Err(_) => {
-                let message = format!("the body did not come within {} s", BODY_WITHIN.as_secs());
-                return Err(closing(error(StatusCode::REQUEST_TIMEOUT, message)));
-            }
-            Ok(None) => break,
-            Ok(Some(Err(_))) => {
-                return Err(closing(error(
-                    StatusCode::BAD_REQUEST,
-                    "the request body could not be read",
-                )));
-            }
-            Ok(Some(Ok(frame))) => frame,
         };
-        let Ok(data) = frame.into_data() else {
-            continue;
+        let until = slow_at.min(deadline);
+        let Some(data) = super::http::next_data(&mut body, until, late).await? else {
+            break;
         };
         seen += data.len();
         if seen > RECORDING_LIMIT {
