@@ -286,23 +286,13 @@ pub fn load(path: &Path) -> Result<FaceModel, Error> {
 
 /// Refuses what is not a regular file: reading a device or a FIFO may never end.
 fn refuse_non_regular(name: &str, meta: &std::fs::Metadata) -> Result<(), Error> {
-    use std::os::unix::fs::FileTypeExt;
-    let kind = meta.file_type();
-    let what = if kind.is_file() {
-        return Ok(());
-    } else if kind.is_dir() {
-        "a folder"
-    } else if kind.is_fifo() {
-        "a FIFO"
-    } else if kind.is_char_device() || kind.is_block_device() {
-        "a device"
-    } else {
-        "a socket"
-    };
-    Err(Error::Read(
-        name.to_owned(),
-        format!("it is {what}, not a regular file"),
-    ))
+    match crate::input::not_regular(meta) {
+        None => Ok(()),
+        Some(what) => Err(Error::Read(
+            name.to_owned(),
+            format!("it is {what}, not a regular file"),
+        )),
+    }
 }
 
 /// Whether the last 4 bytes of `file` (of `len` bytes) are the CRC-32 of those before,

@@ -238,15 +238,8 @@ fn load_model(
     if let Some(m) = given {
         return Ok(m);
     }
-    // A FIFO or a device as the model is refused before the loader opens it and waits.
-    if let Some(p) = path {
-        crate::input::check_regular(p).map_err(|e| {
-            gst::error_msg!(
-                gst::ResourceError::OpenRead,
-                ("can't load the model {}: {e}", p.display())
-            )
-        })?;
-    }
+    // The loader opens only a regular file, without blocking: a FIFO or a device as the
+    // model is refused in its sentence, not waited on.
     Ok(Arc::new(model::load_or_default(path, &|_, _| {}).map_err(
         |e| {
             let which = path.map_or_else(

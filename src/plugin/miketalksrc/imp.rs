@@ -644,11 +644,8 @@ impl MiketalkSrc {
         let utterance = match (provided, &settings.audio_location) {
             (Some(u), _) => u,
             (None, Some(audio)) => {
-                // The readers' own checks aside, the element refuses what would hang it.
-                check_file("audio-location", audio)?;
-                if let Some(timings) = &settings.timings_location {
-                    check_file("timings-location", timings)?;
-                }
+                // The readers open only regular files, without blocking: a FIFO or a
+                // device is refused in their sentence, not waited on.
                 let input = |e: &dyn std::fmt::Display| {
                     gst::error_msg!(gst::ResourceError::Settings, ("{e}"))
                 };
@@ -840,17 +837,6 @@ fn read_file(path: &Path) -> Result<String, gst::ErrorMessage> {
         gst::error_msg!(
             gst::ResourceError::Read,
             ("miketalksrc can't read the text file {name}: it is not UTF-8 text")
-        )
-    })
-}
-
-/// Checks that `path`, given as `property`, names a regular file before a reader opens
-/// it: a FIFO or a device is refused with the element's error, not waited on.
-fn check_file(property: &str, path: &Path) -> Result<(), gst::ErrorMessage> {
-    input::check_regular(path).map(|_| ()).map_err(|e| {
-        gst::error_msg!(
-            gst::ResourceError::OpenRead,
-            ("miketalksrc can't read {property} {}: {e}", path.display())
         )
     })
 }
