@@ -13,8 +13,6 @@ use gstreamer as gst;
 use gstreamer::prelude::*;
 use gstreamer_check as gst_check;
 
-use common::small_model;
-
 const TEXT: &str = "Mama made a pie for Bob.";
 /// The bound on every wait: generous, for a loaded two-core machine.
 const DEADLINE: Duration = Duration::from_secs(90);
@@ -41,20 +39,6 @@ fn source(props: &[(&str, &dyn ToValue)]) -> gst::Element {
     element("miketalksrc", "s", props)
 }
 
-fn small_model_path() -> String {
-    small_model().1.display().to_string()
-}
-
-/// Runs `f` on its own thread and fails the test if it takes longer than [`DEADLINE`].
-fn within<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(f());
-    });
-    rx.recv_timeout(DEADLINE)
-        .unwrap_or_else(|_| panic!("{what} took longer than {DEADLINE:?}"))
-}
-
 /// The next EOS or error on `bus`, within [`DEADLINE`].
 fn end_of(bus: &gst::Bus) -> gst::Message {
     bus.timed_pop_filtered(
@@ -66,7 +50,7 @@ fn end_of(bus: &gst::Bus) -> gst::Message {
 
 #[test]
 fn registers_with_two_always_src_pads_and_their_caps() {
-    let element = source(&[("text", &TEXT), ("model", &small_model_path())]);
+    let element = source(&[("text", &TEXT), ("model", &common::small_model_path())]);
     let factory = element.factory().unwrap();
     assert_eq!(factory.name(), "miketalksrc");
     assert_eq!(factory.metadata("klass"), Some("Source/Audio/Video"));
@@ -103,11 +87,11 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     // Downstream taking anything gets I420 (BT.601); asking for RGB gets RGB.
     let mut video = gst_check::Harness::with_element(&element, None, Some("video"));
     video.play();
-    let first = within("the first frame", {
+    let first = common::within(DEADLINE, "the first frame", {
         let mut h = gst_check::Harness::with_element(
             &source(&[
                 ("text", &TEXT),
-                ("model", &small_model_path()),
+                ("model", &common::small_model_path()),
                 ("fps", &30u32),
             ]),
             None,
@@ -138,9 +122,9 @@ fn registers_with_two_always_src_pads_and_their_caps() {
         Some(gst::ClockTime::SECOND.mul_div_floor(1, 30).unwrap())
     );
     assert_eq!(size, 120 * 96 * 3 / 2);
-    let rgb = within("an RGB frame", || {
+    let rgb = common::within(DEADLINE, "an RGB frame", || {
         let mut h = gst_check::Harness::with_element(
-            &source(&[("text", &TEXT), ("model", &small_model_path())]),
+            &source(&[("text", &TEXT), ("model", &common::small_model_path())]),
             None,
             Some("video"),
         );
@@ -156,7 +140,7 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     assert_eq!(rgb.0, 120 * 96 * 3);
 
     let mut events = Vec::new();
-    within("the video pad's first events", move || {
+    common::within(DEADLINE, "the video pad's first events", move || {
         while let Ok(e) = video.pull_event() {
             let done = e.type_() == gst::EventType::Segment;
             events.push(e);
@@ -179,9 +163,9 @@ fn registers_with_two_always_src_pads_and_their_caps() {
         assert_eq!(segment.segment().format(), gst::Format::Time);
     });
 
-    let audio = within("the first audio", || {
+    let audio = common::within(DEADLINE, "the first audio", || {
         let mut h = gst_check::Harness::with_element(
-            &source(&[("text", &TEXT), ("model", &small_model_path())]),
+            &source(&[("text", &TEXT), ("model", &common::small_model_path())]),
             None,
             Some("audio"),
         );
@@ -241,7 +225,7 @@ fn watch(sink: &gst::Element) -> Arc<Seen> {
 #[test]
 fn a_pipeline_gets_every_frame_at_k_over_fps_and_contiguous_audio_then_eos() {
     init();
-    let path = small_model_path();
+    let path = common::small_model_path();
     let pipeline = gst::parse::launch(&format!(
         "miketalksrc text=\"{TEXT}\" model=\"{path}\" name=s \
          s.video ! fakesink name=v signal-handoffs=true sync=false \
@@ -356,7 +340,7 @@ fn gst_launch_source_to_mp4(x264: &[&str]) {
     let mp4 = dir.path().join("out.mp4");
     let (text, model, location) = (
         format!("text={TEXT}"),
-        format!("model={}", small_model_path()),
+        format!("model={}", common::small_model_path()),
         format!("location={}", mp4.display()),
     );
     let mut description = vec!["miketalksrc", &text, &model, "name=s", "s.video", "!"];
@@ -396,7 +380,7 @@ fn gst_launch_ends_a_live_recording_when_downstream_returns_eos() {
     let dir = tempfile::tempdir().unwrap();
     let mp4 = dir.path().join("idle.mp4");
     let (model, location) = (
-        format!("model={}", small_model_path()),
+        format!("model={}", common::small_model_path()),
         format!("location={}", mp4.display()),
     );
     let description = [
@@ -520,7 +504,7 @@ fn refuses(element: gst::Element, expected: &str) {
     element.link_pads(Some("video"), &v, None).unwrap();
     element.link_pads(Some("audio"), &a, None).unwrap();
     let bus = pipeline.bus().unwrap();
-    let changed = within("a refused state change", {
+    let changed = common::within(DEADLINE, "a refused state change", {
         let pipeline = pipeline.clone();
         move || pipeline.set_state(gst::State::Paused)
     });
@@ -538,14 +522,17 @@ fn refuses(element: gst::Element, expected: &str) {
         message.contains(expected),
         "{message:?} does not say {expected:?}"
     );
-    within("setting a refused pipeline to NULL", move || {
+    common::within(DEADLINE, "setting a refused pipeline to NULL", move || {
         pipeline.set_state(gst::State::Null).unwrap();
     });
 }
 
 #[test]
 fn an_unspeakable_text_is_refused() {
-    let element = source(&[("text", &"Привет мир"), ("model", &small_model_path())]);
+    let element = source(&[
+        ("text", &"Привет мир"),
+        ("model", &common::small_model_path()),
+    ]);
     refuses(element, "the text has nothing the English voices can speak");
 }
 
@@ -559,14 +546,14 @@ fn a_missing_model_is_refused() {
 fn a_text_over_one_mebibyte_is_refused() {
     let text = "Bob ate a pie. ".repeat((1 << 20) / 15 + 1);
     assert!(text.len() > 1 << 20);
-    let element = source(&[("text", &text), ("model", &small_model_path())]);
+    let element = source(&[("text", &text), ("model", &common::small_model_path())]);
     refuses(element, "the text is larger than 1 MiB");
     // The same limit holds for a file.
     let file = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(file.path(), &text).unwrap();
     let element = source(&[
         ("location", &file.path().display().to_string()),
-        ("model", &small_model_path()),
+        ("model", &common::small_model_path()),
     ]);
     refuses(element, "is larger than 1 MiB");
 }
@@ -575,7 +562,7 @@ fn a_text_over_one_mebibyte_is_refused() {
 fn stopping_while_prerolled_or_playing_returns_promptly() {
     init();
     let text = "Mama made a pie for Bob. ".repeat(40);
-    let path = small_model_path();
+    let path = common::small_model_path();
     for target in [gst::State::Paused, gst::State::Playing] {
         let pipeline = gst::parse::launch(&format!(
             "miketalksrc text=\"{text}\" model=\"{path}\" name=s \
@@ -598,7 +585,10 @@ fn stopping_while_prerolled_or_playing_returns_promptly() {
             "{done:?}"
         );
         let started = Instant::now();
-        within("stopping", move || pipeline.set_state(gst::State::Null)).unwrap();
+        common::within(DEADLINE, "stopping", move || {
+            pipeline.set_state(gst::State::Null)
+        })
+        .unwrap();
         assert!(
             started.elapsed() < Duration::from_secs(10),
             "{:?}",
@@ -631,7 +621,7 @@ fn next_message(bus: &gst::Bus, name: &str) -> gst::Structure {
 #[test]
 fn live_it_rests_then_speaks_each_text_it_is_given_paced_on_the_clock() {
     init();
-    let path = small_model_path();
+    let path = common::small_model_path();
     let pipeline = gst::parse::launch(&format!(
         "miketalksrc is-live=true latency=200 model=\"{path}\" name=s \
          s.video ! fakesink name=v signal-handoffs=true sync=true \
@@ -651,7 +641,7 @@ fn live_it_rests_then_speaks_each_text_it_is_given_paced_on_the_clock() {
     pipeline.set_state(gst::State::Playing).unwrap();
 
     // The face rests before anything is said: frames flow with no text at all.
-    within("idle frames", {
+    common::within(DEADLINE, "idle frames", {
         let video = Arc::clone(&video);
         move || {
             while video.buffers.lock().unwrap().len() < 10 {
@@ -720,7 +710,7 @@ fn live_it_rests_then_speaks_each_text_it_is_given_paced_on_the_clock() {
         assert_eq!(*pts, Some(at), "frame {k}");
     }
     drop(frames);
-    within("stopping a live pipeline", move || {
+    common::within(DEADLINE, "stopping a live pipeline", move || {
         pipeline.set_state(gst::State::Null)
     })
     .unwrap();
@@ -729,7 +719,7 @@ fn live_it_rests_then_speaks_each_text_it_is_given_paced_on_the_clock() {
 #[test]
 fn not_live_the_say_signal_warns_and_refuses() {
     init();
-    let path = small_model_path();
+    let path = common::small_model_path();
     let pipeline = gst::parse::launch(&format!(
         "miketalksrc text=\"{TEXT}\" model=\"{path}\" name=s \
          s.video ! fakesink sync=false s.audio ! fakesink sync=false"
@@ -766,7 +756,7 @@ fn text_buffer(text: &str, pts: Option<gst::ClockTime>) -> gst::Buffer {
 
 #[test]
 fn the_filter_speaks_each_text_buffer_from_its_pts_resting_in_between() {
-    let element = filter(&[("model", &small_model_path())]);
+    let element = filter(&[("model", &common::small_model_path())]);
     let bus = gst::Bus::new();
     element.set_bus(Some(&bus));
     let mut h = gst_check::Harness::with_element(&element, Some("sink"), Some("video"));
@@ -782,7 +772,7 @@ fn the_filter_speaks_each_text_buffer_from_its_pts_resting_in_between() {
         Ok(gst::FlowSuccess::Ok)
     );
     assert!(h.push_event(gst::event::Eos::new()));
-    let frames = within("the filter's frames", move || {
+    let frames = common::within(DEADLINE, "the filter's frames", move || {
         // Every frame, up to the EOS that ends the stream.
         let mut frames = Vec::new();
         while let Some(b) = h.pull_until_eos().expect("frames, then EOS") {
@@ -814,7 +804,7 @@ fn the_filter_refuses_text_that_is_not_utf8_or_has_nothing_to_say() {
         (&b"Bob \xff\xfe ate."[..], "not UTF-8"),
         (&b"   \n"[..], "without anything to speak"),
     ] {
-        let element = filter(&[("model", &small_model_path())]);
+        let element = filter(&[("model", &common::small_model_path())]);
         let bus = gst::Bus::new();
         element.set_bus(Some(&bus));
         let mut h = gst_check::Harness::with_element(&element, Some("sink"), Some("video"));
@@ -854,7 +844,7 @@ fn gst_launch_speaks_a_script_file_through_the_filter_into_an_mp4() {
     let mp4 = dir.path().join("out.mp4");
     let (input, model, location) = (
         format!("location={}", script.display()),
-        format!("model={}", small_model_path()),
+        format!("model={}", common::small_model_path()),
         format!("location={}", mp4.display()),
     );
     let description = [

@@ -10,8 +10,6 @@ use std::time::{Duration, Instant};
 use gstreamer as gst;
 use gstreamer::prelude::*;
 
-use common::small_model;
-
 /// The bound on every wait: generous, for a loaded two-core machine; what it guards
 /// (a hang) never ends, and the fixed elements take well under 5 s.
 const DEADLINE: Duration = Duration::from_secs(60);
@@ -24,21 +22,6 @@ fn init() {
     });
 }
 
-fn small_model_path() -> String {
-    small_model().1.display().to_string()
-}
-
-/// Runs `f` on its own thread and fails the test if it takes longer than [`DEADLINE`]:
-/// a hang fails, it does not stall the suite.
-fn within<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(f());
-    });
-    rx.recv_timeout(DEADLINE)
-        .unwrap_or_else(|_| panic!("{what} took longer than {DEADLINE:?}: it hangs"))
-}
-
 /// `pipeline` set to `state` within [`DEADLINE`], and how long that took.
 fn set_state(
     pipeline: &gst::Pipeline,
@@ -48,11 +31,15 @@ fn set_state(
     Duration,
 ) {
     let pipeline = pipeline.clone();
-    within(&format!("setting the pipeline to {state:?}"), move || {
-        let started = Instant::now();
-        let changed = pipeline.set_state(state);
-        (changed, started.elapsed())
-    })
+    common::within(
+        DEADLINE,
+        &format!("setting the pipeline to {state:?}"),
+        move || {
+            let started = Instant::now();
+            let changed = pipeline.set_state(state);
+            (changed, started.elapsed())
+        },
+    )
 }
 
 /// The next message of one of `types` on `bus`, within [`DEADLINE`].
@@ -93,7 +80,7 @@ fn filter_pipeline(text: &[u8], sinks: &str) -> (gst::Pipeline, tempfile::TempDi
         "filesrc location=\"{}\" ! text/x-raw,format=utf8 ! miketalk name=m model=\"{}\" \
          m.video ! fakesink {sinks} m.audio ! fakesink {sinks}",
         file.display(),
-        small_model_path()
+        common::small_model_path()
     ));
     (p, dir)
 }
@@ -143,7 +130,7 @@ fn an_eos_from_the_application_drains_the_filter_and_ends() {
     preroll(&pipeline);
     // The EOS goes to the source (filesrc), which takes its stream lock to queue it: a
     // filter speaking on that thread would hold it until PLAYING, for ever here.
-    let sent = within("sending EOS to the prerolled pipeline", {
+    let sent = common::within(DEADLINE, "sending EOS to the prerolled pipeline", {
         let pipeline = pipeline.clone();
         move || pipeline.send_event(gst::event::Eos::new())
     });
@@ -185,7 +172,7 @@ fn stopping_a_filter_waiting_for_more_text_returns_promptly() {
     let pipeline = pipeline(&format!(
         "appsrc name=text format=time caps=text/x-raw,format=utf8 ! miketalk name=m \
          model=\"{}\" m.video ! fakesink m.audio ! fakesink",
-        small_model_path()
+        common::small_model_path()
     ));
     let bus = pipeline.bus().unwrap();
     let (changed, _) = set_state(&pipeline, gst::State::Playing);
@@ -222,7 +209,7 @@ fn refuses_seeks(pipeline: &gst::Pipeline, element: &str) {
     if pipeline.query(&mut query) {
         assert!(!query.result().0, "the pipeline says it is seekable");
     }
-    let seeked = within("a flushing seek", {
+    let seeked = common::within(DEADLINE, "a flushing seek", {
         let pipeline = pipeline.clone();
         move || {
             pipeline.seek_simple(
@@ -260,7 +247,7 @@ fn miketalksrc_and_the_filter_refuse_flushing_seeks() {
     let source = pipeline(&format!(
         "miketalksrc name=s text=\"Mama made a pie for Bob.\" model=\"{}\" \
          s.video ! fakesink s.audio ! fakesink",
-        small_model_path()
+        common::small_model_path()
     ));
     refuses_seeks(&source, "s");
     let (filter, _dir) = filter_pipeline(b"Mama made a pie for Bob.\n", "");
@@ -355,7 +342,7 @@ fn a_fifo_given_as_a_file_is_refused_without_hanging() {
     let speech = dir.path().join("speech.wav");
     wav(&speech);
     let fifo = fifo.display().to_string();
-    let model = ("model", small_model_path());
+    let model = ("model", common::small_model_path());
     let expected = "it is a FIFO, not a regular file";
     refuses(
         "miketalksrc",

@@ -492,7 +492,24 @@ fn lying_aiff() -> Vec<u8> {
     a
 }
 
-/// A second of a 220 Hz tone at 16 kHz, as speech to drive the face with.
+/// `n` intervals of `m aa p iy s t pau b ow`, over and over, in `seconds`: the finding's
+/// timing file that froze the stream at a million in 1.89 s.
+fn dense_tsv(n: usize, seconds: f64) -> String {
+    let labels = ["m", "aa", "p", "iy", "s", "t", "pau", "b", "ow"];
+    let step = seconds / n as f64;
+    (0..n)
+        .map(|i| {
+            format!(
+                "{:.7}\t{:.7}\t{}\n",
+                i as f64 * step,
+                (i + 1) as f64 * step,
+                labels[i % 9]
+            )
+        })
+        .collect()
+}
+
+/// `seconds` of a 220 Hz tone at 16 kHz, as speech to drive the face with.
 fn voice(path: &Path, seconds: f64) {
     let n = (16000.0 * seconds) as usize;
     common::write_wav(
@@ -580,23 +597,8 @@ fn timing_inputs_that_never_end_or_crowd_the_frames_are_refused_at_once() {
     mkfifo(&fifo);
     let big = dir.path().join("big.tsv");
     std::fs::write(&big, "0 0.1 m\n".repeat((16 << 20) / 8 + 1)).unwrap();
-    // The finding's file: `m aa p iy s t pau b ow` over and over, in 1.89 s.
-    let labels = ["m", "aa", "p", "iy", "s", "t", "pau", "b", "ow"];
-    let dense = |n: usize, seconds: f64| -> String {
-        let step = seconds / n as f64;
-        (0..n)
-            .map(|i| {
-                format!(
-                    "{:.7} {:.7} {}\n",
-                    i as f64 * step,
-                    (i + 1) as f64 * step,
-                    labels[i % 9]
-                )
-            })
-            .collect()
-    };
     let crowded = dir.path().join("crowded.tsv");
-    std::fs::write(&crowded, dense(300_000, 1.89)).unwrap();
+    std::fs::write(&crowded, dense_tsv(300_000, 1.89)).unwrap();
     let many = dir.path().join("many.tsv");
     std::fs::write(&many, "0 0 m\n".repeat(400_000)).unwrap();
     let out = dir.path().join("out.mp4");
@@ -790,31 +792,24 @@ fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
     std::fs::write(&aiff, lying_aiff()).unwrap();
     let speech = dir.path().join("speech.wav");
     voice(&speech, 1.89);
-    let labels = ["m", "aa", "p", "iy", "s", "t", "pau", "b", "ow"];
-    let dense = |n: usize, seconds: f64| -> String {
-        let step = seconds / n as f64;
-        (0..n)
-            .map(|i| {
-                format!(
-                    "{:.7}\t{:.7}\t{}\n",
-                    i as f64 * step,
-                    (i + 1) as f64 * step,
-                    labels[i % 9]
-                )
-            })
-            .collect()
-    };
     // The finding's two files (a million intervals in 1.89 s and in 600 s: over the size
     // read), two under it with more lines than 600 s can hold (300 000 in 1.89 s, 350 000
     // in 600 s), and one that is parsed to be found too dense (50 000 in 1.89 s).
     let files = [
-        ("dense.tsv", dense(50_000, 1.89)),
-        ("million.tsv", dense(1_000_000, 1.89)),
-        ("million600.tsv", dense(1_000_000, 600.0)),
-        ("crowded.tsv", dense(300_000, 1.89)),
-        ("crowded600.tsv", dense(350_000, 600.0)),
+        ("dense.tsv", dense_tsv(50_000, 1.89)),
+        ("million.tsv", dense_tsv(1_000_000, 1.89)),
+        ("million600.tsv", dense_tsv(1_000_000, 600.0)),
+        ("crowded.tsv", dense_tsv(300_000, 1.89)),
+        ("crowded600.tsv", dense_tsv(350_000, 600.0)),
     ];
     let path = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    // The voice with the timing file `name`.
+    let timed = |name: &str| {
+        vec![
+            format!("audio=@{}", path("speech.wav")),
+            format!("timings=@{}", path(name)),
+        ]
+    };
     for (name, text) in &files {
         std::fs::write(dir.path().join(name), text).unwrap();
     }
@@ -830,42 +825,27 @@ fn the_daemon_refuses_hostile_recordings_while_the_stream_keeps_time() {
             "k.aiff: its audio is at 2147483647 Hz",
         ),
         (
-            vec![
-                format!("audio=@{}", path("speech.wav")),
-                format!("timings=@{}", path("million.tsv")),
-            ],
+            timed("million.tsv"),
             400,
             "million.tsv: cannot read it: it is larger than 16 MiB",
         ),
         (
-            vec![
-                format!("audio=@{}", path("speech.wav")),
-                format!("timings=@{}", path("million600.tsv")),
-            ],
+            timed("million600.tsv"),
             400,
             "million600.tsv: cannot read it: it is larger than 16 MiB",
         ),
         (
-            vec![
-                format!("audio=@{}", path("speech.wav")),
-                format!("timings=@{}", path("crowded.tsv")),
-            ],
+            timed("crowded.tsv"),
             400,
             "crowded.tsv: it holds as many as 300000 entries, more than the 60000 intervals taken",
         ),
         (
-            vec![
-                format!("audio=@{}", path("speech.wav")),
-                format!("timings=@{}", path("crowded600.tsv")),
-            ],
+            timed("crowded600.tsv"),
             400,
             "crowded600.tsv: it holds as many as 350000 entries, more than the 60000",
         ),
         (
-            vec![
-                format!("audio=@{}", path("speech.wav")),
-                format!("timings=@{}", path("dense.tsv")),
-            ],
+            timed("dense.tsv"),
             400,
             "dense.tsv: it holds 50000 intervals in 1.89 s, more than 100 a second",
         ),

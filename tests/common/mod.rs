@@ -277,6 +277,26 @@ pub fn small_model() -> (
     (m, p)
 }
 
+/// The small model's path, as an element's `model` property takes it.
+pub fn small_model_path() -> String {
+    small_model().1.display().to_string()
+}
+
+/// Runs `f` on its own thread and fails the test if it takes longer than `deadline`: a
+/// hang fails, it does not stall the suite.
+pub fn within<T: Send + 'static>(
+    deadline: std::time::Duration,
+    what: &str,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(deadline)
+        .unwrap_or_else(|_| panic!("{what} took longer than {deadline:?}: it hangs"))
+}
+
 /// Runs the miketalk binary with `args`, its data folder `data`.
 pub fn run(args: &[&str], data: &std::path::Path) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_miketalk"))
