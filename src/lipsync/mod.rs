@@ -199,7 +199,7 @@ pub struct Lipsync {
     total: Option<u64>,
     coarticulation: Coarticulation,
     /// The trajectory solver's matrix, reused.
-    scratch: Vec<f64>,
+    scratch: trajectory::Factor,
 }
 
 impl Lipsync {
@@ -221,7 +221,7 @@ impl Lipsync {
             next: 0,
             total: None,
             coarticulation: Coarticulation::None,
-            scratch: Vec::new(),
+            scratch: trajectory::Factor::default(),
         }
     }
 
