@@ -108,8 +108,11 @@ pub enum Coarticulation {
     /// The paper's: every viseme reached in full, a morph between two at a time.
     None,
     /// Dominance functions: up to three visemes mixed, short phones undershooting.
-    #[default]
     Dominance,
+    /// Lip trajectories solved per sentence: closures and open vowels reached, the
+    /// tongue's consonants taking the shape of the vowels around them.
+    #[default]
+    Trajectory,
 }
 
 impl Coarticulation {
@@ -118,6 +121,7 @@ impl Coarticulation {
         match self {
             Coarticulation::None => "none",
             Coarticulation::Dominance => "dominance",
+            Coarticulation::Trajectory => "trajectory",
         }
     }
 }

@@ -159,7 +159,7 @@ impl Control {
 #[derive(Debug, Clone, Copy)]
 pub struct Settings {
     pub fps: u32,
-    /// The `coarticulation` of the source: "dominance" or "none".
+    /// The `coarticulation` of the source: "trajectory", "dominance" or "none".
     pub coarticulation: &'static str,
     /// Blinks, head motion and their seed (`first_frame` is unused: the stream starts at 0).
     pub life: crate::life::Life,
@@ -173,7 +173,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             fps: 25,
-            coarticulation: "dominance",
+            coarticulation: "trajectory",
             life: crate::life::Life::default(),
             lead: std::time::Duration::from_millis(300),
             queue: 16,

@@ -10,6 +10,7 @@
 //! closures (m, b, p) and pauses, which pull far harder, still reach their targets.
 
 pub mod export;
+mod plan;
 mod trajectory;
 
 use std::collections::VecDeque;
@@ -38,8 +39,11 @@ pub enum Coarticulation {
     /// The paper's: every viseme reached in full, a morph between two at a time.
     None,
     /// Dominance functions: several visemes mixed, short phones undershooting.
-    #[default]
     Dominance,
+    /// Trajectories solved per sentence: every phone a target with its own tolerance,
+    /// the smoothest path that meets them (see [`plan`]).
+    #[default]
+    Trajectory,
 }
 
 /// Up to three visemes and their weights (summing to 1), the heaviest first.
@@ -146,7 +150,7 @@ pub fn keyframes(
 ) -> Vec<Keyframe> {
     let closure = match coarticulation {
         Coarticulation::None => 0.1,
-        Coarticulation::Dominance => CLOSURE,
+        Coarticulation::Dominance | Coarticulation::Trajectory => CLOSURE,
     };
     let offset = utterance.start();
     let neutral = map(Phoneme::Schwa).0;
@@ -200,6 +204,10 @@ pub struct Lipsync {
     coarticulation: Coarticulation,
     /// The trajectory solver's matrix, reused.
     scratch: trajectory::Factor,
+    /// With [`Coarticulation::Trajectory`]: the plan, and the viseme weights of the
+    /// frames from `next` on that it has solved.
+    planner: Option<plan::Planner>,
+    planned: VecDeque<Vec<(usize, f64)>>,
 }
 
 impl Lipsync {
@@ -222,12 +230,16 @@ impl Lipsync {
             total: None,
             coarticulation: Coarticulation::None,
             scratch: trajectory::Factor::default(),
+            planner: None,
+            planned: VecDeque::new(),
         }
     }
 
     /// The same stream with `coarticulation`.
     pub fn coarticulated(mut self, coarticulation: Coarticulation) -> Lipsync {
         self.coarticulation = coarticulation;
+        self.planner = (coarticulation == Coarticulation::Trajectory)
+            .then(|| plan::Planner::new(self.fps, self.keys[0].viseme));
         self
     }
 
@@ -248,6 +260,11 @@ impl Lipsync {
 
     /// Adds the keyframes of the next utterance (which starts where the last one ended).
     pub fn push(&mut self, utterance: &Utterance, map: VisemeMap) {
+        if let Some(planner) = &mut self.planner {
+            let first = self.next + self.planned.len() as u64;
+            self.planned.extend(planner.plan(utterance, map, first));
+            return;
+        }
         let last = self.keys.back().map_or(0.0, |k| k.time);
         // Keyframes never go back in time, even if Festival's times overlap a little.
         self.keys.extend(
@@ -270,8 +287,10 @@ impl Lipsync {
         if self.total.is_some_and(|total| self.next >= total) {
             return None;
         }
-        if self.coarticulation == Coarticulation::Dominance {
-            return self.next_mixed();
+        match self.coarticulation {
+            Coarticulation::Dominance => return self.next_mixed(),
+            Coarticulation::Trajectory => return self.next_planned(),
+            Coarticulation::None => {}
         }
         let t = self.frame_time(self.next);
         // Drop keyframes wholly behind us, keeping the one at or before t.
@@ -369,6 +388,25 @@ impl Lipsync {
         if pulls.is_empty() {
             pulls.push((visemes.first().copied().unwrap_or(0), 1.0));
         }
+        Some(self.show(pulls))
+    }
+
+    /// The next frame of a solved plan: the weights it planned for the frame, or, past
+    /// the plan once the stream is over, the weights the path ended on.
+    fn next_planned(&mut self) -> Option<Frame> {
+        let pulls = match self.planned.pop_front() {
+            Some(pulls) => pulls,
+            None if self.total.is_some() => self.planner.as_ref()?.last().to_vec(),
+            None => return None,
+        };
+        Some(self.show(pulls))
+    }
+
+    /// The frame showing viseme weights `pulls` (at least one), and the stream one on.
+    fn show(&mut self, mut pulls: Vec<(usize, f64)>) -> Frame {
+        if pulls.is_empty() {
+            pulls.push((self.keys[0].viseme, 1.0));
+        }
         pulls.sort_by(|a, b| b.1.total_cmp(&a.1));
         // At most three visemes, and a third of little weight (it costs a third more work
         // and shows nothing) left out, both without a jump from frame to frame: the third
@@ -405,7 +443,7 @@ impl Lipsync {
             mix: Some(mix),
         };
         self.next += 1;
-        Some(frame)
+        frame
     }
 
     /// What the keyframes around time `t` pull the mouth towards.

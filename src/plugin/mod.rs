@@ -39,12 +39,18 @@ pub enum Coarticulation {
     )]
     None,
     /// Dominance functions mixing up to three visemes; short phones undershoot.
-    #[default]
     #[enum_value(
         name = "Dominance: visemes mixed by their phones' pull",
         nick = "dominance"
     )]
     Dominance,
+    /// Lip trajectories solved per sentence, every phone a target of its own tolerance.
+    #[default]
+    #[enum_value(
+        name = "Trajectory: the smoothest path through every phone's target",
+        nick = "trajectory"
+    )]
+    Trajectory,
 }
 
 impl From<Coarticulation> for crate::lipsync::Coarticulation {
@@ -52,6 +58,7 @@ impl From<Coarticulation> for crate::lipsync::Coarticulation {
         match c {
             Coarticulation::None => crate::lipsync::Coarticulation::None,
             Coarticulation::Dominance => crate::lipsync::Coarticulation::Dominance,
+            Coarticulation::Trajectory => crate::lipsync::Coarticulation::Trajectory,
         }
     }
 }
