@@ -89,11 +89,32 @@ fi
 "$(dirname "$0")/fetch-franck.sh"
 "$(dirname "$0")/build-franck.sh"
 
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
+
+# The README's contact sheet of the mouth (issue 24): "My mama baked a big apple pie." with
+# the default face, 20 frames of the lips from frame 4, into docs/mouth-sheet.png (ignored
+# by git: frames derived from the FG-NET clip are not ours to publish). build-franck.sh has
+# built the release binary and the model; redrawn only when either changes.
+BIN="$TARGET/release/miketalk"
+SHEET="$ROOT/docs/mouth-sheet.png"
+DATA="${MIKETALK_DATA:-${XDG_DATA_HOME:-$HOME/.local/share}/miketalk}"
+sheet_stamp="$(cat "$DATA/models/franck.mtm.stamp" 2>/dev/null) $(sha256sum "$BIN" | cut -d' ' -f1)"
+if [ -f "$SHEET" ] && [ "$(cat "$SHEET.stamp" 2>/dev/null)" = "$sheet_stamp" ]; then
+  echo "setup: $SHEET is up to date"
+else
+  "$BIN" say "My mama baked a big apple pie." -o "$TARGET/mouth-sheet.mp4"
+  mkdir -p "$ROOT/docs"
+  "$BIN" video sheet "$TARGET/mouth-sheet.mp4" --start 4 --every 1 --count 20 \
+    --crop 140,170,110,75 --scale 1.2 -o "$SHEET"
+  echo "$sheet_stamp" > "$SHEET.stamp"
+  echo "setup: drew the mouth's contact sheet into $SHEET"
+fi
+
 # The GStreamer plugin, for the user who runs this: gst-launch-1.0 and every other
 # GStreamer program then find miketalksrc and miketalk. (GST_PLUGIN_PATH, searched first,
 # still wins: a build of your own runs with GST_PLUGIN_PATH=target/release.)
-ROOT=$(cd "$(dirname "$0")/.." && pwd)
 PLUGINS="${XDG_DATA_HOME:-$HOME/.local/share}/gstreamer-1.0/plugins"
-install -D -m 0644 "${CARGO_TARGET_DIR:-$ROOT/target}/release/libgstmiketalk.so" \
+install -D -m 0644 "$TARGET/release/libgstmiketalk.so" \
   "$PLUGINS/libgstmiketalk.so"
 echo "setup: installed the GStreamer plugin miketalk into $PLUGINS"
