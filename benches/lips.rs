@@ -1,17 +1,29 @@
-//! How the lips move (issue 12): renders a fixed set of sentences with the release binary's
-//! `say` and the default model, writes each MP4 and its phone timeline (`miketalk
-//! phonemes`) into target/lips/, and measures them with scripts/lip-metrics.sh (dlib's
-//! 68-point landmarks: the inner-lip aperture over the inter-ocular distance, per frame),
-//! beside the real FG-NET clip (~/.cache/miketalk/franck.mp4), whole and its most active
-//! quarter. Prints one table: jitter (mean |first difference|), roughness (mean |second
-//! difference|), P50/P90 of the aperture, the share of bilabials (m b p, at their midpoint
-//! frame) under 0.03, the open vowels' median and the bilabial median over it.
+//! How the lips move (issues 12 and 24): renders a fixed set of sentences with the release
+//! binary's `say` and the default model, per mode, writes each MP4 and its phone timeline
+//! (`miketalk phonemes`) into target/lips/<mode>/, and measures them with
+//! scripts/lip-metrics.sh (dlib's 68-point landmarks: the inner-lip aperture over the
+//! inter-ocular distance, IOD, per frame; the head pose by scripts/life_metrics.py's tracker;
+//! the sound's RMS envelope), beside the real FG-NET clip (~/.cache/miketalk/franck.mp4,
+//! which has neither sound nor phones). Prints one table, a row per mode, the real talker's
+//! and issue 24's targets: the open vowels (aa ae ah ao aw ay) whose peak aperture inside the
+//! phone reaches 0.05, the bilabials (m b p, at their midpoint frame) under 0.03, jitter
+//! (mean |first difference| per frame), d′ of open vowels against m/b/p at their midpoint
+//! frames, the mouth's lag behind the voice by phone shift (the shift maximising d′) and by
+//! the envelope's cross-correlation with the aperture (positive: the mouth behind), and the
+//! head's rotation and translation SD and RMS velocity within each sentence (the real clip in
+//! windows of the sentences' mean length; `cargo bench --bench life` measures 60 s of speech
+//! and of idling). Then the lags' self-check (every timeline and the sound delayed by 80 ms:
+//! both lags must come out 80 ms lower) and the older details: roughness (mean |second
+//! difference|), P50/P90, the open vowels' median and the bilabial median over it. Also
+//! draws a contact sheet of the mouth for "My mama baked a big apple pie." per mode into
+//! target/lips/mouth-<mode>.png, to compare by eye.
 //!
-//! `MIKETALK_LIPS_SAY_ARGS` adds arguments to every `say` (split on whitespace), one row
-//! per `;`-separated set, e.g. `--coarticulation none; --coarticulation dominance`; a
-//! `--voice NAME` among them is given to `phonemes` too. The first run sets up the venv
-//! (pip); the real clip's measures are kept while the clip and the script are unchanged.
-//! Run with `cargo bench --bench lips`.
+//! The modes are the default, `--coarticulation none` and `--coarticulation dominance`;
+//! `MIKETALK_LIPS_SAY_ARGS` replaces them: arguments for every `say` (split on whitespace),
+//! one row per `;`-separated set, an empty set being the default; a `--voice NAME` among
+//! them is given to `phonemes` too. The first run sets up the venv (pip); the real clip's
+//! measures are kept while the clip and the scripts are unchanged. Run with `cargo bench
+//! --bench lips`.
 
 use std::fs;
 use std::path::Path;
@@ -41,9 +53,37 @@ const SENTENCES: &[&str] = &[
 /// Under this aperture (in inter-ocular distances) a bilabial counts as closed.
 const CLOSED_BELOW: f64 = 0.03;
 
+/// The modes measured when MIKETALK_LIPS_SAY_ARGS is unset.
+const DEFAULT_MODES: &str = "; --coarticulation none; --coarticulation dominance";
+
+/// The sentence of the mouth's contact sheet (the README's, drawn by scripts/setup.sh).
+const SHEET_SENTENCE: &str = "My mama baked a big apple pie.";
+const SHEET_ARGS: &[&str] = &[
+    "--start",
+    "4",
+    "--every",
+    "1",
+    "--count",
+    "20",
+    "--crop",
+    "140,170,110,75",
+    "--scale",
+    "1.2",
+];
+
+/// The lags' self-check: every timeline and the sound delayed by this (ms).
+const SELF_CHECK_MS: &str = "80";
+
 /// One table row's numbers; `None` prints as a dash.
 #[derive(Default)]
 struct Row {
+    open_peak: Option<f64>,
+    d_prime: Option<f64>,
+    lag_phone: Option<f64>,
+    lag_envelope: Option<f64>,
+    head_rotation_sd: Option<f64>,
+    head_translation_sd: Option<f64>,
+    head_velocity: Option<f64>,
     jitter: Option<f64>,
     roughness: Option<f64>,
     p50: Option<f64>,
@@ -62,29 +102,64 @@ fn main() {
     let miketalk = release_binary(root, &target);
     let wrapper = root.join("scripts/lip-metrics.sh");
 
-    let modes = std::env::var("MIKETALK_LIPS_SAY_ARGS").unwrap_or_default();
+    let modes =
+        std::env::var("MIKETALK_LIPS_SAY_ARGS").unwrap_or_else(|_| DEFAULT_MODES.to_string());
     let mut rows = Vec::new();
+    let mut checks = Vec::new();
+    let mut seconds = Vec::new();
     for extra in modes.split(';') {
         let extra: Vec<String> = extra.split_whitespace().map(String::from).collect();
         let name = if extra.is_empty() {
-            "miketalk".to_string()
+            "default".to_string()
         } else {
-            format!("miketalk {}", extra.join(" "))
+            extra.join(" ")
         };
         let dir = out.join(slug(&extra));
         fs::create_dir_all(&dir).expect("creating the mode's folder");
+        let sheet = out.join(format!("mouth-{}.png", slug(&extra)));
+        mouth_sheet(&miketalk, &dir.join("mouth.mp4"), &sheet, &extra);
+        eprintln!("lips: {name}: the mouth's sheet in {}", sheet.display());
         let reports: Vec<Value> = SENTENCES
             .iter()
             .enumerate()
             .map(|(i, text)| render_and_measure(&miketalk, &wrapper, &dir, i, text, &extra))
             .collect();
-        rows.push((name, pooled(&reports)));
+        seconds.extend(
+            reports
+                .iter()
+                .filter_map(|r| Some(r["frames"].as_f64()? / r["fps"].as_f64()?)),
+        );
+        let jsons: Vec<_> = (0..SENTENCES.len())
+            .map(|i| dir.join(format!("{i:02}.json")))
+            .collect();
+        let pooled_json = dir.join("pooled.json");
+        run(Command::new(&wrapper)
+            .arg("pool")
+            .args(&jsons)
+            .args(["--self-check", SELF_CHECK_MS])
+            .arg("-o")
+            .arg(&pooled_json));
+        let together = read_json(&pooled_json);
+        let mut row = pooled(&reports);
+        row.open_peak = together["open_peak_share"].as_f64();
+        row.d_prime = together["d_prime"].as_f64();
+        row.lag_phone = together["lag_phone_ms"].as_f64();
+        row.lag_envelope = together["lag_envelope_ms"].as_f64();
+        head_into(&mut row, &together["head"]);
+        checks.push((name.clone(), together["self_check"].clone()));
+        rows.push((name, row));
     }
 
     let clip = gstmiketalk::paths::franck_clip();
+    let mut real = None;
     if clip.is_file() {
-        let report = real_clip(&wrapper, &clip, &out.join("franck.json"));
-        rows.push(("real franck (whole)".into(), from_report(&report)));
+        // The real talker's head in windows as long as the sentences, on average (to 0.5 s).
+        let window = (mean(&seconds).unwrap_or(3.0) * 2.0).round() / 2.0;
+        let report = real_clip(&wrapper, &clip, &out.join("franck.json"), window);
+        let mut row = from_report(&report);
+        head_into(&mut row, &report["head"]);
+        real = Some(rows.len());
+        rows.push((format!("real franck (head in {window} s windows)"), row));
         rows.push((
             "real franck (most active ¼)".into(),
             from_report(&report["most_active"]),
@@ -95,7 +170,32 @@ fn main() {
             clip.display()
         );
     }
-    print_table(&rows);
+    print_table(&rows, real);
+    print_checks(&checks);
+    print_details(&rows);
+}
+
+/// Renders the contact sheet's sentence into `mp4` and draws the mouth's frames into `png`.
+fn mouth_sheet(miketalk: &Path, mp4: &Path, png: &Path, extra: &[String]) {
+    run(Command::new(miketalk)
+        .arg("say")
+        .arg(SHEET_SENTENCE)
+        .arg("-o")
+        .arg(mp4)
+        .args(extra));
+    run(Command::new(miketalk)
+        .args(["video", "sheet"])
+        .arg(mp4)
+        .args(SHEET_ARGS)
+        .arg("-o")
+        .arg(png));
+}
+
+/// The head's figures of a report or a pool into the row.
+fn head_into(row: &mut Row, head: &Value) {
+    row.head_rotation_sd = head["rotation_sd_deg"].as_f64();
+    row.head_translation_sd = head["translation_sd_iod"].as_f64();
+    row.head_velocity = head["rms_velocity_iod_s"].as_f64();
 }
 
 /// A folder name for a set of extra `say` arguments: "default", or them joined.
@@ -148,26 +248,29 @@ fn render_and_measure(
         .arg(&mp4)
         .arg("--timeline")
         .arg(&tsv)
+        .arg("--head")
         .arg("-o")
         .arg(&json));
     read_json(&json)
 }
 
-/// The real clip's measures with its most active quarter, reused while newer than the clip
-/// and the script.
-fn real_clip(wrapper: &Path, clip: &Path, json: &Path) -> Value {
+/// The real clip's measures with its most active quarter and its head in `window`-second
+/// windows, reused while newer than the clip and the scripts and of the same window.
+fn real_clip(wrapper: &Path, clip: &Path, json: &Path, window: f64) -> Value {
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
-    let script = wrapper.with_file_name("lip_metrics.py");
-    let fresh = match (modified(json), modified(clip), modified(&script)) {
-        (Some(j), Some(c), Some(s)) => j > c && j > s,
+    let scripts =
+        ["lip_metrics.py", "life_metrics.py"].map(|s| modified(&wrapper.with_file_name(s)));
+    let fresh = match (modified(json), modified(clip)) {
+        (Some(j), Some(c)) => j > c && scripts.iter().all(|s| s.is_some_and(|s| j > s)),
         _ => false,
     };
-    if !fresh {
-        eprintln!("lips: measuring {} (about a minute)", clip.display());
+    let same_window = || read_json(json)["head"]["window_s"].as_f64() == Some(window);
+    if !fresh || !same_window() {
+        eprintln!("lips: measuring {} (a few minutes)", clip.display());
         run(Command::new(wrapper)
             .arg(clip)
-            .arg("--most-active")
-            .arg("0.25")
+            .args(["--most-active", "0.25", "--head", "--head-window"])
+            .arg(window.to_string())
             .arg("-o")
             .arg(json));
     }
@@ -219,6 +322,7 @@ fn pooled(reports: &[Value]) -> Row {
         open_median,
         ratio,
         frames: all.len(),
+        ..Row::default()
     }
 }
 
@@ -249,32 +353,162 @@ fn percentile(values: &mut [f64], p: f64) -> Option<f64> {
     Some(values[low] + (values[high] - values[low]) * (rank - low as f64))
 }
 
-fn print_table(rows: &[(String, Row)]) {
-    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-    let name_width = rows
-        .iter()
-        .map(|(n, _)| n.chars().count())
-        .max()
-        .unwrap_or(0)
-        .max(6);
-    println!(
-        "{:<name_width$}  {:>6}  {:>6}  {:>6}  {:>6}  {:>9}  {:>8}  {:>6}  {:>6}",
-        "source", "jitter", "rough", "P50", "P90", "bilab<.03", "open med", "b/o", "frames"
-    );
-    for (name, r) in rows {
-        let pad = name_width - name.chars().count();
-        println!(
-            "{name}{:pad$}  {:>6}  {:>6}  {:>6}  {:>6}  {:>9}  {:>8}  {:>6}  {:>6}",
-            "",
-            cell(r.jitter),
-            cell(r.roughness),
-            cell(r.p50),
-            cell(r.p90),
-            r.bilabial_closed
-                .map_or("-".to_string(), |s| format!("{:.0} %", s * 100.0)),
-            cell(r.open_median),
-            cell(r.ratio),
-            r.frames,
-        );
+/// Cells: a number, a share, a lag, each a dash when missing.
+fn cell(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{v:.3}"))
+}
+fn share(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |s| format!("{:.0} %", s * 100.0))
+}
+fn lag(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{v:+.0} ms"))
+}
+
+/// A head figure with its ratio to the real talker's, "0.099 (0.34×)".
+fn head_cell(v: Option<f64>, real: Option<f64>, digits: usize) -> String {
+    match (v, real) {
+        (Some(v), Some(r)) if r > 0.0 => format!("{v:.digits$} ({:.2}×)", v / r),
+        (Some(v), _) => format!("{v:.digits$}"),
+        _ => "-".to_string(),
     }
+}
+
+fn print_rows(header: &[&str], rows: &[(String, Vec<String>)]) {
+    let mut widths: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
+    for (name, cells) in rows {
+        widths[0] = widths[0].max(name.chars().count());
+        for (w, c) in widths[1..].iter_mut().zip(cells) {
+            *w = (*w).max(c.chars().count());
+        }
+    }
+    let line = |first: &str, cells: Vec<&str>| {
+        let mut text = format!("{first}{}", " ".repeat(widths[0] - first.chars().count()));
+        for (w, c) in widths[1..].iter().zip(cells) {
+            text += &format!("  {}{c}", " ".repeat(w - c.chars().count()));
+        }
+        println!("{}", text.trim_end());
+    };
+    line(header[0], header[1..].to_vec());
+    for (name, cells) in rows {
+        line(name, cells.iter().map(String::as_str).collect());
+    }
+}
+
+/// The table of issue 24's measures, the real talker's row `real` and the targets.
+fn print_table(rows: &[(String, Row)], real: Option<usize>) {
+    let real_row = real.map(|i| &rows[i].1);
+    let mut lines: Vec<(String, Vec<String>)> = rows
+        .iter()
+        .enumerate()
+        .map(|(i, (name, r))| {
+            // The real talker's own ratios are 1: printed without them.
+            let of_real =
+                |f: fn(&Row) -> Option<f64>| real_row.filter(|_| Some(i) != real).and_then(f);
+            (
+                name.clone(),
+                vec![
+                    share(r.open_peak),
+                    share(r.bilabial_closed),
+                    cell(r.jitter),
+                    r.d_prime.map_or("-".to_string(), |d| format!("{d:.2}")),
+                    lag(r.lag_phone),
+                    lag(r.lag_envelope),
+                    head_cell(r.head_translation_sd, of_real(|r| r.head_translation_sd), 3),
+                    head_cell(r.head_rotation_sd, of_real(|r| r.head_rotation_sd), 2),
+                    head_cell(r.head_velocity, of_real(|r| r.head_velocity), 3),
+                ],
+            )
+        })
+        .collect();
+    let band = "0.6–1.5× real";
+    lines.push((
+        "target (issue 24)".into(),
+        [
+            "≥ 95 %",
+            "100 %",
+            "≤ 0.015",
+            "≥ 3",
+            "±20 ms",
+            "±20 ms",
+            band,
+            band,
+            band,
+        ]
+        .map(String::from)
+        .to_vec(),
+    ));
+    print_rows(
+        &[
+            "source",
+            "open≥.05",
+            "mbp<.03",
+            "jitter",
+            "d′",
+            "lag phone",
+            "lag env",
+            "head SD (IOD)",
+            "head SD (°)",
+            "head RMS v (IOD/s)",
+        ],
+        &lines,
+    );
+    println!(
+        "(head: within each sentence, about its own mean; `cargo bench --bench life` \
+         measures 60 s of speech and 60 s of idling against the real clip)"
+    );
+}
+
+/// The lags' self-check of each mode.
+fn print_checks(checks: &[(String, Value)]) {
+    for (name, check) in checks {
+        for key in ["lag_phone_ms", "lag_envelope_ms"] {
+            let c = &check[key];
+            if c.is_null() {
+                continue;
+            }
+            println!(
+                "self-check {name}, {}: {} unshifted, {} with timeline and sound {} ms later \
+                 (expected {}): {}",
+                if key == "lag_phone_ms" {
+                    "lag by phone shift"
+                } else {
+                    "lag by envelope"
+                },
+                lag(c["unshifted"].as_f64()),
+                lag(c["shifted"].as_f64()),
+                check["delay_ms"].as_f64().unwrap_or(0.0),
+                lag(c["expected"].as_f64()),
+                if c["ok"].as_bool() == Some(true) {
+                    "ok"
+                } else {
+                    "FAIL"
+                },
+            );
+        }
+    }
+}
+
+/// The older measures (issue 12).
+fn print_details(rows: &[(String, Row)]) {
+    let lines: Vec<(String, Vec<String>)> = rows
+        .iter()
+        .map(|(name, r)| {
+            (
+                name.clone(),
+                vec![
+                    cell(r.roughness),
+                    cell(r.p50),
+                    cell(r.p90),
+                    cell(r.open_median),
+                    cell(r.ratio),
+                    r.frames.to_string(),
+                ],
+            )
+        })
+        .collect();
+    println!();
+    print_rows(
+        &["source", "rough", "P50", "P90", "open med", "b/o", "frames"],
+        &lines,
+    );
 }
