@@ -248,8 +248,13 @@ def open_peak(series, first_frame, fps, start, end):
 def envelope(video):
     """The RMS of the video's sound (mono, ENVELOPE_RATE) over ENVELOPE_WINDOW_S windows
     centred every ENVELOPE_HOP_S from 0; None when the video has no audio stream."""
+    probed = subprocess.run(
+        ["ffprobe", "-v", "error", "-select_streams", "a", "-show_entries", "stream=index",
+         "-of", "csv=p=0", str(video)], capture_output=True, text=True)
+    if probed.returncode != 0 or not probed.stdout.strip():
+        return None
     decoded = subprocess.run(
-        ["ffmpeg", "-v", "error", "-nostdin", "-i", str(video), "-map", "0:a:0?", "-ac", "1",
+        ["ffmpeg", "-v", "error", "-nostdin", "-i", str(video), "-map", "0:a:0", "-ac", "1",
          "-ar", str(ENVELOPE_RATE), "-f", "s16le", "-"], capture_output=True)
     if decoded.returncode != 0:
         raise SystemExit(f"ffmpeg failed on {video}'s audio: {decoded.stderr.decode().strip()}")
