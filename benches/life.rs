@@ -9,7 +9,11 @@
 //! control that must pass. Prints one table: blinks a minute, their durations, head rotation
 //! and translation speed beside the real talker's, frames jumping further than 1.2× the
 //! real clip's largest jump, and each video's failures against issue 12's ranges (10–25
-//! blinks a minute of 150–400 ms, head speed 0.5–1.5× the real one's); exits 1 on any.
+//! blinks a minute of 150–400 ms, head speed 0.5–1.5× the real one's) and issue 24's (the
+//! head's pose SD, translation in IOD and rotation in degrees, and its RMS speed within
+//! 0.6–1.5× the real talker's, `say` against his speaking frames and the idle stream
+//! against his still ones, split by his lips' activity); exits 1 on any. A second table
+//! gives those pose figures and their ratios.
 //!
 //! `MIKETALK_LIFE_SAY_ARGS` adds arguments to `say` (split on whitespace, e.g.
 //! `--coarticulation none`); `MIKETALK_LIFE_SRC_PROPS` adds properties to the idle
@@ -123,15 +127,17 @@ fn main() {
         eprintln!("life: the real talker's own first minute fails the checks: the measure is off");
         failed = true;
     }
-    for (name, video) in [
-        (format!("say {}", say_args.join(" ")), &say),
-        (format!("idle miketalksrc {props}"), &idle),
+    for (name, video, activity) in [
+        (format!("say {}", say_args.join(" ")), &say, "speaking"),
+        (format!("idle miketalksrc {props}"), &idle, "idle"),
     ] {
         let json = video.with_extension("json");
         // Not last run's figures if this run cannot measure the video.
         let _ = fs::remove_file(&json);
         let status = Command::new(&wrapper)
             .arg(video)
+            .arg("--activity")
+            .arg(activity)
             .arg("--reference")
             .arg(gstmiketalk::paths::cache_dir().join("franck-life.json"))
             .arg("-o")
@@ -148,6 +154,7 @@ fn main() {
         }
     }
     print_table(&rows);
+    print_pose_table(&rows);
     if failed {
         std::process::exit(1);
     }
@@ -238,6 +245,44 @@ fn record_idle(mp4: &Path, props: &str) -> Result<(), String> {
     };
     let _ = pipeline.set_state(gst::State::Null);
     result
+}
+
+/// The head's pose SDs and RMS speed, speaking and at rest, each beside the real talker's
+/// same class (the clip split by the lips' activity; a render is one class throughout).
+fn print_pose_table(rows: &[(String, Value)]) {
+    let name_width = rows
+        .iter()
+        .map(|(n, _)| n.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(6);
+    let reference = &rows[0].1["head"];
+    println!(
+        "\n{:<name_width$}  {:>8}  {:>7}  {:>16}  {:>16}  {:>16}",
+        "source", "class", "seconds", "transl SD IOD", "rot SD deg", "RMS speed IOD/s"
+    );
+    for (name, r) in rows {
+        for class in ["speaking", "idle"] {
+            let ours = &r["head"][class];
+            if ours.is_null() {
+                continue;
+            }
+            let cell = |key: &str| match (ours[key].as_f64(), reference[class][key].as_f64()) {
+                (Some(o), Some(t)) if t > 0.0 => format!("{o:.3} ({:.2}×)", o / t),
+                (Some(o), _) => format!("{o:.3}"),
+                _ => "-".into(),
+            };
+            let pad = name_width - name.chars().count();
+            println!(
+                "{name}{:pad$}  {class:>8}  {:>7.1}  {:>16}  {:>16}  {:>16}",
+                "",
+                ours["seconds"].as_f64().unwrap_or(0.0),
+                cell("translation_sd_iod"),
+                cell("rotation_sd_deg"),
+                cell("rms_velocity_iod_s"),
+            );
+        }
+    }
 }
 
 fn print_table(rows: &[(String, Value)]) {

@@ -26,6 +26,14 @@ render whose head does not move, these are the tracker's noise floor. Jumps: the
 (unsmoothed) frame-to-frame rotation and centroid change, per second; with a reference,
 frames whose change exceeds 1.2x the reference's largest are counted.
 
+Head pose, speaking and at rest: frames are speaking where the inner lips' opening (points
+62-66, in IOD) varies, its SD over the second around over ACTIVE_SD (0.012 IOD; a still
+mouth's tracker noise is 0.003-0.008), runs and gaps under 0.5 s merged into their
+neighbours; or all frames one class (--activity speaking|idle, for a render known to be
+one). Per class: the rotation's SD (deg) and the translation's (the centroid's x and y SDs
+combined, IOD) about the class's mean, and the RMS of the smoothed translational speed
+(IOD/s) over its frames.
+
 With --reference REAL.json (this script's output on the real talker), checks: blink rate
 10-25 a minute, their median duration 150-400 ms and at least 60 % of them within it (the
 real talker's own blinks, measured so: 79 %, 64 % in his first minute), angular and
@@ -34,7 +42,8 @@ reference's largest; prints one FAIL line per failure and exits 1.
 
 Needs what scripts/lip_metrics.py needs; scripts/life-metrics.sh sets up its venv.
 Usage: scripts/life_metrics.py VIDEO [--reference REAL.json] [--landmarks CACHE.npz]
-       [--frames START:END] [--detect-every N] [--smooth-ms MS] [-o OUT.json]"""
+       [--frames START:END] [--detect-every N] [--smooth-ms MS] [--activity auto|speaking|idle]
+       [-o OUT.json]"""
 
 import argparse
 import json
@@ -70,6 +79,13 @@ IN_RANGE_SHARE = 0.6
 # measured from another first frame (the tracker starts elsewhere) reaches 1.04x its own.
 JUMP_MARGIN = 1.2
 SPEED_RATIO = (0.5, 1.5)
+POSE_RATIO = (0.6, 1.5)
+# Speaking: the inner lips' opening varies by more than this (SD over ACTIVE_WINDOW_S, IOD).
+ACTIVE_SD = 0.012
+ACTIVE_WINDOW_S = 1.0
+ACTIVE_MERGE_S = 0.5
+# A class is compared when it has this many seconds.
+CLASS_MIN_S = 10.0
 # A dip longer than this is an eye closure (or a look down), not a blink.
 LONG_CLOSURE_MS = 1000.0
 
@@ -252,6 +268,53 @@ def blinks(ear, fps):
     return found, long_, float(np.median(ear))
 
 
+def runs(mask):
+    """(value, first, end) of each run of equal values of a boolean series."""
+    out, i, n = [], 0, len(mask)
+    while i < n:
+        j = i
+        while j < n and mask[j] == mask[i]:
+            j += 1
+        out.append((bool(mask[i]), i, j))
+        i = j
+    return out
+
+
+def speaking_frames(points, fps, activity):
+    """Per frame, whether the talker speaks: by the lips' activity (see the docstring), or
+    all frames one way."""
+    n = len(points)
+    if activity != "auto":
+        return np.full(n, activity == "speaking")
+    size = np.array([iod(p) for p in points])
+    opening = fill(np.linalg.norm(points[:, 62] - points[:, 66], axis=1) / size)
+    r = int(round(fps * ACTIVE_WINDOW_S / 2))
+    spread = np.array([opening[max(0, i - r):i + r + 1].std() for i in range(n)])
+    mask = spread > ACTIVE_SD
+    short = ACTIVE_MERGE_S * fps
+    for value in (False, True):
+        for v, a, b in runs(mask):
+            if v == value and b - a < short and a > 0 and b < n:
+                mask[a:b] = not value
+    return mask
+
+
+def pose_class(mask, angle, cx, cy, speed, size, fps):
+    """Pose SDs and RMS speed over the frames of `mask` (speed[i] is frame i to i+1)."""
+    frames_ = int(mask.sum())
+    if frames_ < 2:
+        return None
+    moving = speed[mask[1:] & mask[:-1]]
+    return {
+        "frames": frames_,
+        "seconds": frames_ / fps,
+        "rotation_sd_deg": float(np.std(angle[mask])),
+        "translation_sd_iod": float(np.hypot(np.std(cx[mask]), np.std(cy[mask])) / size),
+        "rms_velocity_iod_s": float(np.sqrt(np.mean(moving ** 2)) / size) if len(moving)
+        else None,
+    }
+
+
 def summary(values):
     """Mean, median, P99.9 and max of the finite values."""
     values = values[np.isfinite(values)]
@@ -261,7 +324,7 @@ def summary(values):
             "p999": float(np.percentile(values, 99.9)), "max": float(values.max())}
 
 
-def measure(points, fps, smooth_ms):
+def measure(points, fps, smooth_ms, activity="auto"):
     """The report's numbers (without the per-frame series) and the series."""
     frames_ = len(points)
     ear = eye_aspect_ratio(points)
@@ -275,6 +338,9 @@ def measure(points, fps, smooth_ms):
     # Jumps: raw frame-to-frame changes, per second so that 24 and 25 fps compare.
     raw_angular = np.abs(np.diff(pose[:, 0])) * fps
     raw_translational = np.hypot(np.diff(pose[:, 2]), np.diff(pose[:, 3])) * fps / size
+    speaking = speaking_frames(points, fps, activity)
+    classes = {name: pose_class(mask, angle, cx, cy, translational, size, fps)
+               for name, mask in (("speaking", speaking), ("idle", ~speaking))}
     found, long_, open_ear = blinks(ear, fps)
     minutes = frames_ / fps / 60
     durations = [n / fps * 1000 for _, n, _ in found]
@@ -309,6 +375,8 @@ def measure(points, fps, smooth_ms):
             "rotation_deg_sd": float(np.std(angle)),
             "translation_px_sd": float(np.hypot(np.std(cx), np.std(cy))),
             "scale_sd": float(np.std(scale)),
+            "activity": activity,
+            **classes,
         },
         "jumps": {
             "angular_deg_s": summary(raw_angular),
@@ -347,6 +415,19 @@ def check(report, raw, reference):
         if not low <= ratio <= high:
             failures.append(f"head {key.split('_')[0]} speed {ours:.4f} {unit} is {ratio:.2f}x "
                             f"the reference's {theirs:.4f} (allowed {low}-{high}x)")
+    low, high = POSE_RATIO
+    for name in ("speaking", "idle"):
+        ours, theirs = report["head"].get(name), reference["head"].get(name)
+        if not ours or not theirs or min(ours["seconds"], theirs["seconds"]) < CLASS_MIN_S:
+            continue
+        for key in ("translation_sd_iod", "rotation_sd_deg", "rms_velocity_iod_s"):
+            if not ours.get(key) or not theirs.get(key):
+                continue
+            ratio = ours[key] / theirs[key]
+            ours[key + "_ratio"] = ratio
+            if not low <= ratio <= high:
+                failures.append(f"head {name} {key} {ours[key]:.3f} is {ratio:.2f}x the "
+                                f"reference's {theirs[key]:.3f} (allowed {low}-{high}x)")
     for (key, unit), values in zip((("angular_deg_s", "deg/s"),
                                     ("translational_iod_s", "IOD/s")), raw):
         limit = JUMP_MARGIN * reference["jumps"][key]["max"]
@@ -377,6 +458,9 @@ def readable(report):
         f"head (smoothed {h['smooth_ms']:g} ms): rotation {h['angular_deg_s']:.3f} deg/s, "
         f"translation {h['translational_px_s']:.3f} px/s = {h['translational_iod_s']:.4f} "
         f"IOD/s; sd {h['rotation_deg_sd']:.3f} deg, {h['translation_px_sd']:.2f} px",
+        *(f"head {name} ({c['seconds']:.0f} s): sd {c['translation_sd_iod']:.3f} IOD, "
+          f"{c['rotation_sd_deg']:.2f} deg; RMS speed {c['rms_velocity_iod_s']:.3f} IOD/s"
+          for name in ("speaking", "idle") if (c := h.get(name)) and c["rms_velocity_iod_s"]),
         f"largest raw frame-to-frame change: {j['angular_deg_s']['max']:.2f} deg/s, "
         f"{j['translational_iod_s']['max']:.3f} IOD/s (P99.9 "
         f"{j['angular_deg_s']['p999']:.2f}, {j['translational_iod_s']['p999']:.3f})",
@@ -399,6 +483,8 @@ def main():
                         help="enlarge frames K times first (default 2 under 400 px tall)")
     parser.add_argument("--smooth-ms", type=float, default=120.0, metavar="MS",
                         help="Gaussian sigma for the head-motion series (default 120 ms)")
+    parser.add_argument("--activity", choices=("auto", "speaking", "idle"), default="auto",
+                        help="speaking frames by the lips' activity (auto), or all one class")
     parser.add_argument("-o", "--output", type=Path, help="write the JSON here, not stdout")
     parser.add_argument("--series", action="store_true",
                         help="include the per-frame series in the JSON")
@@ -421,7 +507,7 @@ def main():
     points, fps, upscale = cached_landmarks(args.video, args)
     if not len(points):
         raise SystemExit(f"{args.video}: no frames in the range asked for")
-    report, series, raw = measure(points, fps, args.smooth_ms)
+    report, series, raw = measure(points, fps, args.smooth_ms, args.activity)
     report = {"video": str(args.video), "upscale": upscale, "first_frame": args.frames[0],
               **report}
     failures = check(report, raw, reference) if reference else []
