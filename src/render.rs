@@ -6,10 +6,11 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::festival;
-use crate::life::{Life, Living};
+use crate::life::{Life, Living, Voice};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
 use crate::morph::Morpher;
+use crate::phoneme::Class;
 use crate::pipeline::{Media, Picture, PicturePool};
 use crate::tts::{self, Speaker};
 
@@ -55,9 +56,9 @@ impl<'m> Renderer<'m> {
     pub fn draw(&mut self, frame: &Frame) -> &[u8] {
         self.draw_mouth(frame);
         if !self.living.is_still() {
-            let speaking = speaking(self.model, frame);
+            let voice = voice(self.model, frame);
             self.living
-                .apply(self.model, frame.index, speaking, &mut self.frame);
+                .apply(self.model, frame.index, voice, &mut self.frame);
         }
         &self.frame
     }
@@ -105,16 +106,44 @@ impl<'m> Renderer<'m> {
     }
 }
 
-/// Whether the face is speaking in `frame`: any viseme in it but the rest face's.
-fn speaking(model: &FaceModel, frame: &Frame) -> bool {
+/// What the voice does in `frame`, by its leading viseme (the largest weight): silent
+/// when it shows nothing but the rest face, a vowel when that viseme's first phoneme is
+/// one (Figure 1's monophthongs and diphthongs), else a consonant.
+fn voice(model: &FaceModel, frame: &Frame) -> Voice {
     let rest = model.silence();
-    match &frame.mix {
-        Some(mix) => mix
-            .visemes
-            .iter()
-            .zip(&mix.weights)
-            .any(|(&v, &w)| w > 0.0 && v != rest),
-        None => frame.from != rest || frame.to != rest,
+    let (speaking, leading) = match &frame.mix {
+        Some(mix) => {
+            let shown = || {
+                mix.visemes
+                    .iter()
+                    .zip(&mix.weights)
+                    .filter(|(_, w)| **w > 0.0)
+            };
+            let leading = shown()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(rest, |(&v, _)| v);
+            (shown().any(|(&v, _)| v != rest), leading)
+        }
+        None => (
+            frame.from != rest || frame.to != rest,
+            if frame.alpha < 0.5 {
+                frame.from
+            } else {
+                frame.to
+            },
+        ),
+    };
+    if !speaking {
+        return Voice::Silent;
+    }
+    let vowel = model.visemes[leading]
+        .phonemes
+        .first()
+        .is_some_and(|p| matches!(p.class(), Class::Monophthong | Class::Diphthong));
+    if vowel {
+        Voice::Vowel
+    } else {
+        Voice::Consonant
     }
 }
 
@@ -185,8 +214,8 @@ pub fn render(
                     .name("miketalk-life".into())
                     .spawn_scoped(scope, move || {
                         for (frame, mut rgb) in frames {
-                            let speaking = speaking(model, &frame);
-                            living.apply(model, frame.index, speaking, &mut rgb);
+                            let voice = voice(model, &frame);
+                            living.apply(model, frame.index, voice, &mut rgb);
                             let index = frame.index;
                             // Refused: the frames no longer reach the stage, which ends.
                             if !deliver(Media::Video { index, rgb }) {

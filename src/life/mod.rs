@@ -1,5 +1,6 @@
 //! A face that lives (paper §7 names what MikeTalk lacks: eye blinks and head motion):
-//! blinks at a person's random intervals and a small smooth motion of the whole head.
+//! blinks at a person's random intervals, and a head that holds still and moves now and
+//! then as a person's does, with the voice while speaking.
 //!
 //! Both are seeded and both are functions of the frame index (time k/fps in integers), so
 //! `say` and `serve`'s idle stream, which share [`Living`] through the renderer, draw the
@@ -7,6 +8,8 @@
 
 pub mod blink;
 pub mod head;
+
+pub use head::Voice;
 
 use crate::model::FaceModel;
 
@@ -121,15 +124,15 @@ impl Living {
     }
 
     /// Draws frame `index`'s eyes and head onto `frame` (RGB, the model's size), the mouth
-    /// already drawn; `speaking` makes the head livelier.
-    pub fn apply(&mut self, model: &FaceModel, index: u64, speaking: bool, frame: &mut [u8]) {
+    /// already drawn; `voice`, what the mouth says in it, moves the head (frames in order).
+    pub fn apply(&mut self, model: &FaceModel, index: u64, voice: Voice, frame: &mut [u8]) {
         let k = index + self.first_frame;
         if let (Some((schedule, layer)), Some(eyes)) = (&mut self.blinks, &model.eyes) {
             let closure = schedule.closure(k, self.fps);
             layer.draw(eyes, closure, frame);
         }
         if let Some((motion, warp)) = &mut self.head {
-            let pose = motion.pose(k, self.fps, speaking);
+            let pose = motion.pose(k, self.fps, voice);
             warp.apply(pose, frame);
         }
     }
