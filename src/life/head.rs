@@ -30,7 +30,7 @@ pub enum Voice {
 
 /// The shapes of the poses moved to, speaking and at rest: standard deviations of x and y
 /// (head heights) and rotation (degrees), before they are scaled to a reach.
-const SPEECH_POSE: [f64; 3] = [0.05, 0.036, 3.2];
+const SPEECH_POSE: [f64; 3] = [0.05, 0.036, 4.0];
 const REST_POSE: [f64; 3] = [0.034, 0.024, 3.4];
 /// Their reach: a share of the budget, and the low end of the uniform draw under the
 /// root (see [`HeadMotion::draw`]). A glance at rest goes further, and comes back.
@@ -40,7 +40,7 @@ const GLANCE: (f64, f64) = (1.0, 0.5);
 /// A pose's reach, its shift plus its rotation at half a head height from the centre (the
 /// mask's farthest point), is at most this many head heights: the warp's limit is
 /// [`LIMIT`], nods and drift come on top.
-const BUDGET: f64 = 0.092;
+const BUDGET: f64 = 0.10;
 /// A nod: the head dips this much (head heights) and rolls up to NOD_DEGREES, and comes
 /// back, in NOD_S seconds.
 const NOD: (f64, f64) = (0.014, 0.032);
