@@ -374,3 +374,89 @@ fn bad_frame_lists_and_videos_get_one_line() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("expected X,Y,WIDTH,HEIGHT"));
 }
+
+/// The median colour of `image` over `band` (x0, x1, y0, y1 in reference pixels), over the
+/// pixels inside the mouth mask's inner half that are skin in both it and `rest` (red over
+/// blue: not the blue background beside the jaw).
+fn band_colour(
+    image: &image::RgbImage,
+    rest: &image::RgbImage,
+    mask: &Plane,
+    band: (u32, u32, u32, u32),
+) -> [f64; 3] {
+    let mut values: [Vec<u8>; 3] = Default::default();
+    for y in band.2..band.3 {
+        for x in band.0..band.1 {
+            let (p, q) = (image.get_pixel(x, y), rest.get_pixel(x, y));
+            let skin = |p: &image::Rgb<u8>| i32::from(p[2]) < i32::from(p[0]) - 10;
+            if mask.at(x as usize, y as usize) >= 0.5 && skin(p) && skin(q) {
+                for c in 0..3 {
+                    values[c].push(p[c]);
+                }
+            }
+        }
+    }
+    values.map(|mut v| {
+        assert!(v.len() >= 40, "too few skin pixels in {band:?}");
+        v.sort_unstable();
+        f64::from(v[v.len() / 2])
+    })
+}
+
+/// The light correction of the composite leaves the skin around the mouth the rest face's
+/// tone in every viseme (issue 24: the skin below the lips of m/b/p was paler). Bands of
+/// skin beside the mouth corners and below the lower lip, inside the mask, outside every
+/// viseme's lips, compared with the rest viseme's by their median colour. Before the
+/// correction was fitted on skin only, p's chin was (−9, +4, +12) off the rest's (redder
+/// light gone, bluer: paler) and the worst band was 43 grey levels off; now every cheek
+/// band is within 12 and every chin band within 12, or, for the visemes that drop the jaw
+/// (a, aa, ai: the band is then the shadow under the lower lip, not the same skin), within
+/// 0.012 in chromaticity. 12 grey levels: frames filmed 2 s from the reference (uu, ou)
+/// differ from it by up to 9 on their own, in stubble and shading.
+#[test]
+fn no_viseme_changes_the_skin_tone_around_the_mouth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("franck");
+    ok(&extract(&out, &[]));
+    let list = FrameList::load(Path::new(FRAMES)).unwrap();
+    let open = |p: &str| image::open(out.join(p)).unwrap().to_rgb8();
+    let rest = open("sil.png");
+    let (w, h) = rest.dimensions();
+    let mask = mouth_mask(w as usize, h as usize, &list.mouth, list.feather);
+    let bands = [
+        ("chin", (195, 221, 240, 256)),
+        ("left cheek", (166, 177, 208, 232)),
+        ("right cheek", (238, 246, 206, 226)),
+    ];
+    let chroma = |c: &[f64; 3]| {
+        let sum = c.iter().sum::<f64>();
+        [c[0] / sum, c[1] / sum]
+    };
+    let mut failures = Vec::new();
+    for v in &list.visemes {
+        let image = open(&format!("{}.png", v.name));
+        for (band, at) in bands {
+            let (mine, theirs) = (
+                band_colour(&image, &rest, &mask, at),
+                band_colour(&rest, &rest, &mask, at),
+            );
+            let worst = (0..3)
+                .map(|c| (mine[c] - theirs[c]).abs())
+                .fold(0.0, f64::max);
+            let (a, b) = (chroma(&mine), chroma(&theirs));
+            let tone = (a[0] - b[0]).abs().max((a[1] - b[1]).abs());
+            eprintln!(
+                "{:4} {band:11}: {:+4} {:+4} {:+4} grey levels, chromaticity {tone:.4}",
+                v.name,
+                mine[0] - theirs[0],
+                mine[1] - theirs[1],
+                mine[2] - theirs[2]
+            );
+            let jaw_dropped = band == "chin" && ["a", "aa", "ai"].contains(&v.name.as_str());
+            if (jaw_dropped && tone > 0.012) || (!jaw_dropped && worst > 12.0) {
+                failures.push(format!("{} {band}: {mine:?} against {theirs:?}", v.name));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}

@@ -667,51 +667,166 @@ pub fn warp_rgb(frame: &RgbImage, t: &Affine) -> RgbImage {
 
 /// Corrects the light of `aligned` to the base frame's: exposure drifts over a recording,
 /// and a turned head catches the light differently from one side to the other. For each
-/// channel a gain that varies linearly across the mask is fitted to the ratios base /
-/// aligned along its soft edge (least squares, then again without the ratios
-/// farther than three deviations from the fit: edge pixels where the two frames show
-/// different things, like background beside a jaw that moved).
+/// channel a gain field g₀ + g₁x + g₂y + g₃x² + g₄xy + g₅y² is fitted to the ratios
+/// base / aligned at the pixels of the mask that are skin in both frames (see [`Skin`]):
+/// not lips, teeth, the mouth's inside, stubble's shadows or the background, which differ
+/// between visemes and would make each viseme's skin a different tone. The fit is robust:
+/// least squares, then twice again without the ratios farther than 2.5 robust deviations
+/// (1.4826 × the median absolute residual) from the last fit, where the two frames show
+/// different things (a chin that moved down, a fold of a smile). The skin all around
+/// the mouth holds the field, so the lips and the mouth between are interpolated.
 fn match_colour(aligned: &mut RgbImage, base: &RgbImage, mask: &Plane) {
-    let (w, h) = (aligned.width() as usize, aligned.height() as usize);
-    let scale = w.max(h) as f64;
+    let w = aligned.width() as usize;
+    // Coordinates about the mask's centre, in units of its larger half-size, so the
+    // field's terms are of one size.
+    let (mut cx, mut cy, mut n, mut extent) =
+        (0.0f64, 0.0f64, 0.0f64, (usize::MAX, 0, usize::MAX, 0));
+    for (i, &m) in mask.data.iter().enumerate() {
+        if m > 0.0 {
+            let (x, y) = (i % w, i / w);
+            (cx, cy, n) = (cx + x as f64, cy + y as f64, n + 1.0);
+            extent = (
+                extent.0.min(x),
+                extent.1.max(x),
+                extent.2.min(y),
+                extent.3.max(y),
+            );
+        }
+    }
+    if n == 0.0 {
+        return;
+    }
+    let (cx, cy) = (cx / n, cy / n);
+    let scale = ((extent.1 - extent.0).max(extent.3 - extent.2) as f64 / 2.0).max(1.0);
+    let at = |i: usize| (((i % w) as f64 - cx) / scale, ((i / w) as f64 - cy) / scale);
+    let (skin_base, skin_aligned) = (Skin::of(base, mask), Skin::of(aligned, mask));
     let mut samples: [Vec<(f64, f64, f64)>; 3] = Default::default();
+    let mut at_pixel = Vec::new();
     for (i, ((a, b), &m)) in aligned
         .pixels()
         .zip(base.pixels())
         .zip(&mask.data)
         .enumerate()
     {
-        if m <= 0.0 || m >= 1.0 {
+        if m <= 0.0 || !skin_base.holds(b) || !skin_aligned.holds(a) {
             continue;
         }
-        let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
+        let (x, y) = at(i);
+        at_pixel.push(i);
         for (c, s) in samples.iter_mut().enumerate() {
-            if a[c] >= 16 && b[c] >= 16 {
-                s.push((x, y, f64::from(b[c]) / f64::from(a[c])));
-            }
+            s.push((x, y, f64::from(b[c]) / f64::from(a[c])));
         }
     }
-    let fits = samples.map(|s| fit_plane(&s));
+    let h = aligned.height() as usize;
+    let fits: Vec<([f64; FIELD_TERMS], Plane)> = samples
+        .iter()
+        .map(|s| {
+            let (fit, spread) = fit_field(s);
+            // What the smooth field leaves, near where it was measured: the residuals of
+            // the kept samples, averaged over a Gaussian window (normalised convolution),
+            // and faded to nothing where there were few samples (the lips, the mouth).
+            let (mut sum, mut weight) = (Plane::new(w, h), Plane::new(w, h));
+            for (s, &i) in s.iter().zip(&at_pixel) {
+                let r = s.2 - field_at(&fit, s.0, s.1);
+                if r.abs() <= 2.5 * spread {
+                    sum.data[i] = r as f32;
+                    weight.data[i] = 1.0;
+                }
+            }
+            let (sum, weight) = (sum.blur(LOCAL_SIGMA), weight.blur(LOCAL_SIGMA));
+            let mut local = Plane::new(w, h);
+            for (l, (s, wt)) in local.data.iter_mut().zip(sum.data.iter().zip(&weight.data)) {
+                *l = s / (wt + 0.1);
+            }
+            (fit, local)
+        })
+        .collect();
     for (i, p) in aligned.pixels_mut().enumerate() {
         if mask.data[i] <= 0.0 {
             continue;
         }
-        let (x, y) = ((i % w) as f64 / scale, (i / w) as f64 / scale);
-        for (c, g) in fits.iter().enumerate() {
-            let gain = (g[0] + g[1] * x + g[2] * y).clamp(0.7, 1.4);
+        let (x, y) = at(i);
+        for (c, (g, local)) in fits.iter().enumerate() {
+            let gain = (field_at(g, x, y) + f64::from(local.data[i])).clamp(0.7, 1.4);
             p[c] = (f64::from(p[c]) * gain).round().clamp(0.0, 255.0) as u8;
         }
     }
 }
 
-/// The plane g₀ + g₁x + g₂y fitting the samples (x, y, value), with one pass of outlier
-/// rejection; a constant 1 when there are too few.
-fn fit_plane(samples: &[(f64, f64, f64)]) -> [f64; 3] {
-    let solve = |keep: &dyn Fn(&(f64, f64, f64)) -> bool| -> Option<[f64; 3]> {
+/// The skin of one frame inside a mask: the median chromaticity (r, g over r + g + b) and
+/// brightness of the mask's pixels, which are mostly skin, with their spread. A pixel is
+/// skin when its chromaticity is within 2.5 robust deviations of the median (lips are
+/// redder, teeth and the background less red) and its brightness between 0.6 and 1.6 times
+/// the median (the mouth's inside and shadows are darker, glints brighter). Each frame is
+/// judged by its own median, so a frame filmed under other light is judged fairly.
+struct Skin {
+    r: f32,
+    g: f32,
+    spread_r: f32,
+    spread_g: f32,
+    sum: f32,
+}
+
+impl Skin {
+    fn of(image: &RgbImage, mask: &Plane) -> Skin {
+        let (mut rs, mut gs, mut sums) = (Vec::new(), Vec::new(), Vec::new());
+        for (p, &m) in image.pixels().zip(&mask.data) {
+            if m > 0.0 {
+                let sum = p.0.iter().map(|&v| f32::from(v)).sum::<f32>().max(1.0);
+                rs.push(f32::from(p[0]) / sum);
+                gs.push(f32::from(p[1]) / sum);
+                sums.push(sum);
+            }
+        }
+        let spread = |values: &[f32], centre: f32| {
+            let mut d: Vec<f32> = values.iter().map(|v| (v - centre).abs()).collect();
+            (1.4826 * register::median(&mut d).unwrap_or(0.0)).max(0.004)
+        };
+        let r = register::median(&mut rs.clone()).unwrap_or(1.0 / 3.0);
+        let g = register::median(&mut gs.clone()).unwrap_or(1.0 / 3.0);
+        Skin {
+            r,
+            g,
+            spread_r: spread(&rs, r),
+            spread_g: spread(&gs, g),
+            sum: register::median(&mut sums).unwrap_or(0.0),
+        }
+    }
+
+    fn holds(&self, p: &Rgb<u8>) -> bool {
+        if p.0.iter().any(|&v| v < 16) {
+            return false;
+        }
+        let sum = p.0.iter().map(|&v| f32::from(v)).sum::<f32>();
+        let (r, g) = (f32::from(p[0]) / sum, f32::from(p[1]) / sum);
+        (r - self.r).abs() <= 2.5 * self.spread_r
+            && (g - self.g).abs() <= 2.5 * self.spread_g
+            && (0.6 * self.sum..=1.6 * self.sum).contains(&sum)
+    }
+}
+
+const FIELD_TERMS: usize = 6;
+
+/// The Gaussian window, pixels, over which the residuals of the smooth light field are
+/// averaged into the local correction.
+const LOCAL_SIGMA: f32 = 6.0;
+
+fn field_terms(x: f64, y: f64) -> [f64; FIELD_TERMS] {
+    [1.0, x, y, x * x, x * y, y * y]
+}
+
+fn field_at(g: &[f64; FIELD_TERMS], x: f64, y: f64) -> f64 {
+    field_terms(x, y).iter().zip(g).map(|(t, g)| t * g).sum()
+}
+
+/// The field fitting the samples (x, y, value), robustly (see [`match_colour`]), and the
+/// robust deviation of the samples from it; a constant 1 when there are too few.
+fn fit_field(samples: &[(f64, f64, f64)]) -> ([f64; FIELD_TERMS], f64) {
+    let solve = |keep: &dyn Fn(&(f64, f64, f64)) -> bool| -> Option<[f64; FIELD_TERMS]> {
         let (mut ata, mut atb) = ([[0.0f64; 8]; 8], [0.0f64; 8]);
         let mut n = 0;
         for s in samples.iter().filter(|s| keep(s)) {
-            let row = [1.0, s.0, s.1];
+            let row = field_terms(s.0, s.1);
             for (i, ri) in row.iter().enumerate() {
                 for (j, rj) in row.iter().enumerate() {
                     ata[i][j] += ri * rj;
@@ -720,23 +835,34 @@ fn fit_plane(samples: &[(f64, f64, f64)]) -> [f64; 3] {
             }
             n += 1;
         }
-        if n < 32 {
+        if n < 64 {
             return None;
         }
-        let g = crate::register::solve(&mut ata, &mut atb, 3)?;
-        Some([g[0], g[1], g[2]])
+        let g = crate::register::solve(&mut ata, &mut atb, FIELD_TERMS)?;
+        let mut out = [0.0; FIELD_TERMS];
+        out.copy_from_slice(&g[..FIELD_TERMS]);
+        Some(out)
     };
-    let Some(first) = solve(&|_| true) else {
-        return [1.0, 0.0, 0.0];
+    let mut unit = [0.0; FIELD_TERMS];
+    unit[0] = 1.0;
+    let Some(mut fit) = solve(&|_| true) else {
+        return (unit, 0.0);
     };
-    let at = |g: &[f64; 3], s: &(f64, f64, f64)| g[0] + g[1] * s.0 + g[2] * s.1;
-    let spread = (samples
-        .iter()
-        .map(|s| (s.2 - at(&first, s)).powi(2))
-        .sum::<f64>()
-        / samples.len() as f64)
-        .sqrt();
-    solve(&|s| (s.2 - at(&first, s)).abs() <= 3.0 * spread).unwrap_or(first)
+    let spread = |fit: &[f64; FIELD_TERMS]| {
+        let mut residuals: Vec<f32> = samples
+            .iter()
+            .map(|s| (s.2 - field_at(fit, s.0, s.1)).abs() as f32)
+            .collect();
+        (1.4826 * f64::from(register::median(&mut residuals).unwrap_or(0.0))).max(1e-3)
+    };
+    for _ in 0..2 {
+        let (last, limit) = (fit, 2.5 * spread(&fit));
+        match solve(&|s| (s.2 - field_at(&last, s.0, s.1)).abs() <= limit) {
+            Some(next) => fit = next,
+            None => break,
+        }
+    }
+    (fit, spread(&fit))
 }
 
 fn seam_rms(aligned: &RgbImage, base: &RgbImage, ring: &[bool]) -> f32 {
