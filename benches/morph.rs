@@ -146,7 +146,8 @@ fn dump(path: &str) {
     let m = placeholder_model();
     let coarticulation = match std::env::var("MORPH_COARTICULATION").as_deref() {
         Ok("none") => Coarticulation::None,
-        _ => Coarticulation::Dominance,
+        Ok("dominance") => Coarticulation::Dominance,
+        _ => Coarticulation::Trajectory,
     };
     let frames = say_frames(&m, coarticulation);
     // The mouth alone: the face's life (blinks, head) is not the morph's cost.

@@ -2,7 +2,7 @@
 //! second, Festival, morphing and encoding included, for a text of about a minute at the
 //! default model's size (the placeholder at 360×288), and the time from the start to the
 //! first frame reaching the file sink. A bench binary: the best of two runs of each, with
-//! the mp4 template (with and without coarticulation) and, for the ratio, the earlier one
+//! the mp4 template (trajectories, the default; dominance functions; no coarticulation) and, for the ratio, the earlier one
 //! that let x264 encode RGB as 4:4:4, through the appsrc elements, without coarticulation;
 //! and, once `scripts/build-franck.sh` has built it, with the real face by default.
 
@@ -36,7 +36,7 @@ fn main() {
         .is_file()
         .then(|| Arc::new(model::FaceModel::load(&franck).expect("loading the real face")));
     let (mut now, mut still, mut pairwise, mut before) = (0f64, 0f64, 0f64, 0f64);
-    let mut real = 0f64;
+    let (mut real, mut dominance) = (0f64, 0f64);
     for _ in 0..2 {
         if let Some(franck) = &franck {
             real = real.max(say(
@@ -44,17 +44,25 @@ fn main() {
                 &mp4,
                 dir.path(),
                 "mp4, franck",
-                "dominance",
+                "trajectory",
                 true,
             ));
         }
-        now = now.max(say(&model, &mp4, dir.path(), "mp4", "dominance", true));
+        now = now.max(say(&model, &mp4, dir.path(), "mp4", "trajectory", true));
+        dominance = dominance.max(say(
+            &model,
+            &mp4,
+            dir.path(),
+            "mp4, dominance",
+            "dominance",
+            true,
+        ));
         still = still.max(say(
             &model,
             &mp4,
             dir.path(),
             "mp4, no blinks or head motion",
-            "dominance",
+            "trajectory",
             false,
         ));
         pairwise = pairwise.max(say(
@@ -79,6 +87,10 @@ fn main() {
         now / before,
         pairwise / before,
         now / pairwise
+    );
+    println!(
+        "say/mp4: trajectories (the default) at {:.2}x the speed of dominance functions",
+        now / dominance
     );
     println!(
         "say/mp4: blinks and head motion at {:.2}x the speed of a still face",

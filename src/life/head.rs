@@ -420,8 +420,11 @@ impl HeadMotion {
     }
 }
 
-/// The mask's soft edge, a share of the head region's smaller half-side.
-const FEATHER: f32 = 0.6;
+/// The mask's soft edge, a share of the head region's smaller half-side. Not wider: the
+/// edge would reach the mouth and chin, whose lower part would then move less than the
+/// upper lip, opening and shutting the mouth with the head (0.6 cost a fifth of the open
+/// vowels and a closure on the lips bench).
+const FEATHER: f32 = 0.3;
 
 /// Below this displacement anywhere in the head (pixels) the frame is left as it is.
 const STILL_PX: f32 = 0.05;
@@ -450,9 +453,8 @@ impl HeadWarp {
     pub fn new(rect: Rect, width: usize, height: usize) -> HeadWarp {
         debug_assert!(rect.x1 <= width && rect.y1 <= height);
         let (rw, rh) = (rect.width(), rect.height());
-        // A wide feather: the displacement falls over it at a slope of at most 1.5 × the
-        // limit / feather (a smoothstep), kept at 0.75 or less, so the warp stays
-        // one-to-one; the edge of the mask lies mostly in the background.
+        // The displacement falls over the feather at a slope of at most 1.5 × the limit /
+        // feather (a smoothstep), kept at 0.75 or less, so the warp stays one-to-one.
         let feather = FEATHER * rw.min(rh) as f32 / 2.0;
         let mask = crate::model::extract::ellipse_mask(rw, rh, feather).data;
         let mask_q: Vec<u16> = mask.iter().map(|&m| (m * 1024.0).round() as u16).collect();

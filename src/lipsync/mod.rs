@@ -795,6 +795,102 @@ mod tests {
         assert_eq!(before + after, 40);
     }
 
+    fn planned(utterances: &[Utterance], fps: u32) -> Vec<Frame> {
+        let sync = Lipsync::new(fps, 0).coarticulated(Coarticulation::Trajectory);
+        frames_of(sync, utterances, &map)
+    }
+
+    #[test]
+    fn trajectories_close_for_closures_open_for_vowels_and_rest_in_pauses() {
+        // m a m between pauses: a 100 ms vowel between two 70 ms closures.
+        let u = utterance(
+            &[
+                ("sil", 0.0, 0.3),
+                ("m", 0.3, 0.37),
+                ("aa", 0.37, 0.47),
+                ("m", 0.47, 0.54),
+                ("i", 0.54, 0.6),
+                ("sil", 0.6, 1.0),
+            ],
+            0,
+        );
+        let f = planned(std::slice::from_ref(&u), 100);
+        assert_eq!(f.len(), 100);
+        for frame in &f {
+            let sum: f32 = frame.mix.unwrap().weights.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-4, "{frame:?}");
+            assert_eq!(
+                frame.index as usize,
+                f.iter().position(|x| x == frame).unwrap()
+            );
+        }
+        // Each closure shut over its whole phone, from its acoustic onset.
+        for k in (30..37).chain(47..54) {
+            assert!(weight(&f[k], 1) > 0.95, "frame {k}: {:?}", f[k]);
+        }
+        // The vowel between them opens: aa (2) and the neutral vowel (4) it falls short
+        // towards hold most of the mouth in its middle, rest (0) and m little.
+        let open = weight(&f[42], 2) + weight(&f[42], 4);
+        assert!(open > 0.7, "{:?}", f[42]);
+        assert!(weight(&f[42], 2) > 0.1, "{:?}", f[42]);
+        // The pauses rest in full, away from their edges.
+        for k in [5, 20, 80, 99] {
+            assert_eq!(weight(&f[k], 0), 1.0, "frame {k}: {:?}", f[k]);
+        }
+    }
+
+    #[test]
+    fn trajectories_are_known_as_soon_as_the_sentence_is() {
+        // Live: every frame of a sentence comes out when it is pushed, without waiting for
+        // the next sentence or the end of the stream, and the join is smooth.
+        let mut sync = Lipsync::new(25, 0).coarticulated(Coarticulation::Trajectory);
+        let a = utterance(&[("sil", 0.0, 0.2), ("aa", 0.2, 0.6), ("m", 0.6, 0.8)], 0);
+        sync.push(&a, &map);
+        let first: Vec<Frame> = std::iter::from_fn(|| sync.next_frame()).collect();
+        assert_eq!(first.len(), 20);
+        let b = utterance(&[("m", 0.0, 0.1), ("i", 0.1, 0.4), ("sil", 0.4, 0.6)], 800);
+        sync.push(&b, &map);
+        let second: Vec<Frame> = std::iter::from_fn(|| sync.next_frame()).collect();
+        assert_eq!(second.len(), 15);
+        assert_eq!(second[0].index, 20);
+        // The lips are shut across the join, m to m.
+        assert!(weight(&first[19], 1) > 0.95, "{:?}", first[19]);
+        assert!(weight(&second[0], 1) > 0.95, "{:?}", second[0]);
+        sync.finish(1.4);
+        assert_eq!(std::iter::from_fn(|| sync.next_frame()).count(), 0);
+    }
+
+    #[test]
+    fn a_long_recording_is_solved_in_stretches_without_a_seam() {
+        // 50 s of "m aa" with a pause every 12 s: stretches end in pauses, and the mouth
+        // opens for every vowel and shuts for every m throughout.
+        let mut phones = Vec::new();
+        let mut t = 0.0;
+        while t < 50.0 {
+            let pause = (t as u64).is_multiple_of(12) && t > 1.0;
+            let next: &[(&str, f64)] = if pause {
+                &[("sil", 0.3)]
+            } else {
+                &[("m", 0.08), ("aa", 0.16)]
+            };
+            for &(p, d) in next {
+                phones.push((p, t, t + d));
+                t += d;
+            }
+        }
+        let owned: Vec<(&str, f64, f64)> = phones.clone();
+        let u = utterance(&owned, 0);
+        let f = planned(std::slice::from_ref(&u), 25);
+        for &(p, s, e) in &phones {
+            let k = ((s + e) / 2.0 * 25.0).round() as usize;
+            match p {
+                "m" => assert!(weight(&f[k], 1) > 0.5, "m at {s}: {:?}", f[k]),
+                "aa" => assert!(weight(&f[k], 1) < 0.5, "aa at {s}: {:?}", f[k]),
+                _ => {}
+            }
+        }
+    }
+
     #[test]
     fn frames_wait_for_the_next_utterance() {
         let mut sync = Lipsync::new(10, 0);

@@ -8,10 +8,12 @@
 //! Closures (m b p), the lips' own consonants (f v) and the open vowels are targets that
 //! must be reached; the other vowels are firm; the consonants the tongue makes (t d n s k
 //! g …) are loose, and the lips there keep the shape of the vowels around them. Pauses
-//! rest. The whole plan runs a little ahead of the sound, as real lips do.
+//! rest. A closure holds over its whole phone, so the lips meet by the bilabial's
+//! acoustic onset and the mouth runs a little ahead of the voice, as real lips do (dlib
+//! on the lips bench: 16 ms ahead by the phone shift, 4 ms by the sound's envelope).
 
-use super::trajectory::{Factor, smooth};
 use super::VisemeMap;
+use super::trajectory::{Factor, smooth};
 use crate::festival::Utterance;
 use crate::phoneme::Phoneme;
 
@@ -20,13 +22,9 @@ use crate::phoneme::Phoneme;
 /// Samples a second the path is solved at, whatever the frame rate: a 50 ms phone still
 /// has five samples, and the path is the same at 25 and at 60 fps.
 const RATE: f64 = 100.0;
-/// How far the mouth runs ahead of the voice, seconds: real lips close before a
-/// bilabial's burst and open before its vowel's voicing.
-const LEAD: f64 = 0.015;
 /// The smoothing length, seconds: λ = (SMOOTHING · RATE)⁴ weighs the second difference.
-const SMOOTHING: f64 = 0.035;
-fn smoothing() -> f64 { tune("MT_SMOOTH", SMOOTHING) }
-fn lead() -> f64 { tune("MT_LEAD", LEAD) }
+/// Longer, the mouth moves less from frame to frame and the short vowels open less.
+const SMOOTHING: f64 = 0.042;
 /// The share of a phone at either end where its target is loose, the lips still coming
 /// from the phone before or already going to the next.
 const EDGE: f64 = 0.2;
@@ -43,6 +41,9 @@ const AT_EDGE: f64 = 0.1;
 /// a long recording is solved pause to pause, in memory of a few seconds of samples.
 const LONGEST: f64 = 20.0;
 const SHORTEST: f64 = 10.0;
+
+/// A phone in stream time: start, end, phoneme and its visemes.
+type Timed = (f64, f64, Phoneme, (usize, Option<usize>));
 
 /// A phone's target: up to two visemes and their weights, and how sure it is.
 struct Goal {
@@ -64,21 +65,19 @@ fn confidence(phoneme: Phoneme) -> (f64, bool) {
     }
 }
 
-fn tune(name: &str, default: f64) -> f64 {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-/// How far towards its viseme from rest a phone's target goes.
+/// How far a phone's target goes towards its viseme, from rest (or, for the widest
+/// vowels, from the neutral vowel). Visemes are chosen at each sound's extreme, and the
+/// morph opens the mouth late in a blend with rest (the teeth and the mouth's inside
+/// appear at once): at these shares every open vowel parts the lips by 0.08–0.15 of the
+/// inter-ocular distance, the spread vowels by about 0.05, as a talker in plain
+/// conversation does, where the full visemes open to 0.2–0.33 and make the mouth snap.
 fn effort(phoneme: Phoneme) -> f64 {
     use Phoneme::*;
     match phoneme {
-        Aa | O => tune("MT_AA", 0.4),
-        A | Au | Ai => tune("MT_LOW", 0.55),
-        Ii | I | E | Ei | Ia | Ea => tune("MT_SPREAD", 0.45),
-        Schwa | Uh | Er => tune("MT_MID", 0.8),
-        U | Uu | Oo | Ou | Ua | Oi => tune("MT_ROUND", 1.0),
-        M | B | P | F | V | Silence => 1.0,
-        _ => tune("MT_CONS", 0.6),
+        Aa | O => 0.2,
+        A | Au | Ai | Ii | I | E | Ei | Ia | Ea => 0.55,
+        T | D | N | L | S | Z | K | G | Ng | H | Y | Th | Dh | W | R | Sh | Zh | Ch | Jh => 0.6,
+        _ => 1.0,
     }
 }
 
@@ -93,7 +92,11 @@ fn goal(
     let g = effort(phoneme);
     // The widest vowels fall short towards the neutral vowel, whose mouth is open too,
     // the others towards rest.
-    let short = if matches!(phoneme, Phoneme::Aa | Phoneme::O) { neutral } else { rest };
+    let short = if matches!(phoneme, Phoneme::Aa | Phoneme::O) {
+        neutral
+    } else {
+        rest
+    };
     let weights = match visemes {
         (a, Some(b)) => {
             let to_b = ((position - 0.25) / 0.5).clamp(0.0, 1.0);
@@ -162,7 +165,7 @@ impl Planner {
         self.neutral = map(Phoneme::Schwa).0;
         let start = utterance.start();
         let end = start + utterance.duration();
-        let phones: Vec<(f64, f64, Phoneme, (usize, Option<usize>))> = utterance
+        let phones: Vec<Timed> = utterance
             .phones
             .iter()
             .map(|p| (start + p.start, start + p.end, p.phoneme, map(p.phoneme)))
@@ -194,7 +197,7 @@ impl Planner {
     /// Solves the path over `from..to` (continuing the tail) and samples it at `frames`.
     fn solve(
         &mut self,
-        phones: &[(f64, f64, Phoneme, (usize, Option<usize>))],
+        phones: &[Timed],
         from: f64,
         to: f64,
         frames: &[f64],
@@ -222,15 +225,20 @@ impl Planner {
         let neutral = self.neutral;
         let mut phone = 0;
         for j in 1..=steps {
-            // The sample at from + j·h shows the phone LEAD later: the mouth runs ahead.
-            let t = from + j as f64 * h + lead();
+            let t = from + j as f64 * h;
             while phone + 1 < phones.len() && phones[phone].1 <= t {
                 phone += 1;
             }
             let k = j + 1;
             match phones.get(phone).filter(|p| p.0 <= t && t < p.1) {
                 Some(&(start, end, phoneme, map)) => {
-                    let goal = goal(phoneme, map, (self.rest, neutral), (t - start) / (end - start), end - start);
+                    let goal = goal(
+                        phoneme,
+                        map,
+                        (self.rest, neutral),
+                        (t - start) / (end - start),
+                        end - start,
+                    );
                     confidence[k] = goal.confidence;
                     for (v, w) in goal.weights.into_iter().filter(|g| g.1 > 0.0) {
                         set(&mut visemes, &mut channels, k, v, w);
@@ -251,7 +259,7 @@ impl Planner {
                 confidence[k] = LOOSE * 1e-3;
             }
         }
-        let lambda = (smoothing() * RATE).powi(4);
+        let lambda = (SMOOTHING * RATE).powi(4);
         smooth(&confidence, lambda, &mut channels, &mut self.factor);
         let at = |x: f64| -> Vec<(usize, f64)> {
             let x = x.clamp(0.0, (n - 1) as f64);
@@ -272,7 +280,7 @@ impl Planner {
 
 /// Where the stretch solved from `from` ends: at the middle of the last pause within
 /// [`LONGEST`] seconds and past [`SHORTEST`], else after [`LONGEST`], and never past `end`.
-fn cut(phones: &[(f64, f64, Phoneme, (usize, Option<usize>))], from: f64, end: f64) -> f64 {
+fn cut(phones: &[Timed], from: f64, end: f64) -> f64 {
     if end - from <= LONGEST {
         return end;
     }
@@ -280,7 +288,6 @@ fn cut(phones: &[(f64, f64, Phoneme, (usize, Option<usize>))], from: f64, end: f
         .iter()
         .filter(|p| p.2 == Phoneme::Silence)
         .map(|p| (p.0 + p.1) / 2.0)
-        .filter(|&mid| mid >= from + SHORTEST && mid <= from + LONGEST)
-        .last()
+        .rfind(|&mid| mid >= from + SHORTEST && mid <= from + LONGEST)
         .unwrap_or(from + LONGEST)
 }
