@@ -56,8 +56,9 @@ pub struct SayArgs {
     /// Frames per second.
     #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=120))]
     pub fps: u32,
-    /// How the mouth moves between visemes: dominance mixes neighbouring visemes as lips
-    /// do; none reaches each in full, as the paper's morph does.
+    /// How the mouth moves between visemes: trajectory solves the smoothest path through
+    /// every phone's target, sentence by sentence; dominance mixes neighbouring visemes by
+    /// their pull; none reaches each in full, as the paper's morph does.
     #[arg(long, value_enum, default_value_t)]
     pub coarticulation: super::Coarticulation,
     #[command(flatten)]
