@@ -4,6 +4,7 @@
 
 mod common;
 
+use gstmiketalk::life::head::HeadWarp;
 use gstmiketalk::life::{Life, blink};
 use gstmiketalk::lipsync::Frame;
 use gstmiketalk::model::{FaceModel, extract::ellipse_mask};
@@ -142,18 +143,12 @@ fn the_head_moves_smoothly_inside_its_mask_only() {
     };
     let shown = frames(model, moving, 30 * u64::from(FPS));
     let (w, h) = (model.width as usize, model.height as usize);
-    let mask = ellipse_mask(
-        head.width(),
-        head.height(),
-        0.3 * head.width().min(head.height()) as f32 / 2.0,
-    );
-    let inside = |x: usize, y: usize| {
-        x >= head.x0
-            && x < head.x1
-            && y >= head.y0
-            && y < head.y1
-            && mask.data[(y - head.y0) * head.width() + x - head.x0] > 0.0
-    };
+    // Where the warp's mask is not 0: the face, and the falloff around it into the
+    // background and the neck; the image's edges are never in it.
+    let warp = HeadWarp::new(head, w, h);
+    let inside = |x: usize, y: usize| warp.moves(x, y);
+    assert!(!inside(0, h / 2) && !inside(w / 2, h - 1) && !inside(w - 1, 0));
+    assert!(inside((head.x0 + head.x1) / 2, (head.y0 + head.y1) / 2));
     let mut moved = 0;
     for f in &shown {
         let mut differs = false;

@@ -2,8 +2,8 @@
 //! pose and nods while speaking, tied to the voice (a phrase's start, its long vowels, the
 //! pause after it), and slower shifts and occasional glances at rest, over a faint drift.
 //! Each event is a smooth move (minimum jerk) to a new pose, then a hold; a nod goes there
-//! and back. Drawn by warping the frame inside a soft head mask, so the background stays
-//! where it is.
+//! and back. Drawn by moving the face rigidly, forehead to chin, with a falloff outside it
+//! into the background and the neck, so the image's edges stay where they are.
 
 use std::f64::consts::TAU;
 
@@ -37,9 +37,9 @@ const REST_POSE: [f64; 3] = [0.034, 0.024, 3.4];
 const SPEECH_REACH: (f64, f64) = (1.0, 0.2);
 const REST_REACH: (f64, f64) = (0.8, 0.15);
 const GLANCE: (f64, f64) = (1.0, 0.5);
-/// A pose's reach, its shift plus its rotation at half a head height from the centre (the
-/// mask's farthest point), is at most this many head heights: the warp's limit is
-/// [`LIMIT`], nods and drift come on top.
+/// A pose's reach, its shift plus its rotation at half a head height from the centre
+/// (about the face's farthest point), is at most this many head heights: the warp's limit
+/// is [`LIMIT`], nods and drift come on top, and the warp scales down what would fold.
 const BUDGET: f64 = 0.10;
 /// A nod: the head dips this much (head heights) and rolls up to NOD_DEGREES, and comes
 /// back, in NOD_S seconds.
@@ -76,7 +76,9 @@ const WAVES: usize = 3;
 /// bounds a frame's change whatever happens (at 25 fps 3.1 px and 0.8° for franck).
 const MAX_SHIFT_SPEED: f32 = 0.3;
 const MAX_DEGREES_SPEED: f32 = 20.0;
-/// The largest displacement the warp allows, head heights.
+/// The largest displacement the warp allows, head heights (the fold check may allow less:
+/// for franck, shifts of about 28 px sideways, 26 px down and 14 px up, the neck below the
+/// chin being short).
 pub const LIMIT: f32 = 0.11;
 
 /// The head's displacement from the model's pose: a shift in pixels and a rotation in
@@ -420,64 +422,153 @@ impl HeadMotion {
     }
 }
 
-/// The mask's soft edge, a share of the head region's smaller half-side. Not wider: the
-/// edge would reach the mouth and chin, whose lower part would then move less than the
-/// upper lip, opening and shutting the mouth with the head (0.6 cost a fifth of the open
-/// vowels and a closure on the lips bench).
-const FEATHER: f32 = 0.3;
+/// The face, which moves rigidly: the ellipse across the head region's central FACE_W, from
+/// FACE_TOP to FACE_BOTTOM of its height (for franck: the ears and the hair at their height,
+/// the hairline to just below the chin, the mouth well inside).
+const FACE_W: f32 = 0.84;
+const FACE_TOP: f32 = 0.14;
+const FACE_BOTTOM: f32 = 0.93;
+/// Outside the face the mask falls smoothly to 0 at OUTER times the face ellipse (in the
+/// background, the hair's edge and the neck), and linearly to 0 at the image's edges from
+/// the face's extent, so no edge pixel moves and fetches stay in the image.
+const OUTER: f32 = 1.8;
+/// The largest the mask's slope along the displacement may get (its product with the
+/// displacement): under 1 the warp is one-to-one; the motion is scaled down to keep it.
+const FOLD: f32 = 0.7;
+/// The mask's slopes are checked at every STEP-th pixel of its falloff, each way.
+const STEP: usize = 2;
 
 /// Below this displacement anywhere in the head (pixels) the frame is left as it is.
 const STILL_PX: f32 = 0.05;
 
-/// Moves the head inside its soft mask: each pixel is displaced by the pose's motion
-/// times the mask, which is 1 over the face and falls smoothly to 0 at the ellipse
-/// inscribed in the head region, so nothing outside it changes, and pixels are fetched
-/// from inside the region only: no edge of the image can show.
+/// Moves the head by a similarity transform (a rotation about the head region's centre and
+/// a shift) drawn through a mask: 1 over the face ellipse, which moves rigidly, mouth and
+/// chin included, falling smoothly outside it into the background and the neck, which
+/// stretch a little. Each pixel is displaced by the motion times the mask; the motion is
+/// scaled down when the mask's slope times the displacement would exceed [`FOLD`], so the
+/// warp stays one-to-one, and the image's edges never move.
 pub struct HeadWarp {
     rect: Rect,
     width: usize,
-    /// The mask over the region in 1/1024: 1024 moves with the head, 0 stays.
+    height: usize,
+    /// The mask's bounding box: where it is not 0.
+    area: Rect,
+    /// The mask over `area` in 1/1024: 1024 moves with the head, 0 stays.
     mask_q: Vec<u16>,
-    /// Per row of the region, the columns where the mask is not 0 (first, last + 1).
+    /// Per row of `area`, the columns where the mask is not 0 (first, last + 1).
     spans: Vec<(usize, usize)>,
     centre: (f32, f32),
     /// The largest displacement allowed, pixels.
     limit: f32,
-    /// The largest distance of a masked pixel from the centre.
+    /// The farthest a point of the face is from the centre, pixels.
     radius: f32,
+    /// Samples of the falloff: a point less the centre, and the mask's gradient there.
+    slopes: Vec<[f32; 4]>,
     source: Vec<u8>,
+}
+
+/// The mask of a `width`×`height` image at pixel (x, y): 1 inside the ellipse of centre
+/// (cx, cy) and semi-axes (a, b).
+fn mask_at(
+    x: f32,
+    y: f32,
+    (cx, cy, a, b): (f32, f32, f32, f32),
+    width: usize,
+    height: usize,
+) -> f32 {
+    let r = ((x - cx) / a).hypot((y - cy) / b);
+    let radial = if r <= 1.0 {
+        1.0
+    } else if r >= OUTER {
+        0.0
+    } else {
+        let t = (OUTER - r) / (OUTER - 1.0);
+        t * t * (3.0 - 2.0 * t)
+    };
+    // Linear from an edge (0) to the face's extent (1).
+    let ramp = |d: f32, to: f32| (d / to.max(1.0)).clamp(0.0, 1.0);
+    let (w, h) = ((width - 1) as f32, (height - 1) as f32);
+    radial * ramp(x, cx - a) * ramp(w - x, w - cx - a) * ramp(y, cy - b) * ramp(h - y, h - cy - b)
 }
 
 impl HeadWarp {
     /// For a head in `rect` of a `width`×`height` model.
     pub fn new(rect: Rect, width: usize, height: usize) -> HeadWarp {
         debug_assert!(rect.x1 <= width && rect.y1 <= height);
-        let (rw, rh) = (rect.width(), rect.height());
-        // The displacement falls over the feather at a slope of at most 1.5 × the limit /
-        // feather (a smoothstep), kept at 0.75 or less, so the warp stays one-to-one.
-        let feather = FEATHER * rw.min(rh) as f32 / 2.0;
-        let mask = crate::model::extract::ellipse_mask(rw, rh, feather).data;
-        let mask_q: Vec<u16> = mask.iter().map(|&m| (m * 1024.0).round() as u16).collect();
+        let (rw, rh) = (rect.width() as f32, rect.height() as f32);
+        let centre = (
+            (rect.x0 + rect.x1) as f32 / 2.0,
+            (rect.y0 + rect.y1) as f32 / 2.0,
+        );
+        let (top, bottom) = (
+            rect.y0 as f32 + FACE_TOP * rh,
+            rect.y0 as f32 + FACE_BOTTOM * rh,
+        );
+        let face = (
+            centre.0,
+            (top + bottom) / 2.0,
+            FACE_W * rw / 2.0,
+            (bottom - top) / 2.0,
+        );
+        let full: Vec<f32> = (0..width * height)
+            .map(|i| mask_at((i % width) as f32, (i / width) as f32, face, width, height))
+            .collect();
+        let rows: Vec<usize> = (0..height)
+            .filter(|&y| full[y * width..(y + 1) * width].iter().any(|&m| m > 0.0))
+            .collect();
+        let cols: Vec<usize> = (0..width)
+            .filter(|&x| (0..height).any(|y| full[y * width + x] > 0.0))
+            .collect();
+        let area = match (rows.first(), rows.last(), cols.first(), cols.last()) {
+            (Some(&y0), Some(&y1), Some(&x0), Some(&x1)) => Rect {
+                x0,
+                y0,
+                x1: x1 + 1,
+                y1: y1 + 1,
+            },
+            _ => Rect {
+                x0: 0,
+                y0: 0,
+                x1: 0,
+                y1: 0,
+            },
+        };
+        let mask_q: Vec<u16> = (area.y0..area.y1)
+            .flat_map(|y| full[y * width + area.x0..y * width + area.x1].to_vec())
+            .map(|m| (m * 1024.0).round() as u16)
+            .collect();
         let spans = mask_q
-            .chunks_exact(rw)
+            .chunks_exact(area.width().max(1))
             .map(|row| {
                 let first = row.iter().position(|&m| m > 0).unwrap_or(0);
                 let last = row.iter().rposition(|&m| m > 0).map_or(first, |l| l + 1);
                 (first, last)
             })
             .collect();
+        // The gradient by central differences, where the mask falls.
+        let mut slopes = Vec::new();
+        for y in (1..height - 1).step_by(STEP) {
+            for x in (1..width - 1).step_by(STEP) {
+                let m = full[y * width + x];
+                let gx = (full[y * width + x + 1] - full[y * width + x - 1]) / 2.0;
+                let gy = (full[(y + 1) * width + x] - full[(y - 1) * width + x]) / 2.0;
+                if m < 1.0 && (gx != 0.0 || gy != 0.0) {
+                    slopes.push([x as f32 - centre.0, y as f32 - centre.1, gx, gy]);
+                }
+            }
+        }
         HeadWarp {
             rect,
             width,
+            height,
+            area,
             mask_q,
             spans,
-            centre: (
-                (rect.x0 + rect.x1) as f32 / 2.0,
-                (rect.y0 + rect.y1) as f32 / 2.0,
-            ),
-            limit: (LIMIT * rh as f32).min(0.5 * feather),
-            // The ellipse's farthest point: its longer semi-axis.
-            radius: rw.max(rh) as f32 / 2.0,
+            centre,
+            limit: LIMIT * rh,
+            // The face ellipse's farthest point from the centre, about.
+            radius: (face.1 - centre.1).abs() + face.2.max(face.3),
+            slopes,
             source: vec![0; width * height * 3],
         }
     }
@@ -492,32 +583,69 @@ impl HeadWarp {
         self.rect
     }
 
+    /// Whether pixel (x, y) can move: the mask is not 0 there.
+    pub fn moves(&self, x: usize, y: usize) -> bool {
+        let a = self.area;
+        x >= a.x0
+            && x < a.x1
+            && y >= a.y0
+            && y < a.y1
+            && self.mask_q[(y - a.y0) * a.width() + x - a.x0] > 0
+    }
+
+    /// The largest slope of the mask along the displacement of `pose` (shift and rotation
+    /// as sine and cosine − 1): the warp is one-to-one while it is under 1.
+    fn fold(&self, dx: f32, dy: f32, sin: f32, c1: f32) -> f32 {
+        self.slopes
+            .iter()
+            .map(|&[px, py, gx, gy]| {
+                gx * (dx + c1 * px - sin * py) + gy * (dy + c1 * py + sin * px)
+            })
+            .fold(0.0, f32::max)
+    }
+
+    /// The pose drawn: `pose` scaled down (rarely) to the limit and to keep the warp
+    /// one-to-one.
+    fn bounded(&self, pose: Pose) -> Pose {
+        let reach = pose.dx.hypot(pose.dy) + pose.degrees.to_radians().abs() * self.radius;
+        let mut k = (self.limit / reach.max(f32::MIN_POSITIVE)).min(1.0);
+        // The fold is about linear in the pose: scaled once, then checked again.
+        for _ in 0..3 {
+            let (sin, cos) = (pose.degrees * k).to_radians().sin_cos();
+            let f = self.fold(pose.dx * k, pose.dy * k, sin, cos - 1.0);
+            if f <= FOLD {
+                break;
+            }
+            k *= FOLD / f * 0.99;
+        }
+        Pose {
+            dx: pose.dx * k,
+            dy: pose.dy * k,
+            degrees: pose.degrees * k,
+        }
+    }
+
     /// Warps `frame` (RGB, the model's size) to `pose`.
     pub fn apply(&mut self, pose: Pose, frame: &mut [u8]) {
         let reach = pose.dx.hypot(pose.dy) + pose.degrees.to_radians().abs() * self.radius;
         if reach < STILL_PX {
             return;
         }
-        // Scaled down beyond the limit (rarely: poses are drawn within a budget under it,
-        // nods and drift on top): a bounded displacement
-        // keeps the warp one-to-one across the mask's soft edge.
-        let k = (self.limit / reach).min(1.0);
-        let (dx, dy) = (pose.dx * k, pose.dy * k);
-        let (sin, cos) = (pose.degrees * k).to_radians().sin_cos();
+        let pose = self.bounded(pose);
+        let (dx, dy) = (pose.dx, pose.dy);
+        let (sin, cos) = pose.degrees.to_radians().sin_cos();
         let w = self.width;
-        let r = self.rect;
+        let r = self.area;
         let rw = r.width();
-        for y in r.y0..r.y1 {
-            let row = y * w * 3;
-            self.source[row + r.x0 * 3..row + r.x1 * 3]
-                .copy_from_slice(&frame[row + r.x0 * 3..row + r.x1 * 3]);
-        }
+        self.source.copy_from_slice(frame);
         let (cx, cy) = self.centre;
         // Fixed point: positions in 1/256 px, the mask in 1/1024, products in i32 (the
-        // motion is under 64 px, the region under 4096). A sample and its right and lower
-        // neighbours stay in the region.
-        let (lo_x, lo_y) = ((r.x0 as i32) << 8, (r.y0 as i32) << 8);
-        let (hi_x, hi_y) = (((r.x1 as i32 - 1) << 8) - 1, ((r.y1 as i32 - 1) << 8) - 1);
+        // motion is under 64 px, the image under 4096). A sample and its right and lower
+        // neighbours stay in the image.
+        let (hi_x, hi_y) = (
+            ((w as i32 - 1) << 8) - 1,
+            ((self.height as i32 - 1) << 8) - 1,
+        );
         let stride = w * 3;
         let c1 = cos - 1.0;
         // Per pixel along a row, in 1/65536 px.
@@ -545,8 +673,8 @@ impl HeadWarp {
                 for (i, &m) in mask.iter().enumerate() {
                     let x = x_first + i;
                     let m = i32::from(m);
-                    let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(lo_x, hi_x);
-                    let sy = (y8 - ((m * (uy >> 8)) >> 10)).clamp(lo_y, hi_y);
+                    let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(0, hi_x);
+                    let sy = (y8 - ((m * (uy >> 8)) >> 10)).clamp(0, hi_y);
                     ux += c1q;
                     uy += sinq;
                     let (ix, iy) = ((sx >> 8) as usize, (sy >> 8) as usize);
@@ -695,6 +823,146 @@ mod tests {
             assert!((0.2..0.9).contains(&still_s), "{still_s}");
             assert!((0.5..0.95).contains(&still_i), "{still_i}");
         }
+    }
+
+    /// franck's head region in his 360×288 frame.
+    fn franck() -> HeadWarp {
+        let head = Rect {
+            x0: 95,
+            y0: 20,
+            x1: 290,
+            y1: 282,
+        };
+        HeadWarp::new(head, 360, 288)
+    }
+
+    /// A frame whose red is 0.6 x and green 0.8 y: bilinear sampling keeps it exact.
+    fn ramps(w: usize, h: usize) -> Vec<u8> {
+        (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [(0.6 * x) as u8, (0.8 * y) as u8, 128]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_face_moves_rigidly_mouth_and_chin_included_and_the_edges_stay() {
+        let mut warp = franck();
+        let (w, h) = (360, 288);
+        let pose = Pose {
+            dx: 14.0,
+            dy: -9.0,
+            degrees: 4.0,
+        };
+        assert_eq!(
+            warp.bounded(pose),
+            pose,
+            "a pose in the talker's range is drawn whole"
+        );
+        let before = ramps(w, h);
+        let mut frame = before.clone();
+        warp.apply(pose, &mut frame);
+        let (sin, cos) = pose.degrees.to_radians().sin_cos();
+        let (cx, cy) = warp.centre;
+        let a = warp.area;
+        // The mouth and the chin under it are inside the face: all of them moves with it.
+        let mouth_and_chin = (175..240)
+            .flat_map(|x| (195..240).map(move |y| (x, y)))
+            .chain((180..210).flat_map(|x| (240..258).map(move |y| (x, y))));
+        for (x, y) in mouth_and_chin {
+            assert_eq!(
+                warp.mask_q[(y - a.y0) * a.width() + x - a.x0],
+                1024,
+                "({x}, {y})"
+            );
+        }
+        let mut rigid = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) * 3;
+                let edge = x == 0 || y == 0 || x == w - 1 || y == h - 1;
+                if edge || !warp.moves(x, y) {
+                    assert_eq!(frame[i..i + 3], before[i..i + 3], "({x}, {y}) changed");
+                }
+                if !warp.moves(x, y) || warp.mask_q[(y - a.y0) * a.width() + x - a.x0] < 1024 {
+                    continue;
+                }
+                // Fetched from the point the similarity takes here, less the motion.
+                let (px, py) = (x as f32 - cx, y as f32 - cy);
+                let sx = x as f32 - (pose.dx + (cos - 1.0) * px - sin * py);
+                let sy = y as f32 - (pose.dy + (cos - 1.0) * py + sin * px);
+                let (r, g) = (0.6 * sx, 0.8 * sy);
+                assert!(
+                    (f32::from(frame[i]) - r).abs() < 1.6
+                        && (f32::from(frame[i + 1]) - g).abs() < 1.6,
+                    "({x}, {y}): {:?} for {r} {g}",
+                    &frame[i..i + 2]
+                );
+                rigid += 1;
+            }
+        }
+        assert!(rigid > 25_000, "{rigid} pixels move rigidly");
+    }
+
+    #[test]
+    fn large_poses_are_scaled_down_so_the_warp_stays_one_to_one() {
+        let warp = franck();
+        let (w, h) = (360, 288);
+        let (cx, cy) = warp.centre;
+        let rect = warp.rect;
+        let (rw, rh) = (rect.width() as f32, rect.height() as f32);
+        let (top, bottom) = (
+            rect.y0 as f32 + FACE_TOP * rh,
+            rect.y0 as f32 + FACE_BOTTOM * rh,
+        );
+        let face = (
+            cx,
+            (top + bottom) / 2.0,
+            FACE_W * rw / 2.0,
+            (bottom - top) / 2.0,
+        );
+        let mask: Vec<f32> = (0..w * h)
+            .map(|i| mask_at((i % w) as f32, (i / w) as f32, face, w, h))
+            .collect();
+        let mut scaled = 0;
+        for (dx, dy, degrees) in [
+            (60.0, 0.0, 0.0),
+            (-60.0, 0.0, 0.0),
+            (0.0, 40.0, 0.0),
+            (0.0, -40.0, 0.0),
+            (30.0, -30.0, 8.0),
+            (-25.0, 25.0, -8.0),
+            (0.0, 0.0, 12.0),
+        ] {
+            let pose = warp.bounded(Pose { dx, dy, degrees });
+            eprintln!("({dx}, {dy}, {degrees}) drawn as {pose:?}");
+            scaled += usize::from(pose.dx != dx || pose.dy != dy || pose.degrees != degrees);
+            let (sin, cos) = pose.degrees.to_radians().sin_cos();
+            // Where each pixel is fetched from, and the fetch map's Jacobian by differences.
+            let fetch = |x: usize, y: usize| {
+                let (px, py) = (x as f32 - cx, y as f32 - cy);
+                let m = mask[y * w + x];
+                (
+                    x as f32 - m * (pose.dx + (cos - 1.0) * px - sin * py),
+                    y as f32 - m * (pose.dy + (cos - 1.0) * py + sin * px),
+                )
+            };
+            let mut least = f32::MAX;
+            for y in 0..h - 1 {
+                for x in 0..w - 1 {
+                    let (f, fx, fy) = (fetch(x, y), fetch(x + 1, y), fetch(x, y + 1));
+                    let det = (fx.0 - f.0) * (fy.1 - f.1) - (fx.1 - f.1) * (fy.0 - f.0);
+                    least = least.min(det);
+                    assert!((0.0..w as f32).contains(&f.0) && (0.0..h as f32).contains(&f.1));
+                }
+            }
+            assert!(least > 0.2, "{pose:?}: Jacobian down to {least}");
+        }
+        assert!(
+            scaled >= 5,
+            "only {scaled} of the large poses were scaled down"
+        );
     }
 
     #[test]
