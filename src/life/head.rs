@@ -30,7 +30,7 @@ pub enum Voice {
 
 /// The shapes of the poses moved to, speaking and at rest: standard deviations of x and y
 /// (head heights) and rotation (degrees), before they are scaled to a reach.
-const SPEECH_POSE: [f64; 3] = [0.05, 0.036, 4.0];
+const SPEECH_POSE: [f64; 3] = [0.05, 0.034, 4.8];
 const REST_POSE: [f64; 3] = [0.034, 0.024, 3.4];
 /// Their reach: a share of the budget, and the low end of the uniform draw under the
 /// root (see [`HeadMotion::draw`]). A glance at rest goes further, and comes back.
@@ -40,7 +40,7 @@ const GLANCE: (f64, f64) = (1.0, 0.5);
 /// A pose's reach, its shift plus its rotation at half a head height from the centre
 /// (about the face's farthest point), is at most this many head heights: the warp's limit
 /// is [`LIMIT`], nods and drift come on top, and the warp scales down what would fold.
-const BUDGET: f64 = 0.10;
+const BUDGET: f64 = 0.11;
 /// A nod: the head dips this much (head heights) and rolls up to NOD_DEGREES, and comes
 /// back, in NOD_S seconds.
 const NOD: (f64, f64) = (0.014, 0.032);
@@ -56,14 +56,14 @@ const SLOW: f64 = 1.1;
 /// (SHIFT_P) or does nothing; a pose held SHIFT_AFTER_S seconds shifts at the next accent.
 const ACCENT_S: f64 = 0.08;
 const ACCENT_GAP_S: f64 = 0.6;
-const NOD_P: f64 = 0.4;
+const NOD_P: f64 = 0.3;
 const SHIFT_P: f64 = 0.45;
 const SHIFT_AFTER_S: f64 = 2.0;
 /// Silence this long after speech ends a phrase (the head settles to a rest pose).
 const PAUSE_S: f64 = 0.3;
 /// At rest the head shifts REST_EVERY_S seconds (and an exponential of the second's mean)
 /// after its last move, a share GLANCE_P of them glances held GLANCE_HOLD_S.
-const REST_EVERY_S: (f64, f64) = (0.6, 1.2);
+const REST_EVERY_S: (f64, f64) = (0.5, 0.9);
 const GLANCE_P: f64 = 0.3;
 const GLANCE_HOLD_S: (f64, f64) = (0.8, 2.0);
 /// A faint slow drift under it all: standard deviations (head heights, degrees) and Hz.
@@ -79,7 +79,7 @@ const MAX_DEGREES_SPEED: f32 = 20.0;
 /// The largest displacement the warp allows, head heights (the fold check may allow less:
 /// for franck, shifts of about 28 px sideways, 26 px down and 14 px up, the neck below the
 /// chin being short).
-pub const LIMIT: f32 = 0.11;
+pub const LIMIT: f32 = 0.13;
 
 /// The head's displacement from the model's pose: a shift in pixels and a rotation in
 /// degrees about the head's centre.
