@@ -26,7 +26,8 @@ pub enum Voice {
 // its pose spreads 0.315 IOD (the inter-ocular distance, about 0.21 head heights) and
 // 4.5°, with an RMS speed of 0.45 IOD/s; still, 0.244 IOD, 3.3° and 0.21 IOD/s. The
 // poses and the events' rates below were set against those figures; the bench reports how
-// near they come (the warp's limit keeps the speaking spread under his).
+// near they come (about 0.8x his spreads speaking, 0.9x at rest: the warp's fold check
+// keeps the largest poses, up most of all, under his).
 
 /// The shapes of the poses moved to, speaking and at rest: standard deviations of x and y
 /// (head heights) and rotation (degrees), before they are scaled to a reach.
