@@ -78,7 +78,7 @@ const WAVES: usize = 3;
 const MAX_SHIFT_SPEED: f32 = 0.3;
 const MAX_DEGREES_SPEED: f32 = 20.0;
 /// The largest displacement the warp allows, head heights (the fold check may allow less:
-/// for franck, shifts of about 28 px sideways, 26 px down and 14 px up, the neck below the
+/// for franck, shifts of about 28-30 px sideways, 26 px down and 14 px up, the neck below the
 /// chin being short).
 pub const LIMIT: f32 = 0.13;
 
