@@ -10,7 +10,7 @@
 //! g …) are loose, and the lips there keep the shape of the vowels around them. Pauses
 //! rest. A closure holds over its whole phone, so the lips meet by the bilabial's
 //! acoustic onset and the mouth runs a little ahead of the voice, as real lips do (dlib
-//! on the lips bench: 16 ms ahead by the phone shift, 4 ms by the sound's envelope).
+//! on the lips bench: 20 ms ahead by the phone shift, 6 ms by the sound's envelope).
 
 use super::VisemeMap;
 use super::trajectory::{Factor, smooth};
