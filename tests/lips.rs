@@ -12,8 +12,10 @@ use std::process::Command;
 const PRAATIO: &str = "praatio==6.2.2";
 const FILES: &str = "praatio-6.2.2/examples/files";
 
-/// The inner lips' opening, in inter-ocular distances, above which a vowel has opened.
+/// The inner lips' opening, in inter-ocular distances, that an open vowel (aa ae ah ao aw
+/// ay) must reach, and under which the lips count as closed: the lips bench's bounds.
 const OPEN: f64 = 0.05;
+const CLOSED: f64 = 0.03;
 
 /// The real face `scripts/setup.sh` builds.
 fn franck_model() -> PathBuf {
@@ -149,21 +151,23 @@ fn bobby_opens_on_both_vowels_and_closes_between() {
             .into_iter()
             .fold(0.0, f64::max)
     };
+    // The o (AA1) is an open vowel; the y (IY0, unstressed and spread) opens less, as a
+    // talker's does, but must part the lips.
     let (o, y) = (peak(2), peak(4));
     assert!(
         o >= OPEN,
         "the o of Bobby opens to {o:.3} IOD: {aperture:?}"
     );
     assert!(
-        y >= OPEN,
-        "the y of Bobby opens to {y:.3} IOD: {aperture:?}"
+        y >= CLOSED,
+        "the y of Bobby parts the lips by only {y:.3} IOD: {aperture:?}"
     );
     // And the lips meet for the second b between them (its own frames, or the frames
     // either side of it when none falls inside).
     let (b0, b1) = (phones[3].0 - 0.5 / fps, phones[3].1 + 0.5 / fps);
     let shut = inside(b0, b1).into_iter().fold(f64::INFINITY, f64::min);
     assert!(
-        shut < 0.6 * o.min(y),
+        shut < CLOSED && shut < 0.5 * o.min(y),
         "the b of Bobby is {shut:.3} IOD between vowels of {o:.3} and {y:.3}"
     );
 }
