@@ -492,25 +492,31 @@ fn mask_at(
     radial * ramp(x, cx - a) * ramp(w - x, w - cx - a) * ramp(y, cy - b) * ramp(h - y, h - cy - b)
 }
 
+/// The ellipse the face moves rigidly inside, for a head in `rect`: centre x and y, half
+/// width and half height, from the hairline to below the chin.
+fn face_ellipse(rect: Rect) -> (f32, f32, f32, f32) {
+    let (rw, rh) = (rect.width() as f32, rect.height() as f32);
+    let (top, bottom) = (
+        rect.y0 as f32 + FACE_TOP * rh,
+        rect.y0 as f32 + FACE_BOTTOM * rh,
+    );
+    (
+        (rect.x0 + rect.x1) as f32 / 2.0,
+        (top + bottom) / 2.0,
+        FACE_W * rw / 2.0,
+        (bottom - top) / 2.0,
+    )
+}
+
 impl HeadWarp {
     /// For a head in `rect` of a `width`×`height` model.
     pub fn new(rect: Rect, width: usize, height: usize) -> HeadWarp {
         debug_assert!(rect.x1 <= width && rect.y1 <= height);
-        let (rw, rh) = (rect.width() as f32, rect.height() as f32);
         let centre = (
             (rect.x0 + rect.x1) as f32 / 2.0,
             (rect.y0 + rect.y1) as f32 / 2.0,
         );
-        let (top, bottom) = (
-            rect.y0 as f32 + FACE_TOP * rh,
-            rect.y0 as f32 + FACE_BOTTOM * rh,
-        );
-        let face = (
-            centre.0,
-            (top + bottom) / 2.0,
-            FACE_W * rw / 2.0,
-            (bottom - top) / 2.0,
-        );
+        let face = face_ellipse(rect);
         let full: Vec<f32> = (0..width * height)
             .map(|i| mask_at((i % width) as f32, (i / width) as f32, face, width, height))
             .collect();
@@ -566,7 +572,7 @@ impl HeadWarp {
             mask_q,
             spans,
             centre,
-            limit: LIMIT * rh,
+            limit: LIMIT * rect.height() as f32,
             // The face ellipse's farthest point from the centre, about.
             radius: (face.1 - centre.1).abs() + face.2.max(face.3),
             slopes,
@@ -911,18 +917,7 @@ mod tests {
         let warp = franck();
         let (w, h) = (360, 288);
         let (cx, cy) = warp.centre;
-        let rect = warp.rect;
-        let (rw, rh) = (rect.width() as f32, rect.height() as f32);
-        let (top, bottom) = (
-            rect.y0 as f32 + FACE_TOP * rh,
-            rect.y0 as f32 + FACE_BOTTOM * rh,
-        );
-        let face = (
-            cx,
-            (top + bottom) / 2.0,
-            FACE_W * rw / 2.0,
-            (bottom - top) / 2.0,
-        );
+        let face = face_ellipse(warp.rect);
         let mask: Vec<f32> = (0..w * h)
             .map(|i| mask_at((i % w) as f32, (i / w) as f32, face, w, h))
             .collect();
