@@ -250,12 +250,7 @@ fn record_idle(mp4: &Path, props: &str) -> Result<(), String> {
 /// The head's pose SDs and RMS speed, speaking and at rest, each beside the real talker's
 /// same class (the clip split by the lips' activity; a render is one class throughout).
 fn print_pose_table(rows: &[(String, Value)]) {
-    let name_width = rows
-        .iter()
-        .map(|(n, _)| n.chars().count())
-        .max()
-        .unwrap_or(0)
-        .max(6);
+    let name_width = name_width(rows);
     let reference = &rows[0].1["head"];
     println!(
         "\n{:<name_width$}  {:>8}  {:>7}  {:>16}  {:>16}  {:>16}",
@@ -285,13 +280,17 @@ fn print_pose_table(rows: &[(String, Value)]) {
     }
 }
 
-fn print_table(rows: &[(String, Value)]) {
-    let name_width = rows
-        .iter()
+/// The width of the tables' first column: the longest row name, at least 6.
+fn name_width(rows: &[(String, Value)]) -> usize {
+    rows.iter()
         .map(|(n, _)| n.chars().count())
         .max()
         .unwrap_or(0)
-        .max(6);
+        .max(6)
+}
+
+fn print_table(rows: &[(String, Value)]) {
+    let name_width = name_width(rows);
     let reference = &rows[0].1;
     let ratio = |v: &Value, key: &str, digits: usize| -> String {
         let ours = v["head"][key].as_f64();
