@@ -82,7 +82,7 @@ impl I420Stream {
 
 /// The smallest rectangle outside which RGB frames `a` and `b` (rows of `width` pixels)
 /// are the same; None if they are the same everywhere.
-fn changed(a: &[u8], b: &[u8], width: usize) -> Option<Rect> {
+pub fn changed(a: &[u8], b: &[u8], width: usize) -> Option<Rect> {
     let stride = width * 3;
     let mut rect: Option<Rect> = None;
     for (y, (p, q)) in a

@@ -77,6 +77,9 @@ const WAVES: usize = 3;
 /// bounds a frame's change whatever happens (at 25 fps 3.1 px and 0.8° for franck).
 const MAX_SHIFT_SPEED: f32 = 0.3;
 const MAX_DEGREES_SPEED: f32 = 20.0;
+/// The smallest change of pose drawn, pixels: a shift, or a rotation's at half a head height
+/// from the centre.
+const QUANTUM_PX: f32 = 0.25;
 /// The largest displacement the warp allows, head heights (the fold check may allow less:
 /// for franck, shifts of about 28-30 px sideways, 26 px down and 14 px up, the neck below the
 /// chin being short).
@@ -408,10 +411,17 @@ impl HeadMotion {
             dy: (p[1] * px) as f32,
             degrees: (p[2] * self.amount) as f32,
         };
-        // A frame after the last: its change is bounded, whatever the moves do.
+        // A frame after the last: a change under a quarter pixel is not drawn, so that a
+        // held head is still to the bit (only the mouth and eyes change, and the warp and
+        // the encoder redo only those); and a change is bounded, whatever the moves do.
         if let Some((last_k, last)) = self.last
             && k == last_k + 1
         {
+            let moved = (pose.dx - last.dx).abs().max((pose.dy - last.dy).abs())
+                + (pose.degrees - last.degrees).to_radians().abs() * 0.5 * self.scale;
+            if moved < QUANTUM_PX {
+                pose = last;
+            }
             let shift = MAX_SHIFT_SPEED * self.scale / fps as f32;
             let turn = MAX_DEGREES_SPEED / fps as f32;
             pose.dx = last.dx + (pose.dx - last.dx).clamp(-shift, shift);
@@ -465,7 +475,12 @@ pub struct HeadWarp {
     radius: f32,
     /// Samples of the falloff: a point less the centre, and the mask's gradient there.
     slopes: Vec<[f32; 4]>,
+    /// The farthest corner of `area` from the centre, pixels.
+    far: f32,
+    /// The last frame before and after the warp, and its pose (None when not warped).
     source: Vec<u8>,
+    warped: Vec<u8>,
+    drawn: Option<Pose>,
 }
 
 /// The mask of a `width`×`height` image at pixel (x, y): 1 inside the ellipse of centre
@@ -576,7 +591,18 @@ impl HeadWarp {
             // The face ellipse's farthest point from the centre, about.
             radius: (face.1 - centre.1).abs() + face.2.max(face.3),
             slopes,
+            far: [
+                (area.x0, area.y0),
+                (area.x1, area.y0),
+                (area.x0, area.y1),
+                (area.x1, area.y1),
+            ]
+            .iter()
+            .map(|&(x, y)| (x as f32 - centre.0).hypot(y as f32 - centre.1))
+            .fold(0.0, f32::max),
             source: vec![0; width * height * 3],
+            warped: Vec::new(),
+            drawn: None,
         }
     }
 
@@ -632,19 +658,69 @@ impl HeadWarp {
         }
     }
 
-    /// Warps `frame` (RGB, the model's size) to `pose`.
+    /// Warps `frame` (RGB, the model's size) to `pose`. A frame of the same pose as the
+    /// one before is drawn again only where its changes (the mouth, the eyes) reach: the
+    /// rest is the last frame's, to the bit.
     pub fn apply(&mut self, pose: Pose, frame: &mut [u8]) {
         let reach = pose.dx.hypot(pose.dy) + pose.degrees.to_radians().abs() * self.radius;
         if reach < STILL_PX {
+            self.drawn = None;
             return;
         }
         let pose = self.bounded(pose);
+        let (w, h) = (self.width, self.height);
+        let n = w * h * 3;
+        let whole = Rect {
+            x0: 0,
+            y0: 0,
+            x1: w,
+            y1: h,
+        };
+        if self.drawn != Some(pose) || frame.len() != n {
+            self.source[..n].copy_from_slice(frame);
+            self.draw(pose, frame, whole);
+            self.warped.clear();
+            self.warped.extend_from_slice(frame);
+            self.drawn = Some(pose);
+            return;
+        }
+        let Some(changed) = crate::color::changed(&self.source[..n], frame, w) else {
+            frame.copy_from_slice(&self.warped);
+            return;
+        };
+        let stride = w * 3;
+        let rows = changed.y0 * stride..changed.y1 * stride;
+        self.source[rows.clone()].copy_from_slice(&frame[rows]);
+        // A pixel is fetched from at most this far: the shift, and the rotation at the
+        // farthest corner of the moving area.
+        let far = pose.dx.hypot(pose.dy) + pose.degrees.to_radians().abs() * self.far;
+        let d = far.ceil() as usize + 2;
+        let clip = Rect {
+            x0: changed.x0.saturating_sub(d),
+            y0: changed.y0.saturating_sub(d),
+            x1: (changed.x1 + d).min(w),
+            y1: (changed.y1 + d).min(h),
+        };
+        frame.copy_from_slice(&self.warped);
+        for y in clip.y0..clip.y1 {
+            let span = y * stride + clip.x0 * 3..y * stride + clip.x1 * 3;
+            frame[span.clone()].copy_from_slice(&self.source[span]);
+        }
+        self.draw(pose, frame, clip);
+        for y in clip.y0..clip.y1 {
+            let span = y * stride + clip.x0 * 3..y * stride + clip.x1 * 3;
+            self.warped[span.clone()].copy_from_slice(&frame[span]);
+        }
+    }
+
+    /// Draws the moving pixels of `frame` inside `clip` from the source, warped to `pose`;
+    /// the rest of `frame` is left as it is.
+    fn draw(&self, pose: Pose, frame: &mut [u8], clip: Rect) {
         let (dx, dy) = (pose.dx, pose.dy);
         let (sin, cos) = pose.degrees.to_radians().sin_cos();
         let w = self.width;
         let r = self.area;
         let rw = r.width();
-        self.source.copy_from_slice(frame);
         let (cx, cy) = self.centre;
         // Fixed point: positions in 1/256 px, the mask in 1/1024, products in i32 (the
         // motion is under 64 px, the image under 4096). A sample and its right and lower
@@ -658,24 +734,38 @@ impl HeadWarp {
         // Per pixel along a row, in 1/65536 px.
         let (c1q, sinq) = ((c1 * 65536.0) as i32, (sin * 65536.0) as i32);
         let (source, mask_q) = (&self.source, &self.mask_q);
+        let (y0, y1) = (r.y0.max(clip.y0), r.y1.min(clip.y1));
+        if y0 >= y1 {
+            return;
+        }
         // Each row is written from the copy alone. On one core: a frame's stages run
         // side by side in the pipeline (drawing, conversion, encoding), which keeps both
         // cores busier than sharing out each warp's rows and waiting for them.
-        frame[r.y0 * stride..r.y1 * stride]
+        frame[y0 * stride..y1 * stride]
             .chunks_mut(stride)
-            .zip(self.spans.iter())
+            .zip(&self.spans[y0 - r.y0..y1 - r.y0])
             .enumerate()
             .for_each(|(j, (out, &(first, last)))| {
-                let y = r.y0 + j;
-                let mask = &mask_q[j * rw + first..j * rw + last];
+                let y = y0 + j;
                 let py = y as f32 - cy;
-                let x_first = r.x0 + first;
-                let px = x_first as f32 - cx;
+                let px = (r.x0 + first) as f32 - cx;
                 // The motion of a point, less the point (rotation about the centre, then
                 // the shift), is affine along the row: started at the span's first pixel
-                // in 1/65536 px and stepped. Each pixel is fetched from there backwards.
+                // in 1/65536 px and stepped, the same steps whatever part of the row is
+                // drawn. Each pixel is fetched from there backwards.
                 let mut ux = ((dx - sin * py + c1 * px) * 65536.0) as i32;
                 let mut uy = ((dy + c1 * py + sin * px) * 65536.0) as i32;
+                let from = first.max(clip.x0.saturating_sub(r.x0));
+                let last = last.min(clip.x1.saturating_sub(r.x0));
+                if from >= last {
+                    return;
+                }
+                let skip = (from - first) as i32;
+                ux += skip * c1q;
+                uy += skip * sinq;
+                let row = (y - r.y0) * rw;
+                let mask = &mask_q[row + from..row + last];
+                let x_first = r.x0 + from;
                 let y8 = (y as i32) << 8;
                 for (i, &m) in mask.iter().enumerate() {
                     let x = x_first + i;
@@ -910,6 +1000,46 @@ mod tests {
             }
         }
         assert!(rigid > 25_000, "{rigid} pixels move rigidly");
+    }
+
+    #[test]
+    fn a_held_pose_redraws_only_what_changed_and_draws_what_a_whole_warp_would() {
+        let (w, h) = (360, 288);
+        let pose = Pose {
+            dx: 9.0,
+            dy: -5.0,
+            degrees: 2.5,
+        };
+        let first = ramps(w, h);
+        // The next frame's mouth differs; then the eyes; then nothing.
+        let mut mouth = first.clone();
+        for y in 200..235 {
+            for x in 170..230 {
+                mouth[(y * w + x) * 3 + 2] = ((x * 7 + y * 3) % 256) as u8;
+            }
+        }
+        let mut eyes = mouth.clone();
+        eyes[(110 * w + 150) * 3..(110 * w + 250) * 3].fill(40);
+        let mut held = franck();
+        for next in [&first, &mouth, &eyes, &eyes] {
+            let mut frame = next.clone();
+            held.apply(pose, &mut frame);
+            let mut whole = next.clone();
+            franck().apply(pose, &mut whole);
+            let diff = frame.iter().zip(&whole).position(|(a, b)| a != b);
+            assert!(
+                diff.is_none(),
+                "a held pose drew another frame than a whole warp: pixel {:?}",
+                diff.map(|i| (i / 3 % w, i / 3 / w))
+            );
+        }
+        // And a new pose is drawn whole.
+        let moved = Pose { dx: 9.5, ..pose };
+        let mut frame = eyes.clone();
+        held.apply(moved, &mut frame);
+        let mut whole = eyes.clone();
+        franck().apply(moved, &mut whole);
+        assert!(frame == whole);
     }
 
     #[test]
