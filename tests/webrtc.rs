@@ -278,7 +278,11 @@ fn bad_offers_get_a_4xx_and_viewers_that_vanish_are_ended_while_the_stream_plays
         return;
     }
     let (model, _) = common::small_model();
-    let daemon = Served::start_pipeline("whep", &[]);
+    // What is tested is the sessions. The crowd's 26 decoders run in one headless Chromium
+    // on the test's two cores: a still head (the mouth and eyes alone change, and x264
+    // skips the rest) keeps what they decode small, where a moving head's every frame
+    // codes the whole head and the joins slowed past the daemon's wait for them.
+    let daemon = Served::start_pipeline("whep", &["--head-motion", "0"]);
     let sdp = |body: &str, kind: &str| {
         daemon
             .request_as("POST", "/v1/whep", kind, body.as_bytes())

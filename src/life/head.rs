@@ -481,6 +481,8 @@ pub struct HeadWarp {
     source: Vec<u8>,
     warped: Vec<u8>,
     drawn: Option<Pose>,
+    /// Whether to draw eight pixels at a time with AVX2.
+    avx2: bool,
 }
 
 /// The mask of a `width`×`height` image at pixel (x, y): 1 inside the ellipse of centre
@@ -600,9 +602,15 @@ impl HeadWarp {
             .iter()
             .map(|&(x, y)| (x as f32 - centre.0).hypot(y as f32 - centre.1))
             .fold(0.0, f32::max),
-            source: vec![0; width * height * 3],
+            // A byte more than the image: the last pixel's texels are read four bytes at
+            // a time.
+            source: vec![0; width * height * 3 + 1],
             warped: Vec::new(),
             drawn: None,
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx2: false,
         }
     }
 
@@ -767,7 +775,33 @@ impl HeadWarp {
                 let mask = &mask_q[row + from..row + last];
                 let x_first = r.x0 + from;
                 let y8 = (y as i32) << 8;
-                for (i, &m) in mask.iter().enumerate() {
+                let row = Row {
+                    x_first,
+                    y8,
+                    ux,
+                    uy,
+                    c1q,
+                    sinq,
+                    hi_x,
+                    hi_y,
+                    stride,
+                };
+                // Eight pixels at a time where the processor has AVX2, the same
+                // arithmetic as below; the rest one by one.
+                #[cfg(target_arch = "x86_64")]
+                let done = if self.avx2 {
+                    // SAFETY: AVX2 is there (checked when the warp was made); every
+                    // fetch is in `source` (see `Row`).
+                    unsafe { avx2::row(&row, mask, source, out) }
+                } else {
+                    0
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                let done = 0;
+                ux += done as i32 * c1q;
+                uy += done as i32 * sinq;
+                let x_first = x_first + done;
+                for (i, &m) in mask[done..].iter().enumerate() {
                     let x = x_first + i;
                     let m = i32::from(m);
                     let sx = (((x as i32) << 8) - ((m * (ux >> 8)) >> 10)).clamp(0, hi_x);
@@ -789,6 +823,135 @@ impl HeadWarp {
                     }
                 }
             });
+    }
+}
+
+/// One row's span of a warp, in the fixed point of [`HeadWarp::draw`]: its first pixel
+/// and row (y in 1/256 px), the motion at that pixel and its step per pixel (1/65536 px),
+/// the largest sample positions (1/256 px), and the image's row stride in bytes. The
+/// positions are clamped so that a sample, its right and its lower neighbours are in the
+/// image, whose copy has a byte more after its last pixel.
+struct Row {
+    x_first: usize,
+    y8: i32,
+    ux: i32,
+    uy: i32,
+    c1q: i32,
+    sinq: i32,
+    hi_x: i32,
+    hi_y: i32,
+    stride: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::Row;
+
+    /// Draws the first multiple of eight pixels of `mask`'s span of `row` into `out`, as
+    /// the scalar loop of [`super::HeadWarp::draw`] does, to the bit; how many.
+    ///
+    /// # Safety
+    /// The processor must have AVX2, and `source` must hold every texel `row` can fetch:
+    /// four bytes at a sample and at its right neighbour, in its row and the next.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn row(row: &Row, mask: &[u16], source: &[u8], out: &mut [u8]) -> usize {
+        let n = mask.len() / 8 * 8;
+        if n == 0 {
+            return 0;
+        }
+        // Safe to fetch: the largest sample is (hi_x, hi_y), whose lower right texel ends
+        // four bytes after its start.
+        let hi = (row.hi_y >> 8) as usize * row.stride + (row.hi_x >> 8) as usize * 3;
+        assert!(hi + row.stride + 3 + 4 <= source.len());
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let mut ux = _mm256_add_epi32(
+            _mm256_set1_epi32(row.ux),
+            _mm256_mullo_epi32(lanes, _mm256_set1_epi32(row.c1q)),
+        );
+        let mut uy = _mm256_add_epi32(
+            _mm256_set1_epi32(row.uy),
+            _mm256_mullo_epi32(lanes, _mm256_set1_epi32(row.sinq)),
+        );
+        let (step_x, step_y) = (
+            _mm256_set1_epi32(row.c1q * 8),
+            _mm256_set1_epi32(row.sinq * 8),
+        );
+        let mut x8 = _mm256_slli_epi32(
+            _mm256_add_epi32(_mm256_set1_epi32(row.x_first as i32), lanes),
+            8,
+        );
+        let eight = _mm256_set1_epi32(8 << 8);
+        let y8 = _mm256_set1_epi32(row.y8);
+        let (zero, hi_x, hi_y) = (
+            _mm256_setzero_si256(),
+            _mm256_set1_epi32(row.hi_x),
+            _mm256_set1_epi32(row.hi_y),
+        );
+        let (byte, full, half) = (
+            _mm256_set1_epi32(255),
+            _mm256_set1_epi32(256),
+            _mm256_set1_epi32(1 << 15),
+        );
+        let (stride, three) = (_mm256_set1_epi32(row.stride as i32), _mm256_set1_epi32(3));
+        let base = source.as_ptr() as *const i32;
+        let mut texels = [0u32; 8];
+        for (k, m) in mask[..n].chunks_exact(8).enumerate() {
+            // SAFETY: eight u16 are read from a chunk of eight.
+            let m = _mm256_cvtepu16_epi32(unsafe { _mm_loadu_si128(m.as_ptr() as *const __m128i) });
+            let dx = _mm256_srai_epi32(_mm256_mullo_epi32(m, _mm256_srai_epi32(ux, 8)), 10);
+            let dy = _mm256_srai_epi32(_mm256_mullo_epi32(m, _mm256_srai_epi32(uy, 8)), 10);
+            let sx = _mm256_min_epi32(_mm256_max_epi32(_mm256_sub_epi32(x8, dx), zero), hi_x);
+            let sy = _mm256_min_epi32(_mm256_max_epi32(_mm256_sub_epi32(y8, dy), zero), hi_y);
+            ux = _mm256_add_epi32(ux, step_x);
+            uy = _mm256_add_epi32(uy, step_y);
+            x8 = _mm256_add_epi32(x8, eight);
+            let (ax, ay) = (_mm256_and_si256(sx, byte), _mm256_and_si256(sy, byte));
+            let (nx, ny) = (_mm256_sub_epi32(full, ax), _mm256_sub_epi32(full, ay));
+            let top = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_srai_epi32(sy, 8), stride),
+                _mm256_mullo_epi32(_mm256_srai_epi32(sx, 8), three),
+            );
+            let bottom = _mm256_add_epi32(top, stride);
+            // SAFETY: every offset is at most `hi` (+ a row, + a pixel), checked above.
+            let (tl, tr, bl, br) = unsafe {
+                (
+                    _mm256_i32gather_epi32::<1>(base, top),
+                    _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(top, three)),
+                    _mm256_i32gather_epi32::<1>(base, bottom),
+                    _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(bottom, three)),
+                )
+            };
+            let mut pixel = zero;
+            for c in 0..3 {
+                let shift = _mm_cvtsi32_si128(8 * c);
+                let at = |t| _mm256_and_si256(_mm256_srl_epi32(t, shift), byte);
+                let t = _mm256_add_epi32(
+                    _mm256_mullo_epi32(at(tl), nx),
+                    _mm256_mullo_epi32(at(tr), ax),
+                );
+                let b = _mm256_add_epi32(
+                    _mm256_mullo_epi32(at(bl), nx),
+                    _mm256_mullo_epi32(at(br), ax),
+                );
+                let o = _mm256_srli_epi32(
+                    _mm256_add_epi32(
+                        _mm256_add_epi32(_mm256_mullo_epi32(t, ny), _mm256_mullo_epi32(b, ay)),
+                        half,
+                    ),
+                    16,
+                );
+                pixel = _mm256_or_si256(pixel, _mm256_sll_epi32(o, shift));
+            }
+            // SAFETY: eight u32 are written to an array of eight.
+            unsafe { _mm256_storeu_si256(texels.as_mut_ptr() as *mut __m256i, pixel) };
+            let x = (row.x_first + k * 8) * 3;
+            for (o, p) in out[x..x + 24].chunks_exact_mut(3).zip(texels) {
+                o.copy_from_slice(&p.to_le_bytes()[..3]);
+            }
+        }
+        n
     }
 }
 
@@ -1040,6 +1203,40 @@ mod tests {
         let mut whole = eyes.clone();
         franck().apply(moved, &mut whole);
         assert!(frame == whole);
+    }
+
+    #[test]
+    fn eight_pixels_at_a_time_draw_what_one_at_a_time_does() {
+        let (w, h) = (360, 288);
+        // Noise, so that every texel and weight counts.
+        let mut rng = Rng::new(7);
+        let frame: Vec<u8> = (0..w * h * 3)
+            .map(|_| (rng.uniform() * 256.0) as u8)
+            .collect();
+        let mut one = franck();
+        one.avx2 = false;
+        let mut eight = franck();
+        if !eight.avx2 {
+            eprintln!("no AVX2 here: one pixel at a time only");
+            return;
+        }
+        for k in 0..40 {
+            let pose = Pose {
+                dx: 30.0 * (rng.uniform() as f32 - 0.5),
+                dy: 24.0 * (rng.uniform() as f32 - 0.5),
+                degrees: 8.0 * (rng.uniform() as f32 - 0.5),
+            };
+            let (mut a, mut b) = (frame.clone(), frame.clone());
+            one.apply(pose, &mut a);
+            eight.apply(pose, &mut b);
+            assert!(a != frame, "pose {k} drew nothing");
+            let diff = a.iter().zip(&b).position(|(a, b)| a != b);
+            assert!(
+                diff.is_none(),
+                "pose {k} {pose:?}: pixel {:?}",
+                diff.map(|i| (i / 3 % w, i / 3 / w))
+            );
+        }
     }
 
     #[test]
