@@ -1,9 +1,10 @@
-//! Blinks and head motion (issue 12): a 60-second `miketalk say` and 60 seconds of the live
-//! element's idle stream, measured by dlib's landmarks against the real FG-NET talker.
+//! Blinks and head motion (issue 12): a 60-second `miketalk say` and 60 seconds of an idle
+//! `miketalk serve`'s recording, measured by dlib's landmarks against the real FG-NET talker.
 //!
 //! Renders TEXT (about 60 s of speech) with the release binary's `say` and the default model
-//! into target/life/say.mp4, records 1500 frames (60 s at 25 fps) of `miketalksrc
-//! is-live=true` with no text into target/life/idle.mp4, and runs scripts/life-metrics.sh on
+//! into target/life/say.mp4, records 60 s (1500 frames at 25 fps, and a second more) of the
+//! same binary's `serve --pipeline record` with nothing to say into target/life/idle.mp4,
+//! and runs scripts/life-metrics.sh on
 //! both with the real clip's measures as the reference (~/.cache/miketalk/franck-life.json,
 //! kept while the clip and the script are unchanged), and on the clip's own first minute, a
 //! control that must pass. Prints one table: blinks a minute, their durations, head rotation
@@ -16,18 +17,14 @@
 //! gives those pose figures and their ratios.
 //!
 //! `MIKETALK_LIFE_SAY_ARGS` adds arguments to `say` (split on whitespace, e.g.
-//! `--coarticulation none`); `MIKETALK_LIFE_SRC_PROPS` adds properties to the idle
-//! `miketalksrc` (e.g. `coarticulation=none`). Run with `cargo bench --bench life`.
+//! `--coarticulation none`); `MIKETALK_LIFE_SERVE_ARGS` adds arguments to the idle `serve`
+//! (e.g. `--seed 3`). Run with `cargo bench --bench life`.
 
 use std::fs;
 use std::path::Path;
 use std::process::Command;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use gstreamer as gst;
-use gstreamer::prelude::*;
 use serde_json::Value;
 
 #[path = "common/release.rs"]
@@ -95,10 +92,14 @@ fn main() {
         .arg(&say)
         .args(&say_args));
 
-    let props = std::env::var("MIKETALK_LIFE_SRC_PROPS").unwrap_or_default();
+    let serve_args: Vec<String> = std::env::var("MIKETALK_LIFE_SERVE_ARGS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
     let idle = out.join("idle.mp4");
-    eprintln!("life: recording {IDLE_FRAMES} frames of the idle stream (real time)");
-    if let Err(why) = record_idle(&idle, &props) {
+    eprintln!("life: recording {IDLE_FRAMES} frames of an idle serve (real time)");
+    if let Err(why) = record_idle(&miketalk, &idle, &serve_args) {
         eprintln!("life: the idle stream could not be recorded: {why}");
         std::process::exit(1);
     }
@@ -129,7 +130,11 @@ fn main() {
     }
     for (name, video, activity) in [
         (format!("say {}", say_args.join(" ")), &say, "speaking"),
-        (format!("idle miketalksrc {props}"), &idle, "idle"),
+        (
+            format!("idle serve {}", serve_args.join(" ")),
+            &idle,
+            "idle",
+        ),
     ] {
         let json = video.with_extension("json");
         // Not last run's figures if this run cannot measure the video.
@@ -183,68 +188,62 @@ fn reference(wrapper: &Path, clip: &Path) -> Value {
     read_json(&json)
 }
 
-/// Records IDLE_FRAMES frames of the live element with no text into `mp4`: the frames are
-/// counted on the element's video pad, and once the last has passed the pipeline is sent
-/// EOS, which the element answers by ending both streams, so the file is complete.
-fn record_idle(mp4: &Path, props: &str) -> Result<(), String> {
-    gst::init().map_err(|e| e.to_string())?;
-    gstmiketalk::plugin::register_static().map_err(|e| e.to_string())?;
-    let description = format!(
-        "miketalksrc is-live=true name=s {props} \
-         s.video ! queue ! videoconvert ! x264enc speed-preset=ultrafast ! h264parse \
-         ! mp4mux name=m ! filesink location=\"{}\" \
-         s.audio ! queue ! audioconvert ! avenc_aac ! m.",
-        mp4.display()
-    );
-    let pipeline = gst::parse::launch(&description)
-        .map_err(|e| format!("{description}: {e}"))?
-        .downcast::<gst::Pipeline>()
-        .map_err(|_| "not a pipeline".to_string())?;
-    let source = pipeline.by_name("s").ok_or("no miketalksrc")?;
-    let pad = source.static_pad("video").ok_or("no video pad")?;
-    let (done, last) = mpsc::sync_channel::<()>(1);
-    let seen = AtomicU64::new(0);
-    pad.add_probe(gst::PadProbeType::BUFFER, move |_, _| {
-        let n = seen.fetch_add(1, Ordering::Relaxed) + 1;
-        if n == IDLE_FRAMES {
-            let _ = done.try_send(());
+/// Records at least IDLE_FRAMES frames of an idle `miketalk serve --pipeline record` into
+/// `mp4`: the daemon is started with nothing to say, its status watched until that many
+/// frames have gone into the pipeline (and a second more, for what is in flight), then it
+/// is stopped with SIGTERM, which ends the recording as a complete file.
+fn record_idle(miketalk: &Path, mp4: &Path, args: &[String]) -> Result<(), String> {
+    let _ = fs::remove_file(mp4);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_err(|e| format!("no free port: {e}"))?
+        .port();
+    let listen = format!("127.0.0.1:{port}");
+    let mut daemon = Command::new(miketalk)
+        .args(["serve", "--pipeline", "record", "--listen", &listen, "-o"])
+        .arg(mp4)
+        .args(args)
+        .spawn()
+        .map_err(|e| format!("starting {}: {e}", miketalk.display()))?;
+    let deadline = Instant::now() + IDLE_DEADLINE;
+    let frames = loop {
+        if let Some(status) = daemon.try_wait().map_err(|e| e.to_string())? {
+            return Err(format!("the daemon ended early: {status}"));
         }
-        // Exactly IDLE_FRAMES reach the file, whatever is in flight when EOS arrives.
-        if n > IDLE_FRAMES {
-            gst::PadProbeReturn::Drop
-        } else {
-            gst::PadProbeReturn::Ok
+        let frames = status_frames(&listen).unwrap_or(0);
+        if frames >= IDLE_FRAMES + 25 || Instant::now() > deadline {
+            break frames;
         }
-    });
-    pipeline
-        .set_state(gst::State::Playing)
-        .map_err(|e| format!("can't start the pipeline: {e}"))?;
-    let bus = pipeline.bus().ok_or("no bus")?;
-    let deadline = gst::ClockTime::from_nseconds(IDLE_DEADLINE.as_nanos() as u64);
-    let result = match last.recv_timeout(IDLE_DEADLINE) {
-        Ok(()) => {
-            pipeline.send_event(gst::event::Eos::new());
-            match bus
-                .timed_pop_filtered(deadline, &[gst::MessageType::Eos, gst::MessageType::Error])
-            {
-                Some(m) => match m.view() {
-                    gst::MessageView::Eos(_) => Ok(()),
-                    gst::MessageView::Error(e) => Err(format!("{}", e.error())),
-                    _ => unreachable!("filtered"),
-                },
-                None => Err(format!("no EOS within {IDLE_DEADLINE:?}")),
-            }
-        }
-        Err(_) => Err(match bus.pop_filtered(&[gst::MessageType::Error]) {
-            Some(m) => match m.view() {
-                gst::MessageView::Error(e) => format!("{}", e.error()),
-                _ => unreachable!("filtered"),
-            },
-            None => format!("fewer than {IDLE_FRAMES} frames within {IDLE_DEADLINE:?}"),
-        }),
+        std::thread::sleep(Duration::from_millis(500));
     };
-    let _ = pipeline.set_state(gst::State::Null);
-    result
+    let stopped = Command::new("kill")
+        .args(["-TERM", &daemon.id().to_string()])
+        .status()
+        .map_err(|e| format!("kill: {e}"))?;
+    let ended = daemon.wait().map_err(|e| e.to_string())?;
+    if frames < IDLE_FRAMES + 25 {
+        return Err(format!("{frames} frames within {IDLE_DEADLINE:?}"));
+    }
+    if !stopped.success() || !ended.success() {
+        return Err(format!("the daemon did not stop cleanly: {ended}"));
+    }
+    Ok(())
+}
+
+/// The frames the daemon at `listen` has sent into its pipeline (`GET /v1/status`).
+fn status_frames(listen: &str) -> Option<u64> {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(listen).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    write!(
+        stream,
+        "GET /v1/status HTTP/1.1\r\nHost: {listen}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).ok()?;
+    let body = reply.split("\r\n\r\n").nth(1)?;
+    serde_json::from_str::<Value>(body).ok()?["frames"].as_u64()
 }
 
 /// The head's pose SDs and RMS speed, speaking and at rest, each beside the real talker's
