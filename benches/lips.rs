@@ -56,7 +56,7 @@ const CLOSED_BELOW: f64 = 0.03;
 /// The modes measured when MIKETALK_LIPS_SAY_ARGS is unset.
 const DEFAULT_MODES: &str = "; --coarticulation none; --coarticulation dominance";
 
-/// The sentence of the mouth's contact sheet (the README's, drawn by scripts/setup.sh).
+/// The sentence of the mouth's contact sheet (docs/lipsync.md's, drawn by scripts/setup.sh).
 const SHEET_SENTENCE: &str = "My mama baked a big apple pie.";
 const SHEET_ARGS: &[&str] = &[
     "--start",

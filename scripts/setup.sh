@@ -92,7 +92,7 @@ fi
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
 
-# The README's contact sheet of the mouth (issue 24): "My mama baked a big apple pie." with
+# The contact sheet of the mouth in docs/lipsync.md: "My mama baked a big apple pie." with
 # the default face, 20 frames of the lips from frame 4, into docs/mouth-sheet.png (ignored
 # by git: frames derived from the FG-NET clip are not ours to publish). build-franck.sh has
 # built the release binary and the model; redrawn only when either changes.
