@@ -133,8 +133,9 @@ fn main() {
 
 /// User and system CPU time of the waited-for children so far, in seconds.
 fn children_cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes only into the struct it is given.
+    // SAFETY: rusage is plain integers, for which all zeroes is a value.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage writes only into the struct it is given.
     if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) } != 0 {
         return f64::NAN;
     }

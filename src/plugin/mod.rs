@@ -295,7 +295,8 @@ gst::plugin_define!(
     "Text to a talking face: Festival speech and a face morphed between visemes",
     plugin_init,
     env!("CARGO_PKG_VERSION"),
-    "unknown",
+    // GStreamer's name for the MIT licence of Cargo.toml.
+    "MIT/X11",
     "miketalk",
     "miketalk",
     "miketalk"
