@@ -492,6 +492,66 @@ fn gst_inspect_lists_the_element_honestly() {
     }
 }
 
+#[test]
+fn the_enum_properties_list_their_values_and_a_bad_one_fails_at_parse_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let inspected = gst_tool(dir.path(), "gst-inspect-1.0", &["miketalksrc"]);
+    let out = String::from_utf8_lossy(&inspected.stdout);
+    assert!(inspected.status.success(), "{out}");
+    for (property, values) in [
+        ("tts", &["festival", "espeak-ng", "flite"][..]),
+        (
+            "timings-format",
+            &[
+                "auto", "textgrid", "lab", "polly", "azure", "rhubarb", "tsv",
+            ][..],
+        ),
+        (
+            "phone-set",
+            &[
+                "auto", "radio", "mrpa", "arpabet", "sampa", "x-sampa", "ipa",
+            ][..],
+        ),
+    ] {
+        // gst-inspect prints an enum's values under the property, one `(N): nick` a line.
+        let listed: Vec<&str> = out
+            .lines()
+            .skip_while(|l| !l.trim_start().starts_with(&format!("{property} ")))
+            .skip(1)
+            // Up to the next property, the only lines indented by two spaces.
+            .take_while(|l| l.starts_with("   "))
+            .filter_map(|l| {
+                l.trim()
+                    .strip_prefix('(')?
+                    .split_once("): ")
+                    .map(|(_, v)| v)
+            })
+            .map(|v| v.split_whitespace().next().unwrap_or(""))
+            .collect();
+        assert_eq!(listed, values, "{property}'s values in:\n{out}");
+    }
+    // A value that is not one of them: gst-launch refuses the description itself.
+    let launched = gst_tool(
+        dir.path(),
+        "gst-launch-1.0",
+        &[
+            "miketalksrc",
+            "tts=espeak-nope",
+            "text=Hi.",
+            "!",
+            "fakesink",
+        ],
+    );
+    let log = String::from_utf8_lossy(&launched.stderr).into_owned()
+        + &String::from_utf8_lossy(&launched.stdout);
+    assert!(!launched.status.success(), "{log}");
+    assert!(
+        log.contains("could not set property") && log.contains("espeak-nope"),
+        "{log}"
+    );
+    assert!(!log.contains("Setting pipeline to PAUSED"), "{log}");
+}
+
 /// Sets up `element` into two fakesinks and asks for PAUSED: the state change must fail
 /// with an error from the element saying `expected`.
 fn refuses(element: gst::Element, expected: &str) {

@@ -582,7 +582,10 @@ fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
     let pipeline = gst::parse::launch(&description).unwrap();
     let pipeline = pipeline.downcast::<gst::Pipeline>().unwrap();
     let source = pipeline.by_name("s").unwrap();
-    assert_eq!(source.property::<String>("tts"), "espeak-ng");
+    assert_eq!(
+        source.property::<gstmiketalk::plugin::Tts>("tts"),
+        gstmiketalk::plugin::Tts::EspeakNg
+    );
     let bus = pipeline.bus().unwrap();
     let _ = pipeline.set_state(gst::State::Playing);
     // A bound on a hang, not a measure of speed: the sentence renders in well under a second.

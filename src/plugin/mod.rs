@@ -63,6 +63,109 @@ impl From<Coarticulation> for crate::lipsync::Coarticulation {
     }
 }
 
+/// The `tts` property of `miketalksrc`: what speaks the text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, glib::Enum)]
+#[enum_type(name = "GstMiketalkTts")]
+pub enum Tts {
+    #[default]
+    #[enum_value(name = "Festival: a process, its voices (voice)", nick = "festival")]
+    Festival,
+    #[enum_value(
+        name = "eSpeak NG: its languages (voice), in its library",
+        nick = "espeak-ng"
+    )]
+    EspeakNg,
+    #[enum_value(
+        name = "Flite: kal, kal16, awb, rms or slt (voice), in its library",
+        nick = "flite"
+    )]
+    Flite,
+}
+
+impl From<Tts> for crate::tts::Engine {
+    fn from(t: Tts) -> Self {
+        match t {
+            Tts::Festival => crate::tts::Engine::Festival,
+            Tts::EspeakNg => crate::tts::Engine::EspeakNg,
+            Tts::Flite => crate::tts::Engine::Flite,
+        }
+    }
+}
+
+/// The `timings-format` property of `miketalksrc`: how its timing file is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, glib::Enum)]
+#[enum_type(name = "GstMiketalkTimingsFormat")]
+pub enum TimingsFormat {
+    #[default]
+    #[enum_value(name = "Auto: by the file's name and content", nick = "auto")]
+    Auto,
+    #[enum_value(name = "Praat TextGrid, long or short", nick = "textgrid")]
+    TextGrid,
+    #[enum_value(name = "HTK/HTS or Festival labels", nick = "lab")]
+    Lab,
+    #[enum_value(name = "Amazon Polly speech marks", nick = "polly")]
+    Polly,
+    #[enum_value(name = "Azure viseme events", nick = "azure")]
+    Azure,
+    #[enum_value(name = "Rhubarb Lip Sync mouth cues", nick = "rhubarb")]
+    Rhubarb,
+    #[enum_value(name = "start end phone lines, seconds", nick = "tsv")]
+    Tsv,
+}
+
+impl TimingsFormat {
+    /// The format named, None for detection.
+    pub fn format(self) -> Option<crate::timings::Format> {
+        use crate::timings::Format;
+        match self {
+            TimingsFormat::Auto => None,
+            TimingsFormat::TextGrid => Some(Format::TextGrid),
+            TimingsFormat::Lab => Some(Format::Lab),
+            TimingsFormat::Polly => Some(Format::Polly),
+            TimingsFormat::Azure => Some(Format::Azure),
+            TimingsFormat::Rhubarb => Some(Format::Rhubarb),
+            TimingsFormat::Tsv => Some(Format::Tsv),
+        }
+    }
+}
+
+/// The `phone-set` property of `miketalksrc`: the phone set of its timing file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, glib::Enum)]
+#[enum_type(name = "GstMiketalkPhoneSet")]
+pub enum PhoneSet {
+    #[default]
+    #[enum_value(name = "Auto: the set that knows most of the labels", nick = "auto")]
+    Auto,
+    #[enum_value(name = "Festival's US English (radio)", nick = "radio")]
+    Radio,
+    #[enum_value(name = "Festival's British English (mrpa)", nick = "mrpa")]
+    Mrpa,
+    #[enum_value(name = "ARPAbet, as CMUdict and MFA write it", nick = "arpabet")]
+    Arpabet,
+    #[enum_value(name = "SAMPA for English", nick = "sampa")]
+    Sampa,
+    #[enum_value(name = "X-SAMPA", nick = "x-sampa")]
+    XSampa,
+    #[enum_value(name = "IPA, the English subset", nick = "ipa")]
+    Ipa,
+}
+
+impl PhoneSet {
+    /// The set named, None for detection.
+    pub fn set(self) -> Option<crate::phoneme::PhoneSet> {
+        use crate::phoneme::PhoneSet as P;
+        match self {
+            PhoneSet::Auto => None,
+            PhoneSet::Radio => Some(P::Radio),
+            PhoneSet::Mrpa => Some(P::Mrpa),
+            PhoneSet::Arpabet => Some(P::Arpabet),
+            PhoneSet::Sampa => Some(P::Sampa),
+            PhoneSet::XSampa => Some(P::XSampa),
+            PhoneSet::Ipa => Some(P::Ipa),
+        }
+    }
+}
+
 const DEFAULT_FPS: u32 = 25;
 
 /// The settings both elements have: the voice, the face, the frame rate, how the mouth

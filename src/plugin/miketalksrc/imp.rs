@@ -19,7 +19,9 @@ use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::model::FaceModel;
 use crate::pipeline::{Clock, Format};
 use crate::plugin::output::{self, Feed, Outputs};
-use crate::plugin::{Coarticulation, Face, FaceSettings, load_model, lock, post_notice};
+use crate::plugin::{
+    Coarticulation, Face, FaceSettings, PhoneSet, TimingsFormat, Tts, load_model, lock, post_notice,
+};
 use crate::recording;
 use crate::render;
 use crate::tts::{self, Speaker};
@@ -54,12 +56,12 @@ struct Settings {
     audio_location: Option<PathBuf>,
     /// Its phones with their times; none: the jaw follows the voice's loudness.
     timings_location: Option<PathBuf>,
-    /// `None`: detected from the file's name and content.
-    timings_format: Option<String>,
+    /// Auto: detected from the file's name and content.
+    timings_format: TimingsFormat,
     /// The speech engine that speaks the text.
-    tts: tts::Engine,
-    /// `None`: detected from the labels.
-    phone_set: Option<String>,
+    tts: Tts,
+    /// Auto: detected from the labels.
+    phone_set: PhoneSet,
     /// Recognize the recording's phones (pocketsphinx) instead of reading timings.
     recognize: bool,
 }
@@ -75,10 +77,10 @@ impl Default for Settings {
             queue: DEFAULT_QUEUE,
             audio_location: None,
             timings_location: None,
-            timings_format: None,
-            phone_set: None,
+            timings_format: TimingsFormat::Auto,
+            phone_set: PhoneSet::Auto,
             recognize: false,
-            tts: tts::Engine::Festival,
+            tts: Tts::Festival,
         }
     }
 }
@@ -209,31 +211,24 @@ impl ObjectImpl for MiketalkSrc {
                     )
                     .mutable_ready()
                     .build(),
-                glib::ParamSpecString::builder("timings-format")
+                glib::ParamSpecEnum::builder_with_default("timings-format", TimingsFormat::Auto)
                     .nick("Timings format")
-                    .blurb(
-                        "auto (by the file's name and content), textgrid, lab, polly, azure, \
-                         rhubarb or tsv",
-                    )
-                    .default_value(Some("auto"))
+                    .blurb("How the timing file is written; auto: by its name and content")
                     .mutable_ready()
                     .build(),
-                glib::ParamSpecString::builder("phone-set")
+                glib::ParamSpecEnum::builder_with_default("phone-set", PhoneSet::Auto)
                     .nick("Phone set")
                     .blurb(
-                        "The timings' phone set: auto (detected from the labels), arpabet, \
-                         radio, mrpa, sampa, x-sampa or ipa",
+                        "The timing file's phone set; auto: the set that knows most of its labels",
                     )
-                    .default_value(Some("auto"))
                     .mutable_ready()
                     .build(),
-                glib::ParamSpecString::builder("tts")
+                glib::ParamSpecEnum::builder_with_default("tts", Tts::Festival)
                     .nick("Speech engine")
                     .blurb(
-                        "What speaks the text: festival, espeak-ng or flite (its voice in \
-                         voice; Festival's default voice there means the engine's). Not live",
+                        "What speaks the text (its voice in voice; Festival's default voice \
+                         there means the engine's). Not live",
                     )
-                    .default_value(Some("festival"))
                     .mutable_ready()
                     .build(),
                 glib::ParamSpecUInt::builder("queue-size")
@@ -308,14 +303,11 @@ impl ObjectImpl for MiketalkSrc {
             "audio-location" => settings.audio_location = string().map(PathBuf::from),
             "timings-location" => settings.timings_location = string().map(PathBuf::from),
             "recognize" => settings.recognize = value.get().expect("type checked upstream"),
-            "timings-format" => settings.timings_format = string().filter(|s| !is_auto(s)),
-            "phone-set" => settings.phone_set = string().filter(|s| !is_auto(s)),
-            "tts" => match tts::Engine::from_name(&string().unwrap_or_default()) {
-                Ok(engine) => settings.tts = engine,
-                Err(why) => {
-                    gst::element_imp_warning!(self, gst::ResourceError::Settings, ("{why}"))
-                }
-            },
+            "timings-format" => {
+                settings.timings_format = value.get().expect("type checked upstream")
+            }
+            "phone-set" => settings.phone_set = value.get().expect("type checked upstream"),
+            "tts" => settings.tts = value.get().expect("type checked upstream"),
             name => unimplemented!("property {name}"),
         }
     }
@@ -338,17 +330,9 @@ impl ObjectImpl for MiketalkSrc {
             "audio-location" => path_value(settings.audio_location.as_deref()),
             "timings-location" => path_value(settings.timings_location.as_deref()),
             "recognize" => settings.recognize.to_value(),
-            "timings-format" => settings
-                .timings_format
-                .clone()
-                .unwrap_or_else(|| "auto".into())
-                .to_value(),
-            "phone-set" => settings
-                .phone_set
-                .clone()
-                .unwrap_or_else(|| "auto".into())
-                .to_value(),
-            "tts" => settings.tts.name().to_value(),
+            "timings-format" => settings.timings_format.to_value(),
+            "phone-set" => settings.phone_set.to_value(),
+            "tts" => settings.tts.to_value(),
             name => unimplemented!("property {name}"),
         }
     }
@@ -547,7 +531,7 @@ impl MiketalkSrc {
             ));
         }
         let speaker = lock(&self.provided).speaker.take();
-        if speaker.is_some() || settings.tts != tts::Engine::Festival {
+        if speaker.is_some() || settings.tts != Tts::Festival {
             return self.prepare_speaker(&settings, text, speaker);
         }
         let given = {
@@ -590,7 +574,7 @@ impl MiketalkSrc {
             None => {
                 let voice = settings.face.voice.as_str();
                 let voice = (voice != festival::DEFAULT_VOICE).then_some(voice);
-                settings.tts.start(voice).map_err(init)?
+                tts::Engine::from(settings.tts).start(voice).map_err(init)?
             }
         };
         let sample_rate = speaker.sample_rate().map_err(init)?;
@@ -649,18 +633,8 @@ impl MiketalkSrc {
                 let input = |e: &dyn std::fmt::Display| {
                     gst::error_msg!(gst::ResourceError::Settings, ("{e}"))
                 };
-                let format = settings
-                    .timings_format
-                    .as_deref()
-                    .map(crate::timings::Format::from_name)
-                    .transpose()
-                    .map_err(|e| input(&e))?;
-                let set = settings
-                    .phone_set
-                    .as_deref()
-                    .map(crate::phoneme::PhoneSet::named)
-                    .transpose()
-                    .map_err(|e| input(&e))?;
+                let format = settings.timings_format.format();
+                let set = settings.phone_set.set();
                 let voiced = match (settings.recognize, &settings.timings_location) {
                     (true, Some(_)) => {
                         return refuse(
@@ -780,11 +754,6 @@ impl MiketalkSrc {
                 .build(),
         );
     }
-}
-
-/// Whether a `timings-format` or `phone-set` value asks for detection.
-fn is_auto(value: &str) -> bool {
-    value.trim().is_empty() || value.trim().eq_ignore_ascii_case("auto")
 }
 
 fn path_value(path: Option<&Path>) -> glib::Value {
