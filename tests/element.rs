@@ -946,3 +946,102 @@ fn gst_launch_speaks_a_script_file_through_the_filter_into_an_mp4() {
     assert!(seconds > 3.0, "{seconds} s in {info}");
     assert!(!info.contains("4:4:4"), "{info}");
 }
+
+/// A flushing seek through the filter, as a text source upstream answers one: the seek
+/// reaches upstream, which flushes, starts a segment at 10 s and sends its text there; the
+/// face's frames after it follow the new segment from its start.
+#[test]
+fn a_flushing_seek_through_the_filter_restarts_its_frames_in_the_new_segment() {
+    init();
+    let filter = element(
+        "miketalk",
+        "m",
+        &[
+            ("model", &common::small_model_path()),
+            ("blinks", &false),
+            ("head-motion", &0f64),
+        ],
+    );
+    let mut h = gst_check::Harness::with_element(&filter, Some("sink"), Some("video"));
+    h.set_src_caps_str("text/x-raw,format=utf8");
+    h.play();
+    let text = |pts: gst::ClockTime| {
+        let mut buffer = gst::Buffer::from_slice(b"Mama made a pie.".to_vec());
+        buffer.get_mut().unwrap().set_pts(pts);
+        buffer
+    };
+    let frame = gst::ClockTime::from_nseconds(40_000_000);
+    let (mut h, before) = common::within(DEADLINE, "the frames before the seek", move || {
+        h.push(text(gst::ClockTime::ZERO)).unwrap();
+        let pts: Vec<_> = (0..5).map(|_| h.pull().unwrap().pts().unwrap()).collect();
+        (h, pts)
+    });
+    assert_eq!(before, (0..5).map(|k| frame * k).collect::<Vec<_>>());
+
+    let at = gst::ClockTime::from_seconds(10);
+    let seek = gst::event::Seek::new(
+        1.0,
+        gst::SeekFlags::FLUSH,
+        gst::SeekType::Set,
+        at,
+        gst::SeekType::None,
+        gst::ClockTime::NONE,
+    );
+    assert!(
+        h.push_upstream_event(seek),
+        "the filter did not pass the seek on"
+    );
+    // Upstream got it (after the reconfigure events of the negotiation).
+    let mut upstream = Vec::new();
+    while let Some(e) = h.try_pull_upstream_event() {
+        upstream.push(e);
+    }
+    assert!(
+        upstream
+            .iter()
+            .any(|e| matches!(e.view(), gst::EventView::Seek(s) if s.get().3 == gst::GenericFormattedValue::from(at))),
+        "upstream got {upstream:?}"
+    );
+    // Upstream answers it: a flush, a segment from 10 s, the text there.
+    assert!(h.push_event(gst::event::FlushStart::new()));
+    assert!(h.push_event(gst::event::FlushStop::new(true)));
+    let mut segment = gst::FormattedSegment::<gst::ClockTime>::new();
+    segment.set_start(at);
+    segment.set_time(at);
+    assert!(h.push_event(gst::event::Segment::new(&segment)));
+    // What reached the harness before the flush, of the first text, is not looked at.
+    while h.try_pull().is_some() {}
+    let (mut h, after) = common::within(DEADLINE, "the frames after the seek", move || {
+        h.push(text(at)).unwrap();
+        let frames: Vec<_> = (0..5).map(|_| h.pull().unwrap()).collect();
+        (h, frames)
+    });
+    let pts: Vec<_> = after.iter().map(|b| b.pts().unwrap()).collect();
+    assert_eq!(pts, (0..5).map(|k| at + frame * k).collect::<Vec<_>>());
+    assert!(after[0].flags().contains(gst::BufferFlags::DISCONT));
+    assert!(!after[1].flags().contains(gst::BufferFlags::DISCONT));
+    // Downstream was flushed too, and got the new segment.
+    let mut events = Vec::new();
+    while let Some(e) = h.try_pull_event() {
+        events.push(e);
+    }
+    let flushed = events
+        .iter()
+        .position(|e| e.type_() == gst::EventType::FlushStop)
+        .unwrap_or_else(|| panic!("no flush-stop downstream in {events:?}"));
+    assert!(
+        events[..flushed]
+            .iter()
+            .any(|e| e.type_() == gst::EventType::FlushStart),
+        "{events:?}"
+    );
+    let segments: Vec<_> = events[flushed..]
+        .iter()
+        .filter_map(|e| match e.view() {
+            gst::EventView::Segment(s) => s.segment().clone().downcast::<gst::ClockTime>().ok(),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(segments.len(), 1, "{events:?}");
+    assert_eq!(segments[0].start(), Some(at));
+}

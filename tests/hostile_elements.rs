@@ -243,13 +243,14 @@ fn refuses_seeks(pipeline: &gst::Pipeline, element: &str) {
 }
 
 #[test]
-fn miketalksrc_and_the_filter_refuse_flushing_seeks() {
+fn miketalksrc_refuses_flushing_seeks_and_the_filter_passes_them_to_its_text_source() {
     let source = pipeline(&format!(
         "miketalksrc name=s text=\"Mama made a pie for Bob.\" model=\"{}\" \
          s.video ! fakesink s.audio ! fakesink",
         common::small_model_path()
     ));
     refuses_seeks(&source, "s");
+    // The filter's seeks go to its text's source: filesrc, which cannot seek in time.
     let (filter, _dir) = filter_pipeline(b"Mama made a pie for Bob.\n", "");
     refuses_seeks(&filter, "m");
 }

@@ -146,14 +146,30 @@ pub struct Outputs {
     control: Mutex<Option<Arc<Control>>>,
     /// The latency a live element reports: None when not live.
     latency: Arc<Mutex<Option<gst::ClockTime>>>,
+    /// The segment both pads open their stream with: a filter's upstream's, else one
+    /// from 0. Read when a pad pushes its first buffer (or EOS), so that a filter's
+    /// upstream segment, which comes after the run starts, is the one sent.
+    segment: Arc<Mutex<gst::FormattedSegment<gst::ClockTime>>>,
+}
+
+/// Who answers seeks and the seeking and latency queries on the pads: the element
+/// itself (a source: it cannot seek, and is live or not) or upstream (a filter: its
+/// text's source seeks, and its latency is upstream's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Upstream {
+    None,
+    Text,
 }
 
 /// What a pad task owns: its pad's media, and what it needs to timestamp it.
 struct Stream {
     pad: gst::Pad,
     media: Receiver<Media>,
-    /// The events that open the stream, sent before the first buffer.
+    /// The events that open the stream, sent before the first buffer with the segment.
     opening: Vec<gst::Event>,
+    /// Whether the opening and the segment went out (then the first buffer is DISCONT).
+    opened: bool,
+    segment: Arc<Mutex<gst::FormattedSegment<gst::ClockTime>>>,
     video: Option<VideoOut>,
     format: Format,
     failed: Arc<AtomicBool>,
@@ -173,7 +189,7 @@ struct Stream {
 impl Outputs {
     /// The pads of a new element, made from its class's `video` and `audio` templates
     /// (see [`templates`]), which `template` looks up by name.
-    pub fn new(template: impl Fn(&str) -> Option<gst::PadTemplate>) -> Outputs {
+    pub fn new(template: impl Fn(&str) -> Option<gst::PadTemplate>, upstream: Upstream) -> Outputs {
         let latency = Arc::new(Mutex::new(None::<gst::ClockTime>));
         let pad = |name: &str| {
             let templ = template(name).expect("the class has its pad templates");
@@ -183,18 +199,20 @@ impl Outputs {
             gst::Pad::builder_from_template(&templ)
                 .name(name)
                 .flags(gst::PadFlags::FIXED_CAPS)
-                .event_function(|pad, parent, event| match event.view() {
-                    // The face is rendered in one pass from its start: neither element
-                    // can go to another position, so it says so rather than answer a
-                    // seek it would ignore (the default answers TRUE, or passes the
-                    // seek upstream, where a filter's text has no times to seek in).
-                    gst::EventView::Seek(_) => {
+                .event_function(move |pad, parent, event| match event.view() {
+                    // A source renders the face in one pass from its start: it cannot go
+                    // to another position, so it says so rather than answer a seek it
+                    // would ignore (the default answers TRUE). A filter's seek goes to
+                    // its text's source, which flushes and starts a new segment.
+                    gst::EventView::Seek(_) if upstream == Upstream::None => {
                         gst::debug!(gst::CAT_RUST, obj = pad, "refusing a seek: not seekable");
                         false
                     }
                     _ => gst::Pad::event_default(pad, parent, event),
                 })
                 .query_function(move |pad, parent, query| match query.view_mut() {
+                    // A filter adds nothing to its upstream's latency, and seeks there.
+                    _ if upstream == Upstream::Text => gst::Pad::query_default(pad, parent, query),
                     gst::QueryViewMut::Latency(q) => {
                         match *lock(&latency) {
                             Some(min) => q.set(true, min, Some(min)),
@@ -222,7 +240,40 @@ impl Outputs {
             flow: Arc::new(Mutex::new(flow)),
             control: Mutex::new(None),
             latency,
+            segment: Arc::new(Mutex::new(gst::FormattedSegment::new())),
         }
+    }
+
+    /// The segment the pads open their streams with from now on (a filter's upstream's).
+    pub fn set_segment(&self, segment: gst::FormattedSegment<gst::ClockTime>) {
+        *lock(&self.segment) = segment;
+    }
+
+    /// Upstream flushes: both pads pass the flush on, and their tasks and the producer
+    /// stop, what is queued dropped. [`Outputs::flush_stop`] and [`Outputs::resume`]
+    /// follow.
+    pub fn flush_start(&self) {
+        for pad in [&self.video, &self.audio] {
+            pad.push_event(gst::event::FlushStart::new());
+        }
+        self.stop();
+    }
+
+    /// Upstream's flush ends: both pads pass it on and push again.
+    pub fn flush_stop(&self) {
+        for pad in [&self.video, &self.audio] {
+            pad.push_event(gst::event::FlushStop::new(true));
+        }
+    }
+
+    /// Starts both tasks again after a flush, in the same streams (their stream-start and
+    /// caps stay; the segment is sent again): the producer's new [`Feed`].
+    pub fn resume(
+        &self,
+        element: &impl IsA<gst::Element>,
+        format: Format,
+    ) -> Result<Feed, gst::ErrorMessage> {
+        self.run(element, format, false)
     }
 
     /// Adds both pads to `element` (from `constructed`).
@@ -243,6 +294,15 @@ impl Outputs {
         &self,
         element: &impl IsA<gst::Element>,
         format: Format,
+    ) -> Result<Feed, gst::ErrorMessage> {
+        self.run(element, format, true)
+    }
+
+    fn run(
+        &self,
+        element: &impl IsA<gst::Element>,
+        format: Format,
+        opening_stream: bool,
     ) -> Result<Feed, gst::ErrorMessage> {
         let negotiation = |what: String| gst::error_msg!(gst::CoreError::Negotiation, ("{what}"));
         let video_info = self.negotiate_video(format)?;
@@ -276,18 +336,23 @@ impl Outputs {
         let element = element.upcast_ref::<gst::Element>();
         let opening = |pad: &gst::Pad, name: &str, caps: gst::Caps| {
             let id = pad.create_stream_id(element, Some(name));
-            vec![
-                gst::event::StreamStart::builder(&id)
-                    .group_id(group)
-                    .build(),
-                gst::event::Caps::new(&caps),
-                gst::event::Segment::new(&gst::FormattedSegment::<gst::ClockTime>::new()),
-            ]
+            let mut events = Vec::new();
+            if opening_stream {
+                events.push(
+                    gst::event::StreamStart::builder(&id)
+                        .group_id(group)
+                        .build(),
+                );
+            }
+            events.push(gst::event::Caps::new(&caps));
+            events
         };
         let stream = |pad: &gst::Pad, media, caps, video| Stream {
             pad: pad.clone(),
             media,
             opening: opening(pad, &pad.name(), caps),
+            opened: false,
+            segment: Arc::clone(&self.segment),
             video,
             format,
             failed: Arc::clone(&failed),
@@ -410,9 +475,6 @@ impl Outputs {
 impl Stream {
     /// One turn of the pad task: the next item pushed, or the end.
     fn step(&mut self) {
-        for event in self.opening.drain(..) {
-            self.pad.push_event(event);
-        }
         let next = crossbeam_channel::select! {
             recv(self.media) -> item => item.ok(),
             recv(self.halted) -> _ => {
@@ -421,6 +483,14 @@ impl Stream {
                 return;
             }
         };
+        if !self.opened {
+            for event in self.opening.drain(..) {
+                self.pad.push_event(event);
+            }
+            let segment = lock(&self.segment).clone();
+            self.pad.push_event(gst::event::Segment::new(&segment));
+        }
+        let first = !std::mem::replace(&mut self.opened, true);
         match next {
             Some(_) if self.ended => {}
             Some(item) => {
@@ -430,6 +500,12 @@ impl Stream {
                         self.format.fps,
                         self.format.sample_rate,
                     )
+                    .map(|mut b| {
+                        if first {
+                            b.make_mut().set_flags(gst::BufferFlags::DISCONT);
+                        }
+                        b
+                    })
                     .and_then(|b| self.pad.push(b));
                 if pushed == Err(gst::FlowError::Eos) {
                     // As a base source does: EOS returned by downstream ends this pad's

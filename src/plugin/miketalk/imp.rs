@@ -67,9 +67,24 @@ struct Piece {
     at: Option<gst::ClockTime>,
 }
 
+/// What the chain and the events queue for the render thread, in stream order.
+enum Item {
+    Piece(Piece),
+    /// A new start: the pads' new feed after a flush, and the frame the next utterance
+    /// may start at (a new segment's start).
+    Restart {
+        feed: Option<Feed>,
+        frame: Option<u64>,
+    },
+}
+
 /// What the render thread is given next.
 enum Next {
     Speak(Piece),
+    Restart {
+        feed: Option<Feed>,
+        frame: Option<u64>,
+    },
     /// Upstream's EOS, after everything before it.
     End,
     /// The run stops: quit now.
@@ -80,8 +95,15 @@ enum Next {
 /// thread, and the state of both.
 #[derive(Default)]
 struct Queue {
-    pieces: VecDeque<Piece>,
+    items: VecDeque<Item>,
+    /// The bytes of text in `items`.
     bytes: usize,
+    /// How many flushes have started: the render thread tells a speech cut by a flush,
+    /// after which it goes on, from one cut because downstream ended.
+    flushes: u64,
+    /// No text since the run started or a flush ended: a segment now says where the
+    /// next speech starts.
+    fresh: bool,
     /// Upstream's EOS came: what is queued is the last.
     ended: bool,
     /// From flush-start to flush-stop, or once the run stops: the chain returns Flushing.
@@ -117,16 +139,31 @@ impl Texts {
             if let Some(done) = q.done {
                 return Err(done);
             }
-            if q.pieces.is_empty() || q.bytes + piece.text.len() <= MAX_QUEUED_BYTES {
+            if q.bytes == 0 || q.bytes + piece.text.len() <= MAX_QUEUED_BYTES {
                 break;
             }
             q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
         }
         q.bytes += piece.text.len();
-        q.pieces.push_back(piece);
+        q.fresh = false;
+        q.items.push_back(Item::Piece(piece));
         drop(q);
         self.changed.notify_all();
         Ok(gst::FlowSuccess::Ok)
+    }
+
+    /// Queues a restart (never waits): after what is queued, before what comes next.
+    fn restart(&self, feed: Option<Feed>, frame: Option<u64>) {
+        self.update(|q| q.items.push_back(Item::Restart { feed, frame }));
+    }
+
+    /// Whether no text came since the run started or the last flush ended.
+    fn fresh(&self) -> bool {
+        lock(&self.queue).fresh
+    }
+
+    fn flushes(&self) -> u64 {
+        lock(&self.queue).flushes
     }
 
     /// Upstream's EOS, after `last` (the text left without a sentence end): never waits,
@@ -135,7 +172,7 @@ impl Texts {
         self.update(|q| {
             if let Some(piece) = last {
                 q.bytes += piece.text.len();
-                q.pieces.push_back(piece);
+                q.items.push_back(Item::Piece(piece));
             }
             q.ended = true;
         });
@@ -148,11 +185,17 @@ impl Texts {
             if q.stopping {
                 return Next::Stop;
             }
-            if let Some(piece) = q.pieces.pop_front() {
-                q.bytes -= piece.text.len();
+            if let Some(item) = q.items.pop_front() {
+                let next = match item {
+                    Item::Piece(piece) => {
+                        q.bytes -= piece.text.len();
+                        Next::Speak(piece)
+                    }
+                    Item::Restart { feed, frame } => Next::Restart { feed, frame },
+                };
                 drop(q);
                 self.changed.notify_all();
-                return Next::Speak(piece);
+                return next;
             }
             if q.ended {
                 return Next::End;
@@ -165,19 +208,23 @@ impl Texts {
     fn done(&self, why: gst::FlowError) {
         self.update(|q| {
             q.done.get_or_insert(why);
-            q.pieces.clear();
+            q.items.clear();
             q.bytes = 0;
         });
     }
 
-    /// A flush starts (text not spoken yet is dropped: what is spoken stays spoken, the
-    /// output cannot go back) or stops (text is taken again).
+    /// A flush starts (what is queued is dropped, and the speech in progress is cut by
+    /// the pads' stop) or stops (text is taken again, spoken where the next segment
+    /// says).
     fn flush(&self, starting: bool) {
         self.update(|q| {
             q.flushing = starting;
             if starting {
-                q.pieces.clear();
+                q.flushes += 1;
+                q.items.clear();
                 q.bytes = 0;
+            } else {
+                q.fresh = true;
             }
         });
     }
@@ -191,10 +238,11 @@ impl Texts {
     }
 }
 
-/// One run: its text queue and its render thread.
+/// One run: its text queue, its render thread, and the format of its output.
 struct Run {
     texts: Arc<Texts>,
     render: JoinHandle<()>,
+    format: Format,
 }
 
 pub struct Miketalk {
@@ -235,7 +283,7 @@ impl ObjectSubclass for Miketalk {
             .build();
         Miketalk {
             sink,
-            outputs: Outputs::new(|name| klass.pad_template(name)),
+            outputs: Outputs::new(|name| klass.pad_template(name), output::Upstream::Text),
             settings: Mutex::new(FaceSettings::default()),
             pending: Mutex::new(Vec::new()),
             run: Mutex::new(None),
@@ -306,18 +354,6 @@ impl ElementImpl for Miketalk {
         TEMPLATES.as_ref()
     }
 
-    fn send_event(&self, event: gst::Event) -> bool {
-        match event.view() {
-            // Refused as on the src pads: the default would pass it to upstream's text,
-            // whose position says nothing of the face's.
-            gst::EventView::Seek(_) => {
-                gst::debug!(CAT, imp = self, "refusing a seek: not seekable");
-                false
-            }
-            _ => self.parent_send_event(event),
-        }
-    }
-
     fn change_state(
         &self,
         transition: gst::StateChange,
@@ -386,7 +422,10 @@ impl Miketalk {
             utterances: 0,
         };
         lock(&self.pending).clear();
+        self.outputs.set_segment(gst::FormattedSegment::new());
+        let format = state.format;
         let texts = Arc::new(Texts::default());
+        texts.update(|q| q.fresh = true);
         let weak = self.obj().downgrade();
         let render = std::thread::Builder::new()
             .name("miketalk-render".into())
@@ -400,7 +439,11 @@ impl Miketalk {
                     ("miketalk can't start its render thread: {e}")
                 )
             })?;
-        *lock(&self.run) = Some(Run { texts, render });
+        *lock(&self.run) = Some(Run {
+            texts,
+            render,
+            format,
+        });
         Ok(())
     }
 
@@ -475,11 +518,32 @@ impl Miketalk {
     fn sink_event(&self, pad: &gst::Pad, event: gst::Event) -> bool {
         gst::log!(CAT, obj = pad, "event {:?}", event.type_());
         match event.view() {
-            // The output pads send their own stream-start, caps and segment.
+            // The output pads send their own stream-start and caps.
             gst::EventView::Caps(c) => c
                 .caps()
                 .structure(0)
                 .is_some_and(|s| s.name() == "text/x-raw"),
+            // The pads' streams keep upstream's TIME segment: a text's PTS is its
+            // frames'. Text in another (a file's bytes) has no times: the pads' segment
+            // starts at 0.
+            gst::EventView::Segment(e) => {
+                let Ok(segment) = e.segment().clone().downcast::<gst::ClockTime>() else {
+                    return true;
+                };
+                self.outputs.set_segment(segment.clone());
+                if let Some(run) = lock(&self.run).as_ref()
+                    && run.texts.fresh()
+                {
+                    let fps = u64::from(run.format.fps);
+                    let frame = segment.start().map(|t| {
+                        t.nseconds()
+                            .saturating_mul(fps)
+                            .div_ceil(gst::ClockTime::SECOND.nseconds())
+                    });
+                    run.texts.restart(None, frame);
+                }
+                true
+            }
             gst::EventView::Eos(_) => {
                 // The render thread speaks what is left, then the pads push their EOS.
                 let text = std::mem::take(&mut *lock(&self.pending));
@@ -488,22 +552,37 @@ impl Miketalk {
                 }
                 true
             }
-            // Not forwarded: the output pads' streams cannot go back (their seeks are
-            // refused), so a flush only drops the text not yet spoken and frees the chain.
+            // A flush (a seek upstream): downstream flushes too, what was queued is
+            // dropped and the speech in progress cut; then the pads start again, in the
+            // segment that follows.
             gst::EventView::FlushStart(_) => {
                 if let Some(texts) = self.texts() {
                     texts.flush(true);
                 }
+                self.outputs.flush_start();
                 true
             }
             gst::EventView::FlushStop(_) => {
                 lock(&self.pending).clear();
-                if let Some(texts) = self.texts() {
-                    texts.flush(false);
+                self.outputs.flush_stop();
+                let run = lock(&self.run);
+                let Some(run) = run.as_ref() else {
+                    return true;
+                };
+                match self.outputs.resume(&*self.obj(), run.format) {
+                    Ok(feed) => run.texts.restart(Some(feed), None),
+                    Err(e) => {
+                        self.post_error_message(e);
+                        return false;
+                    }
                 }
+                run.texts.flush(false);
                 true
             }
-            _ => true,
+            // Upstream's stream-start, tags and other sticky events stay here (the pads'
+            // streams are their own); the rest goes on.
+            _ if event.is_sticky() || event.type_() == gst::EventType::Gap => true,
+            _ => gst::Pad::event_default(pad, Some(&*self.obj()), event),
         }
     }
 
@@ -629,6 +708,15 @@ fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: 
     let ended = loop {
         let piece = match texts.next() {
             Next::Speak(piece) => piece,
+            Next::Restart { feed, frame } => {
+                if let Some(feed) = feed {
+                    state.feed = feed;
+                }
+                if let Some(frame) = frame {
+                    state.next_frame = frame;
+                }
+                continue;
+            }
             Next::End => break Ok(()),
             Next::Stop => return,
         };
@@ -636,8 +724,11 @@ fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: 
         let Some(element) = element.upgrade() else {
             return;
         };
+        let flushes = texts.flushes();
         match element.imp().speak(&mut state, &piece.text, piece.at) {
             Ok(_) => {}
+            // Cut by a flush: the restart after it comes next.
+            Err(gst::FlowError::Flushing) if texts.flushes() != flushes => {}
             // A stop, or both pads' downstream took nothing more (EOS or an error there,
             // which the pad posted): the speech was cut.
             Err(gst::FlowError::Flushing) => break Err(gst::FlowError::Eos),

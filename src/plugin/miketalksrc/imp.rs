@@ -141,7 +141,7 @@ impl ObjectSubclass for MiketalkSrc {
 
     fn with_class(klass: &Self::Class) -> Self {
         MiketalkSrc {
-            outputs: Outputs::new(|name| klass.pad_template(name)),
+            outputs: Outputs::new(|name| klass.pad_template(name), output::Upstream::None),
             settings: Mutex::new(Settings::default()),
             provided: Mutex::new(Provided::default()),
             state: Mutex::new(None),
