@@ -37,7 +37,7 @@ pub const PYTHON_VAR: &str = "MIKETALK_PYTHON";
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error(
-        "pocketsphinx is not installed ({} {why}): run scripts/setup.sh, which puts it in {}",
+        "pocketsphinx is not installed ({} {why}): run scripts/setup.sh --recognizer, which puts it in {}",
         python.display(),
         venv().display()
     )]

@@ -89,7 +89,7 @@ pub struct RecordingArgs {
     pub phone_set: Option<String>,
     /// Recognize the recording's phones (US English) instead of reading a timing file: the
     /// lips close for m, b and p and round for oo, w and o, where loudness alone only moves
-    /// the jaw. Needs pocketsphinx, which scripts/setup.sh installs; noise and other
+    /// the jaw. Needs pocketsphinx, which scripts/setup.sh --recognizer installs; noise and other
     /// languages make it guess worse, and it does not know the words.
     #[arg(long, requires = "audio", conflicts_with = "timings")]
     pub recognize: bool,
