@@ -39,11 +39,21 @@ fn main() -> ExitCode {
 /// structures) in caches of its own and never gives them back: a daemon that had served
 /// 50 WebRTC viewers kept 38 MB of theirs in use, and 70 MB resident, after they left.
 /// GLib 2.76 and later allocate those blocks with malloc, which `G_SLICE=always-malloc`
-/// has 2.74 do too. GLib reads it as it loads, before `main`: so miketalk runs itself again
-/// with it set (same process, same arguments), unless it is set already.
+/// has 2.74 do too. GLib reads it as it loads, before `main`: so `serve`, the one command
+/// that runs for long, runs itself again with it set (same process, same arguments),
+/// unless it is set already (systemd/miketalk.service sets it). Every other command, and
+/// `--help`, runs as it is.
 fn allocate_slices_with_malloc() {
     use std::os::unix::process::CommandExt;
     if std::env::var_os("G_SLICE").is_some() {
+        return;
+    }
+    let serving = std::env::args_os()
+        .skip(1)
+        .find(|a| !a.to_string_lossy().starts_with('-'))
+        .is_some_and(|command| command == "serve");
+    let help = std::env::args_os().any(|a| a == "--help" || a == "-h");
+    if !serving || help {
         return;
     }
     let Ok(exe) = std::env::current_exe() else {
