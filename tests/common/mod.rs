@@ -256,22 +256,41 @@ pub fn small_model() -> (
     let (m, p) = MODEL.get_or_init(|| {
         let binary = std::env::current_exe().unwrap();
         let mut name = binary.file_stem().unwrap().to_string_lossy().into_owned();
-        // A test run again in a namespace (netns) has a folder of its own: emptying the
-        // one of the run that started it would take the model from its other tests.
-        if std::env::var_os(netns::INSIDE).is_some() {
+        // Tests run again in a namespace (netns), each a process of its own, two at a
+        // time, share a folder apart from the run that started them (emptying that one
+        // would take the model from its other tests): the first builds it, under a lock,
+        // and the others of the same run load it.
+        let run = std::env::var(netns::INSIDE).ok();
+        if run.is_some() {
             name.push_str("-netns");
         }
-        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .join("small-model")
-            .join(name);
+        let root = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("small-model");
+        std::fs::create_dir_all(&root).unwrap();
+        let dir = root.join(&name);
+        let path = dir.join("small.mtm");
+        let stamp = dir.join("built-for");
+        let _lock = run.as_ref().map(|_| {
+            let file = std::fs::File::create(root.join(format!("{name}.lock"))).unwrap();
+            use std::os::fd::AsRawFd;
+            // SAFETY: flock on a descriptor this process holds open.
+            assert_eq!(unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) }, 0);
+            file
+        });
+        if let Some(run) = &run
+            && std::fs::read_to_string(&stamp).ok().as_deref() == Some(run.as_str())
+        {
+            return (FaceModel::load(&path).unwrap(), path);
+        }
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let mut recipe = Recipe::parse(model::placeholder::RECIPE, "recipe").unwrap();
         (recipe.width, recipe.height) = (120, 96);
         let manifest = recipe.draw_into(&dir.join("faces")).unwrap();
         let built = model::build(&manifest, &|_, _| {}).unwrap();
-        let path = dir.join("small.mtm");
         built.save(&path).unwrap();
+        if let Some(run) = &run {
+            std::fs::write(&stamp, run).unwrap();
+        }
         (built, path)
     });
     (m, p)

@@ -20,7 +20,8 @@ pub fn unshare(exe: &std::path::Path) -> Command {
             "ip link set lo up && exec \"$0\" \"$@\"",
         ])
         .arg(exe)
-        .env(INSIDE, "1");
+        // The run that started it, which its small model is shared with (common::small_model).
+        .env(INSIDE, std::process::id().to_string());
     command
 }
 
