@@ -267,12 +267,15 @@ impl Outputs {
     }
 
     /// Starts both tasks again after a flush, in the same streams (their stream-start and
-    /// caps stay; the segment is sent again): the producer's new [`Feed`].
+    /// caps stay; the segment is sent again): the producer's new [`Feed`]. Tasks still
+    /// running (a flush-stop without its flush-start) are stopped first: a pad's task, once
+    /// made, would keep the old stream.
     pub fn resume(
         &self,
         element: &impl IsA<gst::Element>,
         format: Format,
     ) -> Result<Feed, gst::ErrorMessage> {
+        self.stop();
         self.run(element, format, false)
     }
 
