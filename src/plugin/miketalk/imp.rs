@@ -534,12 +534,7 @@ impl Miketalk {
                 if let Some(run) = lock(&self.run).as_ref()
                     && run.texts.fresh()
                 {
-                    let fps = u64::from(run.format.fps);
-                    let frame = segment.start().map(|t| {
-                        t.nseconds()
-                            .saturating_mul(fps)
-                            .div_ceil(gst::ClockTime::SECOND.nseconds())
-                    });
+                    let frame = segment.start().map(|t| first_frame_at(t, run.format.fps));
                     run.texts.restart(None, frame);
                 }
                 true
@@ -606,11 +601,7 @@ impl Miketalk {
             u64::from(state.format.fps),
             u64::from(state.format.sample_rate),
         );
-        let asked = at.map_or(0, |t| {
-            t.nseconds()
-                .saturating_mul(fps)
-                .div_ceil(gst::ClockTime::SECOND.nseconds())
-        });
+        let asked = at.map_or(0, |t| first_frame_at(t, state.format.fps));
         let start = asked.max(state.next_frame);
         // The gap: the face at rest, in silence.
         let rest = state.model.visemes[state.model.silence()].image.as_raw();
@@ -752,6 +743,13 @@ fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: 
     // The queues close here, after a failure is marked: the pads see the end after it.
     drop(state);
     texts.done(ended.err().unwrap_or(gst::FlowError::Eos));
+}
+
+/// The first frame at `fps` that starts at or after `t`.
+fn first_frame_at(t: gst::ClockTime, fps: u32) -> u64 {
+    t.nseconds()
+        .saturating_mul(u64::from(fps))
+        .div_ceil(gst::ClockTime::SECOND.nseconds())
 }
 
 /// Where the text up to its last complete sentence ends: after a `.`, `!`, `?` or `;`
