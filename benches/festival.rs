@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gstmiketalk::festival::{Festival, Settings};
+use miketalk_core::festival::{Festival, Settings};
 
 const SENTENCE: &str = "The quick brown fox jumps over the lazy sleeping dog.";
 

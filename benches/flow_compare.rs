@@ -9,7 +9,7 @@ mod common;
 
 use std::time::Instant;
 
-use gstmiketalk::flow::{self, Plane};
+use miketalk_core::flow::{self, Plane};
 
 fn main() {
     let dir = std::env::args()

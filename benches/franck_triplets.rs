@@ -15,10 +15,10 @@ mod common;
 use std::time::Instant;
 
 use common::{franck_clip, moving_mask, psnr_masked, ssim_masked};
-use gstmiketalk::flow::{self, Flow, Plane, SparseFlow};
-use gstmiketalk::model::extract::FrameList;
-use gstmiketalk::morph::{self, Morpher};
 use image::RgbImage;
+use miketalk_core::flow::{self, Flow, Plane, SparseFlow};
+use miketalk_core::model::extract::FrameList;
+use miketalk_core::morph::{self, Morpher};
 use rayon::prelude::*;
 
 fn dissolve(a: &RgbImage, b: &RgbImage) -> RgbImage {
@@ -215,7 +215,7 @@ fn main() {
         .expect("models/franck/frames.toml loads");
     let mut used: Vec<usize> = list.visemes.iter().map(|v| v.frame).collect();
     used.push(list.reference);
-    let frames: Vec<RgbImage> = gstmiketalk::video::Frames::open(&franck_clip())
+    let frames: Vec<RgbImage> = miketalk_core::video::Frames::open(&franck_clip())
         .expect("the clip opens")
         .map(|f| f.expect("the clip decodes").1)
         .collect();

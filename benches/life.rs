@@ -57,8 +57,8 @@ fn main() {
     let miketalk = release_binary(root, &target);
     let wrapper = root.join("scripts/life-metrics.sh");
 
-    let model = gstmiketalk::model::default_path();
-    let face = if model.file_name().and_then(|n| n.to_str()) == Some(gstmiketalk::model::FRANCK) {
+    let model = miketalk_core::model::default_path();
+    let face = if model.file_name().and_then(|n| n.to_str()) == Some(miketalk_core::model::FRANCK) {
         "the real franck face"
     } else {
         // Measured on a 4-s `say` of the placeholder: 2.8 deg/s and a one-frame "blink".
@@ -68,7 +68,7 @@ fn main() {
     };
     eprintln!("life: the default model, {face}: {}", model.display());
 
-    let clip = gstmiketalk::paths::franck_clip();
+    let clip = miketalk_core::paths::franck_clip();
     if !clip.is_file() {
         eprintln!(
             "life: no real clip at {} (scripts/fetch-franck.sh fetches it): nothing to compare with",
@@ -115,7 +115,7 @@ fn main() {
         .arg("--frames")
         .arg(format!("0:{}", (60.0 * fps).round() as u64))
         .arg("--reference")
-        .arg(gstmiketalk::paths::cache_dir().join("franck-life.json"))
+        .arg(miketalk_core::paths::cache_dir().join("franck-life.json"))
         .arg("-o")
         .arg(&minute)
         .status()
@@ -144,7 +144,7 @@ fn main() {
             .arg("--activity")
             .arg(activity)
             .arg("--reference")
-            .arg(gstmiketalk::paths::cache_dir().join("franck-life.json"))
+            .arg(miketalk_core::paths::cache_dir().join("franck-life.json"))
             .arg("-o")
             .arg(&json)
             .status()
@@ -168,7 +168,7 @@ fn main() {
 /// The real clip's measures, reused while newer than the clip and the script (the clip's
 /// 4800 frames take about half a minute of dlib on two cores).
 fn reference(wrapper: &Path, clip: &Path) -> Value {
-    let cache = gstmiketalk::paths::cache_dir();
+    let cache = miketalk_core::paths::cache_dir();
     let json = cache.join("franck-life.json");
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
     let script = wrapper.with_file_name("life_metrics.py");

@@ -150,7 +150,7 @@ fn main() {
         rows.push((name, row));
     }
 
-    let clip = gstmiketalk::paths::franck_clip();
+    let clip = miketalk_core::paths::franck_clip();
     let mut real = None;
     if clip.is_file() {
         // The real talker's head in windows as long as the sentences, on average (to 0.5 s).

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use gstmiketalk::model::{self, FaceModel, placeholder::Recipe};
+use miketalk_core::model::{self, FaceModel, placeholder::Recipe};
 
 fn timed_save_load(built: &FaceModel, dir: &std::path::Path) -> (u64, f64) {
     let path = dir.join("model.mtm");
@@ -17,7 +17,7 @@ fn timed_save_load(built: &FaceModel, dir: &std::path::Path) -> (u64, f64) {
 }
 
 fn franck() {
-    let clip = gstmiketalk::paths::franck_clip();
+    let clip = miketalk_core::paths::franck_clip();
     assert!(
         clip.is_file(),
         "{} is missing: run scripts/setup.sh",

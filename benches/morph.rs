@@ -2,17 +2,18 @@
 //! at 360×288 and 640×480, flows computed as `model build` computes them; the pairwise
 //! morph and the blends of two and three. Also the flow of one viseme pair at 360×288.
 
+use miketalk_core::tts::Speaker;
 use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, criterion_group};
-use gstmiketalk::festival::{Festival, Settings};
-use gstmiketalk::flow::Rect;
-use gstmiketalk::flow::{self, Plane, SparseFlow};
-use gstmiketalk::lipsync::{self, Coarticulation, Frame, Lipsync};
-use gstmiketalk::model;
-use gstmiketalk::model::placeholder::{self, Recipe};
-use gstmiketalk::morph::{Fill, Morpher, Settings as MorphSettings};
-use gstmiketalk::render::Renderer;
+use miketalk_core::festival::{Festival, Settings};
+use miketalk_core::flow::Rect;
+use miketalk_core::flow::{self, Plane, SparseFlow};
+use miketalk_core::lipsync::{self, Coarticulation, Frame, Lipsync};
+use miketalk_core::model;
+use miketalk_core::model::placeholder::{self, Recipe};
+use miketalk_core::morph::{Fill, Morpher, Settings as MorphSettings};
+use miketalk_core::render::Renderer;
 
 #[path = "common/say_text.rs"]
 mod say_text;
@@ -50,7 +51,7 @@ fn visemes(width: u32, height: u32) -> (Vec<image::RgbImage>, Vec<SparseFlow>) {
         .collect();
     for (i, j) in [(0, 1), (0, 2), (1, 2)] {
         let (mut a, mut b) = (flows[i * 3 + j].clone(), flows[j * 3 + i].clone());
-        gstmiketalk::morph::prepare(&mut a, &mut b, &Default::default());
+        miketalk_core::morph::prepare(&mut a, &mut b, &Default::default());
         (flows[i * 3 + j], flows[j * 3 + i]) = (a, b);
     }
     (images, flows)
@@ -151,7 +152,7 @@ fn dump(path: &str) {
     };
     let frames = say_frames(&m, coarticulation);
     // The mouth alone: the face's life (blinks, head) is not the morph's cost.
-    let mut renderer = Renderer::new(&m, 25, gstmiketalk::life::Life::STILL);
+    let mut renderer = Renderer::new(&m, 25, miketalk_core::life::Life::STILL);
     let mut all = Vec::new();
     let mut cost = [(0usize, Duration::ZERO); 4];
     for f in &frames {

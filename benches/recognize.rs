@@ -4,12 +4,13 @@
 //! The recording is Festival's voice of the say bench's text, repeated to a minute, written
 //! once as a WAV with Festival's phones as a TSV. A bench binary: the best of two runs each.
 
+use miketalk_core::tts::Speaker;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use gstmiketalk::festival::{Festival, Settings};
+use miketalk_core::festival::{Festival, Settings};
 
 #[path = "common/release.rs"]
 #[allow(dead_code)]

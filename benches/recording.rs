@@ -5,11 +5,12 @@
 //! its phones shifted along, written once into a temporary folder as a WAV and a TSV. A bench
 //! binary: the best of two runs, as × real time.
 
+use miketalk_core::tts::Speaker;
 use std::fmt::Write as _;
 use std::process::Command;
 use std::time::Instant;
 
-use gstmiketalk::festival::{Festival, Settings};
+use miketalk_core::festival::{Festival, Settings};
 
 #[path = "common/release.rs"]
 #[allow(dead_code)]

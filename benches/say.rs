@@ -11,10 +11,10 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use gstmiketalk::festival::{Festival, Settings};
-use gstmiketalk::model::{self, placeholder::Recipe};
-use gstmiketalk::pipeline::{Pipeline, template};
 use gstreamer::prelude::*;
+use miketalk::pipeline::{Pipeline, template};
+use miketalk_core::festival::{Festival, Settings};
+use miketalk_core::model::{self, placeholder::Recipe};
 
 #[path = "common/say_text.rs"]
 mod say_text;

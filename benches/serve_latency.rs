@@ -5,9 +5,9 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use gstmiketalk::festival::{Festival, Settings};
-use gstmiketalk::model::{self, placeholder::Recipe};
-use gstmiketalk::pipeline::{Pipeline, template};
+use miketalk::pipeline::{Pipeline, template};
+use miketalk_core::festival::{Festival, Settings};
+use miketalk_core::model::{self, placeholder::Recipe};
 
 fn main() {
     let dir = tempfile::tempdir().expect("a temporary folder");
@@ -17,7 +17,7 @@ fn main() {
     let festival = Festival::start(Settings::default()).expect("Festival");
     let pipeline =
         Pipeline::new(&template::load("fakesink").expect("fakesink")).expect("the pipeline");
-    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
     std::thread::sleep(Duration::from_millis(500));
     for _ in 0..15 {
         daemon

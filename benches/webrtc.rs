@@ -187,7 +187,7 @@ fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let binary = release::release_binary(root, &release::target_dir());
     // The default face: franck once set up, else the placeholder.
-    let franck = gstmiketalk::paths::data_dir().join("models/franck.mtm");
+    let franck = miketalk_core::paths::data_dir().join("models/franck.mtm");
     let model_args: Vec<String> = if franck.is_file() {
         vec!["--model".into(), franck.display().to_string()]
     } else {

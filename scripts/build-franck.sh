@@ -28,8 +28,8 @@ fi
 # What each product is made from: the frame list, the clip and the code that turns them
 # into a model; then the model and the code that renders it.
 digest() { (cd "$ROOT" && cat "$@" | sha256sum | cut -d' ' -f1); }
-model_stamp=$(digest models/franck/frames.toml Cargo.lock src/register.rs src/flow/*.rs \
-  src/model/*.rs src/video/*.rs; sha256sum "$CLIP" | cut -d' ' -f1)
+model_stamp=$(digest models/franck/frames.toml Cargo.lock crates/core/src/register.rs crates/core/src/flow/*.rs \
+  crates/core/src/model/*.rs crates/core/src/video/*.rs; sha256sum "$CLIP" | cut -d' ' -f1)
 model_current() { [ -f "$MODEL" ] && [ "$(cat "$MODEL.stamp" 2>/dev/null)" = "$model_stamp" ]; }
 
 echo "build-franck: building miketalk"

@@ -96,7 +96,7 @@ else
 fi
 
 # Phone recognition for `say --audio FILE --recognize` (with --recognizer or --tests):
-# pocketsphinx, pinned, in a venv of its own in miketalk's data folder (src/paths.rs). Its
+# pocketsphinx, pinned, in a venv of its own in miketalk's data folder (crates/core/src/paths.rs). Its
 # wheel holds the US English acoustic model and phone language model; nothing else is
 # fetched when it runs.
 POCKETSPHINX_VERSION=5.1.1

@@ -1,27 +1,8 @@
-//! miketalk: a text-to-audiovisual speech synthesizer after MikeTalk (Ezzat & Poggio,
-//! "Visual Speech Synthesis by Morphing Visemes"): text in, a talking face reading it out.
+//! The `miketalk` program: its commands, the daemon (HTTP API, RTSP, WebRTC viewers), and
+//! the pipeline runner that puts the plugin's `miketalksrc` into any gst-launch-style
+//! description. The face itself is `miketalk_core`'s; the elements are `gstmiketalk`'s.
 
 pub mod cli;
-pub mod color;
 pub mod daemon;
-pub mod festival;
-pub mod flow;
-pub mod input;
-pub mod leftovers;
-pub mod life;
-pub mod lipsync;
-pub mod live;
-pub mod model;
-pub mod morph;
-pub mod paths;
-pub mod phoneme;
 pub mod pipeline;
-pub mod plugin;
-pub mod recognize;
-pub mod recording;
-pub mod register;
-pub mod render;
-pub mod timings;
-pub mod tts;
-pub mod video;
 pub mod webrtc;

@@ -7,7 +7,7 @@ use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
     allocate_slices_with_malloc();
-    let cli = match gstmiketalk::cli::parse(std::env::args_os().collect()) {
+    let cli = match miketalk::cli::parse(std::env::args_os().collect()) {
         Ok(cli) => cli,
         Err(f) => {
             eprintln!("miketalk: {}", f.message);
@@ -25,7 +25,7 @@ fn main() -> ExitCode {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    match gstmiketalk::cli::run(cli) {
+    match miketalk::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) if f.is_broken_pipe() => ExitCode::SUCCESS,
         Err(f) => {

@@ -9,10 +9,10 @@ use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use gstmiketalk::festival::{Festival, Settings};
 use gstreamer as gst;
 use gstreamer::prelude::*;
 use gstreamer_app as gst_app;
+use miketalk_core::festival::{Festival, Settings};
 
 const TEXT: &str = "Mama made a pie for Bob.";
 

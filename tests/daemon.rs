@@ -149,9 +149,9 @@ fn filter_mode_speaks_each_line_then_exits() {
 
 #[test]
 fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
-    use gstmiketalk::festival::{Festival, Settings};
-    use gstmiketalk::pipeline::Pipeline;
-    let model = Arc::new(gstmiketalk::model::FaceModel::load(small_model()).unwrap());
+    use miketalk::pipeline::Pipeline;
+    use miketalk_core::festival::{Festival, Settings};
+    let model = Arc::new(miketalk_core::model::FaceModel::load(small_model()).unwrap());
     let festival = Festival::start(Settings::default()).unwrap();
     let fps: u32 = 25;
     // RGB, to compare with the model's rest image.
@@ -185,11 +185,11 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
             });
     }
     // Still eyes and head: the rest frames are then the rest image itself.
-    let settings = gstmiketalk::daemon::Settings {
-        life: gstmiketalk::life::Life::STILL,
+    let settings = miketalk::daemon::Settings {
+        life: miketalk_core::life::Life::STILL,
         ..Default::default()
     };
-    let daemon = gstmiketalk::daemon::Daemon::start(festival, model, pipeline, settings);
+    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, settings);
     std::thread::sleep(Duration::from_millis(300));
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));
@@ -370,7 +370,7 @@ fn a_recording_survives_sigkill_and_sigterm_finalizes_it() {
         let (status, _) = served.wait_exit(Duration::from_secs(30));
         assert_eq!(status.success(), signal == "-TERM", "{signal}: {status:?}");
         // Either way the file plays: at least the fragments written before the end.
-        let frames = gstmiketalk::video::Frames::open(&out).unwrap().count();
+        let frames = miketalk_core::video::Frames::open(&out).unwrap().count();
         assert!(frames >= 25, "{signal}: {frames} frames playable");
     }
 }

@@ -21,7 +21,7 @@ fn init() {
     static INIT: Once = Once::new();
     INIT.call_once(|| {
         gst::init().unwrap();
-        gstmiketalk::plugin::register_static().unwrap();
+        gstmiketalk::register_static().unwrap();
     });
 }
 
@@ -73,7 +73,7 @@ fn registers_with_two_always_src_pads_and_their_caps() {
     }
     assert_eq!(
         element.property::<String>("voice"),
-        gstmiketalk::festival::DEFAULT_VOICE
+        miketalk_core::festival::DEFAULT_VOICE
     );
     assert_eq!(element.property::<u32>("fps"), 25);
     // Not live: each pad answers a latency query (GStreamer's default) with none.

@@ -9,9 +9,9 @@ use std::path::Path;
 use std::process::Output;
 
 use common::{fails_with, franck_clip, franck_frames, ok, run};
-use gstmiketalk::flow::Plane;
-use gstmiketalk::model::extract::{FrameList, mouth_mask, registration_weight, warp_rgb};
-use gstmiketalk::register::{Affine, Motion, register};
+use miketalk_core::flow::Plane;
+use miketalk_core::model::extract::{FrameList, mouth_mask, registration_weight, warp_rgb};
+use miketalk_core::register::{Affine, Motion, register};
 
 const FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/franck/frames.toml");
 
@@ -41,7 +41,7 @@ fn visemes_share_the_reference_outside_the_mouth_and_differ_inside() {
         manifest_path.trim(),
         out.join("manifest.toml").to_str().unwrap()
     );
-    let manifest = gstmiketalk::model::Manifest::load(&out.join("manifest.toml")).unwrap();
+    let manifest = miketalk_core::model::Manifest::load(&out.join("manifest.toml")).unwrap();
     assert_eq!(manifest.visemes.len(), 16);
 
     let list = FrameList::load(Path::new(FRAMES)).unwrap();
@@ -233,7 +233,7 @@ fn a_model_built_from_the_clip_becomes_the_default() {
     assert!(err.contains("the real face is not built"), "{err}");
 
     let models = data.path().join("models");
-    let model = models.join(gstmiketalk::model::FRANCK);
+    let model = models.join(miketalk_core::model::FRANCK);
     ok(&run(
         &[
             "model",
@@ -261,7 +261,7 @@ fn a_model_built_from_the_clip_becomes_the_default() {
         &["say", "Hello.", "-o", mp4.to_str().unwrap()],
         data.path(),
     ));
-    let frame = gstmiketalk::video::read_frames(&mp4, &[0])
+    let frame = miketalk_core::video::read_frames(&mp4, &[0])
         .unwrap()
         .remove(0);
     assert_eq!(frame.dimensions(), (100, 110));

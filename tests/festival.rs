@@ -1,12 +1,13 @@
 //! The Festival front end against a real Festival process: timing, audio, hostile text,
 //! voices, phone sets, the sentence stream, and recovery from a killed or hung process.
 
+use miketalk_core::tts::Speaker;
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use gstmiketalk::festival::{Error, Festival, Settings};
-use gstmiketalk::phoneme::{PhoneSet, Phoneme};
+use miketalk_core::festival::{Error, Festival, Settings};
+use miketalk_core::phoneme::{PhoneSet, Phoneme};
 
 fn festival() -> Festival {
     Festival::start(Settings::default()).expect("Festival starts with its default voice")

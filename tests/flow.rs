@@ -4,7 +4,7 @@
 mod common;
 
 use common::{Rng, endpoint_error, franck_frames, smooth_field, warp_back};
-use gstmiketalk::flow::{self, Flow, Plane};
+use miketalk_core::flow::{self, Flow, Plane};
 
 #[test]
 fn flow_accuracy_on_warped_real_texture() {

@@ -410,7 +410,7 @@ fn read_until_closed(stream: &mut TcpStream, deadline: Instant) -> String {
 
 #[test]
 fn trickling_uploads_hold_no_slot_and_are_cut_off() {
-    use gstmiketalk::daemon::upload::{GRACE, UPLOADS};
+    use miketalk::daemon::upload::{GRACE, UPLOADS};
     let dir = tempfile::tempdir().unwrap();
     let (wav, _) = short_wav(dir.path());
     let served = Served::start(&[]);

@@ -18,7 +18,7 @@ fn init() {
     static INIT: Once = Once::new();
     INIT.call_once(|| {
         gst::init().unwrap();
-        gstmiketalk::plugin::register_static().unwrap();
+        gstmiketalk::register_static().unwrap();
     });
 }
 

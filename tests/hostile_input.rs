@@ -567,7 +567,7 @@ fn audio_headers_claiming_impossible_rates_are_refused_in_one_sentence() {
     use gstreamer as gst;
     use gstreamer::prelude::*;
     gst::init().unwrap();
-    gstmiketalk::plugin::register_static().unwrap();
+    gstmiketalk::register_static().unwrap();
     let pipeline = gst::parse::launch(&format!(
         "miketalksrc name=s audio-location={:?} model={:?} s.video ! fakesink s.audio ! fakesink",
         wav,

@@ -8,8 +8,9 @@ use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
 use common::served::Served;
-use gstmiketalk::daemon::Refusal;
-use gstmiketalk::daemon::http::{LIMITS, refusal};
+use miketalk::daemon::Refusal;
+use miketalk::daemon::http::LIMITS;
+use miketalk::daemon::reply::refusal;
 
 /// How long an answer may take on a loaded machine; the old server never answered at all.
 const ANSWER: Duration = Duration::from_secs(10);

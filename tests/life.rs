@@ -4,11 +4,11 @@
 
 mod common;
 
-use gstmiketalk::life::head::HeadWarp;
-use gstmiketalk::life::{Life, blink};
-use gstmiketalk::lipsync::Frame;
-use gstmiketalk::model::{FaceModel, extract::ellipse_mask};
-use gstmiketalk::render::Renderer;
+use miketalk_core::life::head::HeadWarp;
+use miketalk_core::life::{Life, blink};
+use miketalk_core::lipsync::Frame;
+use miketalk_core::model::{FaceModel, extract::ellipse_mask};
+use miketalk_core::render::Renderer;
 
 const FPS: u32 = 25;
 
@@ -258,7 +258,7 @@ fn say_takes_the_life_flags_and_refuses_bad_ones() {
         data.path(),
     );
     common::ok(&o);
-    let frames = gstmiketalk::video::Frames::open(&out).unwrap().count();
+    let frames = miketalk_core::video::Frames::open(&out).unwrap().count();
     assert!(frames > 10, "{frames} frames");
     let o = common::run(
         &["say", "Hi.", "--model", m, "--head-motion", "2"],
@@ -277,7 +277,7 @@ fn say_takes_the_life_flags_and_refuses_bad_ones() {
 #[test]
 fn both_elements_have_the_life_properties() {
     gstreamer::init().unwrap();
-    gstmiketalk::plugin::register_static().unwrap();
+    gstmiketalk::register_static().unwrap();
     for name in ["miketalksrc", "miketalk"] {
         let e = gstreamer::ElementFactory::make(name).build().unwrap();
         use gstreamer::prelude::*;
@@ -298,7 +298,7 @@ fn the_idle_live_stream_blinks_as_say_would_for_the_seed() {
     use gstreamer::prelude::*;
     use gstreamer_app as gst_app;
     gst::init().unwrap();
-    gstmiketalk::plugin::register_static().unwrap();
+    gstmiketalk::register_static().unwrap();
     let (model, path) = common::small_model();
     // The seed whose first blink comes soonest, so the stream is short.
     let (seed, first) = (0..200u64)

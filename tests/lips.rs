@@ -19,7 +19,7 @@ const CLOSED: f64 = 0.03;
 
 /// The real face `scripts/setup.sh` builds.
 fn franck_model() -> PathBuf {
-    let path = gstmiketalk::model::models_dir().join(gstmiketalk::model::FRANCK);
+    let path = miketalk_core::model::models_dir().join(miketalk_core::model::FRANCK);
     assert!(
         path.is_file(),
         "{} is missing: run scripts/setup.sh (it builds the real face)",
@@ -41,7 +41,7 @@ fn check(command: &mut Command, what: &str) -> Vec<u8> {
 
 /// praatio's bobby files, downloaded with the pip of the venv set-up made.
 fn bobby(dir: &Path) -> (PathBuf, PathBuf) {
-    let python = gstmiketalk::paths::data_dir().join("pocketsphinx/bin/python3");
+    let python = miketalk_core::paths::data_dir().join("pocketsphinx/bin/python3");
     assert!(
         python.is_file(),
         "{} is missing: run scripts/setup.sh",

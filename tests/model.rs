@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use gstmiketalk::model::{self, FaceModel, placeholder::Recipe};
-use gstmiketalk::phoneme::Phoneme;
+use miketalk_core::model::{self, FaceModel, placeholder::Recipe};
+use miketalk_core::phoneme::Phoneme;
 
 /// The shipped placeholder recipe at a small size, drawn and built into `dir`.
 fn small_model(dir: &Path) -> (FaceModel, PathBuf) {

@@ -5,9 +5,9 @@
 mod common;
 
 use common::{franck_frames, moving_mask, psnr_masked, ssim_masked};
-use gstmiketalk::flow::{self, Plane, SparseFlow};
-use gstmiketalk::morph::Morpher;
 use image::RgbImage;
+use miketalk_core::flow::{self, Plane, SparseFlow};
+use miketalk_core::morph::Morpher;
 
 fn dissolve(a: &RgbImage, b: &RgbImage) -> RgbImage {
     let mut out = a.clone();

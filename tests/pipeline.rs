@@ -4,16 +4,17 @@
 
 mod common;
 
+use miketalk_core::tts::Speaker;
 use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
-use gstmiketalk::festival::{Festival, Settings};
-use gstmiketalk::phoneme::Phoneme;
-use gstmiketalk::pipeline::{Pipeline, template};
 use gstreamer as gst;
 use gstreamer::prelude::*;
+use miketalk::pipeline::{Pipeline, template};
+use miketalk_core::festival::{Festival, Settings};
+use miketalk_core::phoneme::Phoneme;
 
 use common::small_model;
 
@@ -304,7 +305,7 @@ fn lips_close_on_every_bilabial() {
         .iter()
         .map(|t| (t * 25.0).round() as usize)
         .collect();
-    let frames = gstmiketalk::video::read_frames(&out, &indices).unwrap();
+    let frames = miketalk_core::video::read_frames(&out, &indices).unwrap();
     let closed = model.viseme_index("p").unwrap();
     for (t, frame) in bilabials.iter().zip(&frames) {
         let distance = |v: &image::RgbImage| -> u64 {

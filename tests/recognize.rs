@@ -45,7 +45,7 @@ fn python() -> PathBuf {
     static PYTHON: OnceLock<PathBuf> = OnceLock::new();
     PYTHON
         .get_or_init(|| {
-            let python = gstmiketalk::recognize::python();
+            let python = miketalk_core::recognize::python();
             assert!(
                 python.is_file(),
                 "{} is missing: run scripts/setup.sh (it installs pocketsphinx)",
@@ -61,7 +61,7 @@ fn miketalk(args: &[&str], data: &Path, python: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_miketalk"))
         .args(args)
         .env("MIKETALK_DATA", data)
-        .env(gstmiketalk::recognize::PYTHON_VAR, python)
+        .env(miketalk_core::recognize::PYTHON_VAR, python)
         .output()
         .unwrap()
 }
@@ -302,7 +302,7 @@ fn the_element_recognizes_and_refuses_timings_besides() {
     use gstreamer as gst;
     use gstreamer::prelude::*;
     gst::init().unwrap();
-    gstmiketalk::plugin::register_static().unwrap();
+    gstmiketalk::register_static().unwrap();
     // The element runs in this process: its recognizer is the one setup installed.
     python();
     let f = fixture();

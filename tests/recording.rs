@@ -648,7 +648,7 @@ fn the_element_plays_the_recording_untouched() {
     use gstreamer::prelude::*;
     use gstreamer_app as gst_app;
     gst::init().unwrap();
-    gstmiketalk::plugin::register_static().unwrap();
+    gstmiketalk::register_static().unwrap();
     let f = fixture();
     let (_, model) = common::small_model();
     let short = write("element-short.tsv", "0\t0.5\tpau\n0.5\t0.8\tm\n");
@@ -843,7 +843,7 @@ fn the_daemon_refuses_bad_recordings_with_one_sentence() {
 
     // Longer than the daemon takes: refused while decoding, not held in memory.
     let long = f.dir.path().join("long.wav");
-    let seconds = gstmiketalk::daemon::upload::LONGEST_SECONDS + 5;
+    let seconds = miketalk::daemon::upload::LONGEST_SECONDS + 5;
     common::write_wav(&long, 8000, (0..8000 * seconds).map(|_| 0i16));
     let (code, answer) = served.post_form(&[format!("audio=@{}", long.display())]);
     assert_eq!(code, 413, "{answer}");

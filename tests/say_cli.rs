@@ -15,12 +15,12 @@ fn say(args: &[&str], data: &Path) -> Output {
 }
 
 fn small_model(dir: &Path) -> std::path::PathBuf {
-    let recipe = gstmiketalk::model::placeholder::RECIPE
+    let recipe = miketalk_core::model::placeholder::RECIPE
         .replace("width = 360\nheight = 288", "width = 96\nheight = 72");
-    let mut r = gstmiketalk::model::placeholder::Recipe::parse(&recipe, "recipe").unwrap();
+    let mut r = miketalk_core::model::placeholder::Recipe::parse(&recipe, "recipe").unwrap();
     r.width = 96;
     let manifest = r.draw_into(&dir.join("faces")).unwrap();
-    let model = gstmiketalk::model::build(&manifest, &|_, _| {}).unwrap();
+    let model = miketalk_core::model::build(&manifest, &|_, _| {}).unwrap();
     let path = dir.join("small.mtm");
     model.save(&path).unwrap();
     path
@@ -171,7 +171,7 @@ fn sigterm_finishes_a_playable_file() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{:?}: {err}", o.status);
     assert!(err.contains("stopped early"), "{err}");
-    let frames = gstmiketalk::video::Frames::open(&out).unwrap().count();
+    let frames = miketalk_core::video::Frames::open(&out).unwrap().count();
     // Cut after about 3 s of a talk of minutes: a finished file of the part spoken.
     assert!((25..400).contains(&frames), "{frames} frames");
 }

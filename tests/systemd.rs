@@ -47,14 +47,14 @@ fn systemd_analyze_accepts_the_unit() {
 #[test]
 fn the_example_config_is_accepted() {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/systemd/miketalk.toml");
-    let cli = gstmiketalk::cli::parse(vec![
+    let cli = miketalk::cli::parse(vec![
         "miketalk".into(),
         "serve".into(),
         "--config".into(),
         config.into(),
     ])
     .unwrap();
-    let gstmiketalk::cli::Command::Serve(args) = cli.command else {
+    let miketalk::cli::Command::Serve(args) = cli.command else {
         panic!("not serve");
     };
     assert_eq!(args.listen, "127.0.0.1:8731");
@@ -62,7 +62,7 @@ fn the_example_config_is_accepted() {
     assert_eq!(args.out.port, 5004);
     let bad = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(bad.path(), "colour = \"blue\"\n").unwrap();
-    let err = gstmiketalk::cli::parse(vec![
+    let err = miketalk::cli::parse(vec![
         "miketalk".into(),
         "serve".into(),
         "--config".into(),

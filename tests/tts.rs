@@ -12,10 +12,10 @@ use std::sync::OnceLock;
 
 use common::video::{Video, decode as decode_video, difference, moving as mouth};
 
-use gstmiketalk::festival::Phone;
-use gstmiketalk::phoneme::Phoneme;
-use gstmiketalk::tts::espeak::{self, Espeak};
-use gstmiketalk::tts::flite;
+use miketalk_core::phoneme::Phoneme;
+use miketalk_core::speech::Phone;
+use miketalk_core::tts::espeak::{self, Espeak};
+use miketalk_core::tts::flite;
 
 /// Three m's, a p and two b's.
 const SENTENCE: &str = "Mama made a pie for Bob.";
@@ -437,7 +437,7 @@ fn ten_thousand_characters_are_spoken_sentence_by_sentence() {
     let text = "Bob made a pie. ".repeat(625);
     assert_eq!(text.len(), 10_000);
     let mut speaker = Espeak::start(Some(VOICE)).unwrap();
-    let speech = gstmiketalk::tts::Speech::new(&mut speaker, &text);
+    let speech = miketalk_core::tts::Speech::new(&mut speaker, &text);
     let mut end = 0;
     let mut count = 0;
     for u in speech {
@@ -571,7 +571,7 @@ fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
     static INIT: std::sync::Once = std::sync::Once::new();
     INIT.call_once(|| {
         gst::init().unwrap();
-        gstmiketalk::plugin::register_static().unwrap();
+        gstmiketalk::register_static().unwrap();
     });
     let (_, model) = common::small_model();
     let description = format!(
@@ -583,8 +583,8 @@ fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
     let pipeline = pipeline.downcast::<gst::Pipeline>().unwrap();
     let source = pipeline.by_name("s").unwrap();
     assert_eq!(
-        source.property::<gstmiketalk::plugin::Tts>("tts"),
-        gstmiketalk::plugin::Tts::EspeakNg
+        source.property::<gstmiketalk::Tts>("tts"),
+        gstmiketalk::Tts::EspeakNg
     );
     let bus = pipeline.bus().unwrap();
     let _ = pipeline.set_state(gst::State::Playing);

@@ -9,9 +9,9 @@ use common::{fails_with, ok, run};
 
 /// A small version of the placeholder face, drawn by `miketalk model draw` from a recipe.
 fn drawn(dir: &Path) -> PathBuf {
-    let recipe = gstmiketalk::model::placeholder::RECIPE
+    let recipe = miketalk_core::model::placeholder::RECIPE
         .replace("width = 360\nheight = 288", "width = 120\nheight = 96");
-    assert_ne!(recipe, gstmiketalk::model::placeholder::RECIPE);
+    assert_ne!(recipe, miketalk_core::model::placeholder::RECIPE);
     let path = dir.join("recipe.toml");
     std::fs::write(&path, recipe).unwrap();
     let out = ok(&run(
@@ -45,7 +45,7 @@ fn flow_writes_a_flo_file_and_a_picture() {
         &["flow", s(&a), s(&b), "-o", s(&flo), "--visualize", s(&pic)],
         dir.path(),
     ));
-    let flow = gstmiketalk::flow::flo::read(&mut std::fs::File::open(&flo).unwrap()).unwrap();
+    let flow = miketalk_core::flow::flo::read(&mut std::fs::File::open(&flo).unwrap()).unwrap();
     assert_eq!((flow.width, flow.height), (120, 96));
     assert!(
         flow.max_magnitude() > 2.0,

@@ -42,7 +42,7 @@ struct Receiver {
 impl Receiver {
     fn start() -> Receiver {
         gst::init().unwrap();
-        gstmiketalk::webrtc::register_static().unwrap();
+        miketalk::webrtc::register_static().unwrap();
         let port = free_port();
         let pipeline = gst::Pipeline::new();
         let src = gst::ElementFactory::make("whipserversrc")

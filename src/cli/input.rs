@@ -23,7 +23,7 @@ pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
         (None, Some(p)) => {
             let name = p.display().to_string();
             // A FIFO or a device could block the open or never end: `--file -` reads a pipe.
-            let file = crate::input::open_regular(p).map_err(|e| {
+            let file = miketalk_core::input::open_regular(p).map_err(|e| {
                 let hint = if e.kind() == std::io::ErrorKind::InvalidInput {
                     " (--file - reads standard input)"
                 } else {
@@ -53,12 +53,12 @@ pub fn read_text(args: &TextArgs) -> Result<String, Failure> {
     Ok(text)
 }
 
-pub use crate::festival::scheme::UNSPEAKABLE;
+pub use miketalk_core::festival::scheme::UNSPEAKABLE;
 
 /// Refuses a text of which Festival's English voices could say nothing (another script
 /// alone, emoji, punctuation): it would make a video of no frames.
 pub fn require_speakable(text: &str) -> Result<(), Failure> {
-    if crate::festival::scheme::is_speakable(text) {
+    if miketalk_core::festival::scheme::is_speakable(text) {
         Ok(())
     } else {
         Err(Failure::input(UNSPEAKABLE))

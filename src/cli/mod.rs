@@ -16,7 +16,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::festival::{self, Festival};
+use miketalk_core::festival::{self, Festival};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -77,7 +77,7 @@ pub enum VideoCommand {
         count: usize,
         /// Show only this part of each frame: X,Y,WIDTH,HEIGHT in pixels (the mouth, say).
         #[arg(long, value_name = "X,Y,W,H", value_parser = parse_region)]
-        crop: Option<crate::flow::Rect>,
+        crop: Option<miketalk_core::flow::Rect>,
         /// Thumbnail size relative to the video (or the crop).
         #[arg(long, default_value_t = 0.5, value_parser = parse_scale)]
         scale: f32,
@@ -146,7 +146,7 @@ pub struct LifeArgs {
     #[arg(long, default_value_t = 1.0, value_name = "0..1", value_parser = head_motion)]
     pub head_motion: f32,
     /// The seed of the blinks and the head's motion: the same seed, the same face.
-    #[arg(long, default_value_t = crate::life::DEFAULT_SEED)]
+    #[arg(long, default_value_t = miketalk_core::life::DEFAULT_SEED)]
     pub seed: u64,
 }
 
@@ -216,8 +216,8 @@ impl From<festival::Error> for Failure {
     }
 }
 
-impl From<crate::tts::Error> for Failure {
-    fn from(e: crate::tts::Error) -> Failure {
+impl From<miketalk_core::tts::Error> for Failure {
+    fn from(e: miketalk_core::tts::Error) -> Failure {
         if e.is_bad_input() {
             Failure::input(e)
         } else {
@@ -281,7 +281,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     video.display()
                 )));
             }
-            let layout = crate::video::SheetLayout {
+            let layout = miketalk_core::video::SheetLayout {
                 start,
                 every,
                 count,
@@ -289,17 +289,18 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 scale,
                 columns,
             };
-            let sheet = crate::video::contact_sheet(&video, &layout).map_err(|e| match e {
-                crate::video::SheetError::Font(_) => Failure::runtime(e),
-                _ => Failure::input(e),
-            })?;
+            let sheet =
+                miketalk_core::video::contact_sheet(&video, &layout).map_err(|e| match e {
+                    miketalk_core::video::SheetError::Font(_) => Failure::runtime(e),
+                    _ => Failure::input(e),
+                })?;
             output::save_png(&sheet, &output)
         }
     }
 }
 
 /// `X,Y,W,H` (pixels) as a rectangle.
-fn parse_region(text: &str) -> Result<crate::flow::Rect, String> {
+fn parse_region(text: &str) -> Result<miketalk_core::flow::Rect, String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     let numbers: Option<Vec<usize>> = parts.iter().map(|p| p.parse().ok()).collect();
     match numbers.as_deref() {
@@ -309,7 +310,7 @@ fn parse_region(text: &str) -> Result<crate::flow::Rect, String> {
                 && x <= 1 << 15
                 && y <= 1 << 15 =>
         {
-            Ok(crate::flow::Rect {
+            Ok(miketalk_core::flow::Rect {
                 x0: x,
                 y0: y,
                 x1: x + w,
@@ -362,11 +363,11 @@ pub struct VoicesArgs {
 
 fn voices(args: &VoicesArgs) -> Result<(), Failure> {
     use std::io::Write;
-    let engine = crate::tts::Engine::from_name(&args.tts).map_err(Failure::input)?;
+    let engine = miketalk_core::tts::Engine::from_name(&args.tts).map_err(Failure::input)?;
     match engine {
-        crate::tts::Engine::EspeakNg => return espeak_voices(),
-        crate::tts::Engine::Flite => return flite_voices(),
-        crate::tts::Engine::Festival => {}
+        miketalk_core::tts::Engine::EspeakNg => return espeak_voices(),
+        miketalk_core::tts::Engine::Flite => return flite_voices(),
+        miketalk_core::tts::Engine::Festival => {}
     }
     // Listing must work whichever voice is installed, so no particular one is asked for.
     let festival = Festival::start(festival::Settings::default())?;
@@ -384,10 +385,10 @@ fn voices(args: &VoicesArgs) -> Result<(), Failure> {
 
 /// espeak-ng's voices: the language `--voice` takes, and the voice's name.
 fn espeak_voices() -> Result<(), Failure> {
-    use crate::tts::espeak;
+    use miketalk_core::tts::espeak;
     use std::io::Write;
     let voices = espeak::Engine::get()
-        .map_err(crate::tts::Error::from)?
+        .map_err(miketalk_core::tts::Error::from)?
         .voices();
     let mut out = std::io::stdout().lock();
     for (language, name) in voices {
@@ -403,7 +404,7 @@ fn espeak_voices() -> Result<(), Failure> {
 
 /// Flite's voices that are installed, each tried.
 fn flite_voices() -> Result<(), Failure> {
-    use crate::tts::flite;
+    use miketalk_core::tts::flite;
     use std::io::Write;
     let mut out = std::io::stdout().lock();
     for voice in flite::VOICES {
@@ -417,7 +418,7 @@ fn flite_voices() -> Result<(), Failure> {
                 writeln!(out, "{voice}{mark}")?;
             }
             Err(e @ flite::Error::NotInstalled { .. }) => {
-                return Err(crate::tts::Error::from(e).into());
+                return Err(miketalk_core::tts::Error::from(e).into());
             }
             Err(_) => {}
         }

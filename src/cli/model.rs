@@ -8,8 +8,9 @@ use clap::Subcommand;
 
 use super::Failure;
 use super::output::save_png;
-use crate::model::extract::{FrameList, Region, Size};
-use crate::model::{self, FaceModel, placeholder::Recipe};
+use miketalk_core::model::extract::{FrameList, Size};
+use miketalk_core::model::manifest::Region;
+use miketalk_core::model::{self, FaceModel, placeholder::Recipe};
 
 #[derive(Debug, Subcommand)]
 pub enum ModelCommand {
@@ -90,7 +91,8 @@ impl From<model::Error> for Failure {
         match e {
             model::Error::Write(..)
             | model::Error::Video(
-                crate::video::Error::Init(_) | crate::video::Error::MissingElement(_),
+                miketalk_core::video::Error::Init(_)
+                | miketalk_core::video::Error::MissingElement(_),
             ) => Failure::runtime(e),
             _ => Failure::input(e),
         }
@@ -335,7 +337,9 @@ fn info(path: Option<&Path>) -> Result<(), Failure> {
         let labels: Vec<&str> = v.phonemes.iter().map(|p| p.label()).collect();
         writeln!(out, "  {:<6} {}", v.name, labels.join(" "))?;
     }
-    let at = |r: crate::flow::Rect| format!("{}×{} at ({}, {})", r.width(), r.height(), r.x0, r.y0);
+    let at = |r: miketalk_core::flow::Rect| {
+        format!("{}×{} at ({}, {})", r.width(), r.height(), r.x0, r.y0)
+    };
     match &m.eyes {
         Some(eyes) => writeln!(out, "eyes: open, half, closed over {}", at(eyes.region))?,
         None => writeln!(out, "eyes: none (no blinks)")?,

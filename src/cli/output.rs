@@ -7,7 +7,7 @@ use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 
 use super::{Failure, input::io_reason};
-use crate::leftovers;
+use miketalk_core::leftovers;
 
 pub struct Output {
     target: PathBuf,

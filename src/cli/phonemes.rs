@@ -10,8 +10,8 @@ use clap::{Args, ValueEnum};
 use serde_json::json;
 
 use super::{Failure, TextArgs, VoiceArgs, input, start_festival, text_progress};
-use crate::festival::Utterance;
-use crate::tts::{self, Speaker};
+use miketalk_core::speech::Utterance;
+use miketalk_core::tts::{self, Speaker};
 
 #[derive(Debug, Args)]
 pub struct PhonemesArgs {
@@ -93,11 +93,11 @@ fn start(
         return Ok((Box::new(festival), name, set));
     }
     let given = &voice.voice;
-    let given = (given != crate::festival::DEFAULT_VOICE).then_some(given.as_str());
+    let given = (given != miketalk_core::festival::DEFAULT_VOICE).then_some(given.as_str());
     let speaker = engine.start(given)?;
     let set = match engine {
-        tts::Engine::Flite => crate::phoneme::PhoneSet::Radio.name(),
-        _ => crate::phoneme::PhoneSet::Ipa.name(),
+        tts::Engine::Flite => miketalk_core::phoneme::PhoneSet::Radio.name(),
+        _ => miketalk_core::phoneme::PhoneSet::Ipa.name(),
     };
     Ok((
         speaker,

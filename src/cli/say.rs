@@ -15,8 +15,9 @@ use clap::Args;
 use super::model::{load_model, progress_bar as build_progress};
 use super::output::Output;
 use super::{Failure, TextArgs, VoiceArgs, input, start_festival, text_progress};
-use crate::pipeline::{self, Format, Pipeline, template};
-use crate::tts;
+use crate::pipeline::{self, Pipeline, template};
+use miketalk_core::frame::Format;
+use miketalk_core::tts;
 
 #[derive(Debug, Args)]
 pub struct SayArgs {
@@ -98,9 +99,12 @@ pub struct RecordingArgs {
 impl RecordingArgs {
     /// The recording at `--audio` made ready with its timings, each warning printed once
     /// as `warning: FILE: …`; bad input is one sentence and exit 2.
-    pub fn voiced(&self, audio: &std::path::Path) -> Result<crate::recording::Voiced, Failure> {
+    pub fn voiced(
+        &self,
+        audio: &std::path::Path,
+    ) -> Result<miketalk_core::recording::Voiced, Failure> {
         if self.recognize {
-            return crate::recognize::voiced(audio).map_err(|e| {
+            return miketalk_core::recognize::voiced(audio).map_err(|e| {
                 if e.is_bad_input() {
                     Failure::input(e)
                 } else {
@@ -111,16 +115,16 @@ impl RecordingArgs {
         let format = self
             .timings_format
             .as_deref()
-            .map(crate::timings::Format::from_name)
+            .map(miketalk_core::timings::Format::from_name)
             .transpose()
             .map_err(Failure::input)?;
         let set = self
             .phone_set
             .as_deref()
-            .map(crate::phoneme::PhoneSet::named)
+            .map(miketalk_core::phoneme::PhoneSet::named)
             .transpose()
             .map_err(Failure::input)?;
-        let voiced = crate::recording::voiced(audio, self.timings.as_deref(), format, set)
+        let voiced = miketalk_core::recording::voiced(audio, self.timings.as_deref(), format, set)
             .map_err(Failure::input)?;
         let mut shown = std::collections::BTreeSet::new();
         for (file, warning) in &voiced.warnings {
@@ -349,7 +353,7 @@ pub fn build(args: &PipelineArgs, description: &str) -> Result<Pipeline, Failure
 /// What `say` gives a face: a text, or a recording made ready with its phones.
 enum Said {
     Text(String),
-    Recording(crate::recording::Voiced),
+    Recording(miketalk_core::recording::Voiced),
 }
 
 /// The model, a started Festival, and the media format they make at `fps`.
@@ -357,7 +361,14 @@ pub fn face_and_voice(
     model: Option<&std::path::Path>,
     voice: &VoiceArgs,
     fps: u32,
-) -> Result<(crate::model::FaceModel, crate::festival::Festival, Format), Failure> {
+) -> Result<
+    (
+        miketalk_core::model::FaceModel,
+        miketalk_core::festival::Festival,
+        Format,
+    ),
+    Failure,
+> {
     let model = load_model(model, &build_progress("building the placeholder model"))?;
     let mut festival = start_festival(voice)?;
     let format = Format {
@@ -422,7 +433,7 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
         Said::Text(text) => {
             // Festival's default voice is what --voice says when it is not given.
             let voice = &args.voice.voice;
-            let voice = (voice != crate::festival::DEFAULT_VOICE).then_some(voice.as_str());
+            let voice = (voice != miketalk_core::festival::DEFAULT_VOICE).then_some(voice.as_str());
             let speaker = engine.start(voice)?;
             let model = load_model(
                 args.model.as_deref(),

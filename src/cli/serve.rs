@@ -181,7 +181,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let settings = daemon::Settings {
         fps: args.fps,
         coarticulation: args.coarticulation.nick(),
-        life: crate::life::Life {
+        life: miketalk_core::life::Life {
             blinks: args.life.blinks == super::Switch::On,
             head_motion: args.life.head_motion,
             seed: args.life.seed,
@@ -326,7 +326,13 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let unasked = !stop.load(Ordering::Relaxed);
     let summary = daemon.stop().map_err(|e| {
         let url = args.out.whip_url.as_deref().unwrap_or_default();
-        Failure::runtime(crate::webrtc::whip_failure(&e, url).unwrap_or_else(|| e.to_string()))
+        let whip = match &e {
+            crate::pipeline::Error::Element { element, message } => {
+                crate::webrtc::whip_failure(element, message, url)
+            }
+            _ => None,
+        };
+        Failure::runtime(whip.unwrap_or_else(|| e.to_string()))
     })?;
     eprintln!(
         "miketalk: stopped after {} frames ({:.1} s)",
@@ -417,7 +423,7 @@ impl ConfigFile {
     pub fn load(path: &std::path::Path) -> Result<ConfigFile, String> {
         let name = path.display();
         // Regular and small: a FIFO or a device as the config would hang the start.
-        let bytes = crate::input::read_limited(path, 1 << 20)
+        let bytes = miketalk_core::input::read_limited(path, 1 << 20)
             .map_err(|e| format!("can't read {name}: {}", crate::cli::input::io_reason(&e)))?;
         let text = String::from_utf8(bytes).map_err(|_| format!("{name} is not UTF-8 text"))?;
         toml::from_str(&text).map_err(|e| {
@@ -588,12 +594,12 @@ fn reload_token(
 }
 
 /// The token of a daemon that listens on `address`, not loopback, with none configured:
-/// the one kept in [`crate::paths::daemon_token`], or a new one made and kept there
+/// the one kept in [`miketalk_core::paths::daemon_token`], or a new one made and kept there
 /// (mode 0600) and printed once, so that the operator can find it.
 fn generated_token(address: std::net::SocketAddr) -> Result<String, Failure> {
     use std::io::{Read, Write};
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let path = crate::paths::daemon_token();
+    let path = miketalk_core::paths::daemon_token();
     let name = path.display();
     let fail = |e: std::io::Error| Failure::runtime(format!("can't keep a token in {name}: {e}"));
     if let Some(parent) = path.parent() {
@@ -640,7 +646,7 @@ fn generated_token(address: std::net::SocketAddr) -> Result<String, Failure> {
                     "{name} must be a file of this user that only it can read (chmod 600 it)"
                 )));
             }
-            let text = crate::input::read_limited(&path, 1024).map_err(fail)?;
+            let text = miketalk_core::input::read_limited(&path, 1024).map_err(fail)?;
             let token = Token::parse(String::from_utf8_lossy(&text).trim())
                 .map_err(|e| Failure::runtime(format!("{name}: {e}")))?;
             eprintln!(

@@ -8,8 +8,9 @@ use clap::{Args, ValueEnum};
 
 use super::model::{load_model, progress_bar};
 use super::{Failure, TextArgs, VoiceArgs, input, start_festival};
-use crate::lipsync::export::{self, Exporter};
-use crate::phoneme::Phoneme;
+use miketalk_core::lipsync::export::{self, Exporter};
+use miketalk_core::phoneme::Phoneme;
+use miketalk_core::tts::Speaker;
 
 #[derive(Debug, Args)]
 pub struct VisemesArgs {

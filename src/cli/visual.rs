@@ -8,8 +8,8 @@ use image::RgbImage;
 use super::Failure;
 use super::model::{load_model, progress_bar};
 use super::output::{Output, check, save_png};
-use crate::flow::{self, SparseFlow};
-use crate::morph::Morpher;
+use miketalk_core::flow::{self, SparseFlow};
+use miketalk_core::morph::Morpher;
 
 #[derive(Debug, Args)]
 pub struct FlowArgs {
@@ -112,7 +112,7 @@ pub fn morph(args: MorphArgs) -> Result<(), Failure> {
             let settings = flow::Settings::visemes();
             let mut c0 = SparseFlow::from_dense(&flow::between(&a, &b, &settings), 0.0);
             let mut c1 = SparseFlow::from_dense(&flow::between(&b, &a, &settings), 0.0);
-            crate::morph::prepare(&mut c0, &mut c1, &Default::default());
+            miketalk_core::morph::prepare(&mut c0, &mut c1, &Default::default());
             (a, b, c0, c1)
         }
         (None, None, Some(from), Some(to)) => {

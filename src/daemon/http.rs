@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
-use http_body_util::{BodyExt, Full};
+use http_body_util::Full;
 use hyper::body::{Bytes, Incoming};
 use hyper::header::{self, HeaderMap, HeaderValue};
 use hyper::service::service_fn;
@@ -41,9 +41,10 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Semaphore;
 
-use super::{Control, Refusal};
-use crate::input::truncated;
+use super::Control;
+use super::reply::{Reply, closing, error, read_body, refusal, reply};
 use crate::webrtc::whep::Whep;
+use miketalk_core::input::truncated;
 
 /// The largest request body taken.
 pub const BODY_LIMIT: usize = 64 * 1024;
@@ -72,11 +73,6 @@ pub const LIMITS: Limits = Limits {
     lifetime: Duration::from_secs(300),
     accept_backoff: Duration::from_millis(100),
 };
-
-/// A body over the limit is still read (and dropped) up to this much more: closing with it
-/// unread would reset the connection, and the reset can destroy the 413 before the client
-/// reads it.
-const DRAIN_LIMIT: usize = 1024 * 1024;
 
 /// How often the accept loop looks at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
@@ -249,8 +245,6 @@ async fn refuse_busy(mut stream: TcpStream) {
     .await;
 }
 
-pub(super) type Reply = Response<Full<Bytes>>;
-
 async fn route(api: &Api, request: Request<Incoming>) -> Reply {
     let path = request.uri().path().to_owned();
     let whep = route_of(&path).starts_with("/v1/whep");
@@ -359,7 +353,7 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
         }
         ("POST", "/v1/say") if super::upload::is_form(request.headers()) => {
             let (head, body) = request.into_parts();
-            super::upload::say(api, &head.headers, body).await
+            super::upload::say(&api.recordings, &api.control, &head.headers, body).await
         }
         ("POST", "/v1/say") if !is_json(request.headers()) => {
             refused(
@@ -654,76 +648,6 @@ fn say(api: &Api, bytes: &[u8]) -> Reply {
     }
 }
 
-/// The status and message of a refused text or recording.
-pub fn refusal(refused: &Refusal) -> (StatusCode, &'static str) {
-    match refused {
-        Refusal::Empty => (
-            StatusCode::BAD_REQUEST,
-            "the text is empty: there is nothing to say",
-        ),
-        Refusal::QueueFull => (
-            StatusCode::TOO_MANY_REQUESTS,
-            "the queue is full: try again later",
-        ),
-        Refusal::Unavailable => (
-            StatusCode::SERVICE_UNAVAILABLE,
-            "the speaker has stopped: restart the daemon",
-        ),
-    }
-}
-
-/// The body's next data by `until` (frames without data, trailers, are passed over);
-/// `None` at its end. Or the reply that ends the request: 408 saying `late()` when nothing
-/// came in time, 400 when it could not be read.
-pub(super) async fn next_data(
-    body: &mut Incoming,
-    until: tokio::time::Instant,
-    late: impl FnOnce() -> String,
-) -> Result<Option<Bytes>, Reply> {
-    loop {
-        let frame = match tokio::time::timeout_at(until, body.frame()).await {
-            Err(_) => return Err(closing(error(StatusCode::REQUEST_TIMEOUT, late()))),
-            Ok(None) => return Ok(None),
-            Ok(Some(Err(_))) => {
-                return Err(closing(error(
-                    StatusCode::BAD_REQUEST,
-                    "the request body could not be read",
-                )));
-            }
-            Ok(Some(Ok(frame))) => frame,
-        };
-        if let Ok(data) = frame.into_data() {
-            return Ok(Some(data));
-        }
-    }
-}
-
-/// The whole body, of at most `limit` bytes, in `within` from now; or the reply that
-/// refuses it.
-pub(super) async fn read_body(
-    mut body: Incoming,
-    limit: usize,
-    within: Duration,
-) -> Result<Vec<u8>, Reply> {
-    let deadline = tokio::time::Instant::now() + within;
-    let mut bytes = Vec::new();
-    let mut seen = 0;
-    let late = || format!("the body did not come within {} s", within.as_secs());
-    while let Some(data) = next_data(&mut body, deadline, late).await? {
-        seen += data.len();
-        if seen <= limit {
-            bytes.extend_from_slice(&data);
-        } else if seen > limit + DRAIN_LIMIT {
-            break;
-        }
-    }
-    if seen > limit {
-        let message = format!("the body is over {limit} bytes");
-        return Err(closing(error(StatusCode::PAYLOAD_TOO_LARGE, message)));
-    }
-    Ok(bytes)
-}
-
 /// Whether a token guards the API.
 fn has_token(token: &RwLock<Option<String>>) -> bool {
     token.read().unwrap_or_else(|e| e.into_inner()).is_some()
@@ -753,30 +677,6 @@ fn same(a: &str, b: &str) -> bool {
             .zip(b.bytes())
             .fold(0u8, |differ, (x, y)| differ | (x ^ y))
             == 0
-}
-
-pub(super) fn reply(code: StatusCode, body: serde_json::Value) -> Reply {
-    let mut reply = Response::new(Full::new(Bytes::from(body.to_string())));
-    *reply.status_mut() = code;
-    reply.headers_mut().insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("application/json"),
-    );
-    reply
-}
-
-/// A refusal with its one sentence; cut, should any echo of input in it have been left
-/// uncut.
-pub(super) fn error(code: StatusCode, message: impl Into<String>) -> Reply {
-    reply(code, json!({ "error": truncated(&message.into(), 1000) }))
-}
-
-/// A reply after which the connection is closed: what is left of its request is unknown.
-pub(super) fn closing(mut reply: Reply) -> Reply {
-    reply
-        .headers_mut()
-        .insert(header::CONNECTION, HeaderValue::from_static("close"));
-    reply
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 
 pub mod http;
 pub mod notify;
+pub mod reply;
 pub mod rtsp;
 pub mod upload;
 
@@ -13,11 +14,11 @@ use std::thread::JoinHandle;
 
 use gstreamer::prelude::*;
 
-use crate::festival::Festival;
-use crate::live::Shared;
-pub use crate::live::{Phase, Refusal, Said, Snapshot};
-use crate::model::FaceModel;
 use crate::pipeline::{self, Pipeline};
+use gstmiketalk::live::Shared;
+pub use gstmiketalk::live::{Phase, Refusal, Said, Snapshot};
+use miketalk_core::festival::Festival;
+use miketalk_core::model::FaceModel;
 
 /// Gives the memory freed after a large job (a recording decoded, or said) back to the
 /// system: glibc keeps freed pages in its arenas, so the daemon's resident size would stay
@@ -162,7 +163,7 @@ pub struct Settings {
     /// The `coarticulation` of the source: "trajectory", "dominance" or "none".
     pub coarticulation: &'static str,
     /// Blinks, head motion and their seed (`first_frame` is unused: the stream starts at 0).
-    pub life: crate::life::Life,
+    pub life: miketalk_core::life::Life,
     /// The sources' latency: how long the pipeline has to encode and send a frame.
     pub lead: std::time::Duration,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
@@ -174,7 +175,7 @@ impl Default for Settings {
         Settings {
             fps: 25,
             coarticulation: "trajectory",
-            life: crate::life::Life::default(),
+            life: miketalk_core::life::Life::default(),
             lead: std::time::Duration::from_millis(300),
             queue: 16,
         }

@@ -30,10 +30,11 @@ use hyper::header::{self, HeaderMap, HeaderValue};
 use serde_json::json;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
+use super::Control;
 use super::Said;
-use super::http::{Api, Reply, closing, error, reply};
-use crate::input::truncated;
-use crate::recording::{self, Decoding};
+use super::reply::{Reply, closing, error, next_data, read_body, refusal, reply};
+use miketalk_core::input::truncated;
+use miketalk_core::recording::{self, Decoding};
 
 /// The largest form taken: a 10-minute WAV at 48 kHz is 55 MiB.
 pub const RECORDING_LIMIT: usize = 64 * 1024 * 1024;
@@ -103,17 +104,21 @@ impl Folder {
         let prefix = format!("{FOLDER_PREFIX}{}-", std::process::id());
         let dir = tempfile::Builder::new()
             .prefix(&prefix)
-            .rand_bytes(crate::leftovers::RANDOM_LEN)
+            .rand_bytes(miketalk_core::leftovers::RANDOM_LEN)
             .permissions(std::fs::Permissions::from_mode(0o700))
             .tempdir()?;
         if let Some(parent) = dir.path().parent() {
-            crate::leftovers::sweep(parent, crate::leftovers::Kind::Folder, |name| {
-                crate::leftovers::pid_in(
-                    std::os::unix::ffi::OsStrExt::as_bytes(name),
-                    FOLDER_PREFIX.as_bytes(),
-                    b"",
-                )
-            });
+            miketalk_core::leftovers::sweep(
+                parent,
+                miketalk_core::leftovers::Kind::Folder,
+                |name| {
+                    miketalk_core::leftovers::pid_in(
+                        std::os::unix::ffi::OsStrExt::as_bytes(name),
+                        FOLDER_PREFIX.as_bytes(),
+                        b"",
+                    )
+                },
+            );
         }
         Ok(Folder(dir))
     }
@@ -139,14 +144,19 @@ fn content_type(headers: &HeaderMap) -> Option<&str> {
 }
 
 /// Says the recording a form holds: reads it, then decodes it and queues it.
-pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
+pub async fn say(
+    recordings: &Recordings,
+    control: &Control,
+    headers: &HeaderMap,
+    body: Incoming,
+) -> Reply {
     let Some(boundary) = content_type(headers).and_then(|t| multer::parse_boundary(t).ok()) else {
         return error(
             StatusCode::BAD_REQUEST,
             "the form's Content-Type has no boundary",
         );
     };
-    let folder = match FormFolder::make(&api.recordings.folder) {
+    let folder = match FormFolder::make(&recordings.folder) {
         Ok(folder) => folder,
         Err(e) => {
             return error(
@@ -155,17 +165,17 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
             );
         }
     };
-    let (length, held) = match read_form(body, &api.recordings.buffered, &folder).await {
+    let (length, held) = match read_form(body, &recordings.buffered, &folder).await {
         Ok(read) => read,
         Err(reply) => return reply,
     };
     // Only now, with the whole body in: a client that never finishes sending holds no slot.
-    let Ok(slot) = Arc::clone(&api.recordings.slots).try_acquire_owned() else {
+    let Ok(slot) = Arc::clone(&recordings.slots).try_acquire_owned() else {
         return busy(format!(
             "{UPLOADS} recordings are being taken: try again shortly"
         ));
     };
-    let rate = api.recordings.rate;
+    let rate = recordings.rate;
     let runtime = tokio::runtime::Handle::current();
     // Parsing a form of tens of megabytes, and all that follows, off the API's one thread,
     // so that it keeps answering meanwhile.
@@ -202,16 +212,13 @@ pub async fn say(api: &Api, headers: &HeaderMap, body: Incoming) -> Reply {
         .iter()
         .map(|(file, w)| format!("{file}: {w}"))
         .collect();
-    match api
-        .control
-        .say(Said::Recording(Box::new(voiced.utterance)), interrupt)
-    {
+    match control.say(Said::Recording(Box::new(voiced.utterance)), interrupt) {
         Ok(id) => reply(
             StatusCode::ACCEPTED,
             json!({ "id": id, "seconds": seconds, "warnings": warnings }),
         ),
         Err(refused) => {
-            let (code, message) = super::http::refusal(&refused);
+            let (code, message) = refusal(&refused);
             error(code, message)
         }
     }
@@ -264,14 +271,14 @@ async fn read_form(
             }
         };
         let until = slow_at.min(deadline);
-        let Some(data) = super::http::next_data(&mut body, until, late).await? else {
+        let Some(data) = next_data(&mut body, until, late).await? else {
             break;
         };
         seen += data.len();
         if seen > RECORDING_LIMIT {
             // Read on a little, so that closing does not reset the connection before the
             // client reads the 413.
-            let _ = super::http::read_body(body, 0, Duration::from_secs(1)).await;
+            let _ = read_body(body, 0, Duration::from_secs(1)).await;
             let message = format!("the body is over {RECORDING_LIMIT} bytes");
             return Err(closing(error(StatusCode::PAYLOAD_TOO_LARGE, message)));
         }
@@ -421,7 +428,7 @@ impl Form {
             multer::Error::FieldSizeExceeded { field_name, .. } => format!(
                 "the field {} is over {}: it is one word",
                 truncated(field_name.as_deref().unwrap_or_default(), ECHOED),
-                crate::input::bytes(VALUE_LIMIT)
+                miketalk_core::input::bytes(VALUE_LIMIT)
             ),
             e => truncated(&format!("the body is not a valid form ({e})"), 200),
         };
@@ -500,13 +507,13 @@ impl Form {
         let format = self
             .timings_format
             .as_deref()
-            .map(|name| crate::timings::Format::from_name(&truncated(name, ECHOED)))
+            .map(|name| miketalk_core::timings::Format::from_name(&truncated(name, ECHOED)))
             .transpose()
             .map_err(|e| (StatusCode::BAD_REQUEST, e.to_string()))?;
         let set = self
             .phone_set
             .as_deref()
-            .map(|name| crate::phoneme::PhoneSet::named(&truncated(name, ECHOED)))
+            .map(|name| miketalk_core::phoneme::PhoneSet::named(&truncated(name, ECHOED)))
             .transpose()
             .map_err(|e| (StatusCode::BAD_REQUEST, e))?;
         let decoding = Decoding {
@@ -518,8 +525,8 @@ impl Form {
         if self.recognize {
             let recording = recording::decode_with(&audio, decoding)
                 .map_err(|e| (status(&e), unfold(e.to_string())))?;
-            let phones = crate::recognize::recognize(&recording).map_err(|e| {
-                use crate::recognize::Error as E;
+            let phones = miketalk_core::recognize::recognize(&recording).map_err(|e| {
+                use miketalk_core::recognize::Error as E;
                 let code = match &e {
                     E::NotInstalled { .. } => StatusCode::SERVICE_UNAVAILABLE,
                     E::Recording(e) => status(e),

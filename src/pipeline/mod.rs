@@ -3,7 +3,6 @@
 //! elements, `video` and `audio` — with the bus watched for errors, which come back naming
 //! the element.
 
-mod picture;
 mod priming;
 pub mod template;
 
@@ -12,13 +11,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use gstreamer as gst;
-use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer_app as gst_app;
-use gstreamer_video as gst_video;
 
-use crate::plugin::miketalksrc::MiketalkSrc;
-pub use picture::{Picture, PicturePool};
+use gstmiketalk::miketalksrc::MiketalkSrc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -75,23 +71,6 @@ fn package_of(element: &str) -> &'static str {
         "that provides it (gst-inspect-1.0 lists what is installed)",
         |(_, p)| *p,
     )
-}
-
-/// What a producer hands the element's pads, in presentation order.
-pub enum Media {
-    /// Frame `index` (shown at index / fps), RGB rows without padding.
-    Video { index: u64, rgb: Picture },
-    /// Mono samples starting at sample `offset`.
-    Audio { offset: u64, samples: Vec<i16> },
-}
-
-/// The shape of the two streams.
-#[derive(Debug, Clone, Copy)]
-pub struct Format {
-    pub width: u32,
-    pub height: u32,
-    pub fps: u32,
-    pub sample_rate: u32,
 }
 
 /// What went through the pipeline.
@@ -245,7 +224,7 @@ impl Pipeline {
     /// elements fed from one made here.
     pub fn new(description: &str) -> Result<Pipeline, Error> {
         gst::init().map_err(|e| Error::Init(e.to_string()))?;
-        crate::plugin::register_static().map_err(|e| Error::Init(e.to_string()))?;
+        gstmiketalk::register_static().map_err(|e| Error::Init(e.to_string()))?;
         crate::webrtc::register_static().map_err(|e| Error::Init(e.to_string()))?;
         let element = gst::parse::launch(description).map_err(|e| {
             let message = e.to_string();
@@ -450,152 +429,6 @@ impl Pipeline {
         summary.frames = self.frames.load(Ordering::Relaxed);
         summary.samples = self.samples.load(Ordering::Relaxed);
         Ok(summary)
-    }
-}
-
-/// What turns pictures into a video pad's buffers: their layout, a pool of buffers
-/// reused as downstream lets them go, and the I420 conversion, which keeps the last
-/// picture.
-pub struct VideoOut {
-    pub info: gst_video::VideoInfo,
-    pool: gst::BufferPool,
-    i420: crate::color::I420Stream,
-}
-
-impl VideoOut {
-    /// Buffers for `info`, negotiated as `caps`.
-    pub fn new(info: gst_video::VideoInfo, caps: &gst::Caps) -> Result<VideoOut, glib::BoolError> {
-        let pool = gst_video::VideoBufferPool::new().upcast::<gst::BufferPool>();
-        let mut config = pool.config();
-        config.set_params(Some(caps), info.size() as u32, 2, 0);
-        pool.set_config(config)?;
-        pool.set_active(true)?;
-        Ok(VideoOut {
-            info,
-            pool,
-            i420: crate::color::I420Stream::new(),
-        })
-    }
-}
-
-impl Drop for VideoOut {
-    fn drop(&mut self) {
-        // Buffers still downstream are freed as they come back.
-        let _ = self.pool.set_active(false);
-    }
-}
-
-impl Media {
-    /// The buffer of this frame (RGB, or I420 converted here, laid out as `video` says,
-    /// at `fps`) or these samples
-    /// (S16LE mono at `rate`), timestamped from its frame index or sample offset: the one
-    /// frame-time rule of the appsrc path and the elements alike.
-    pub fn into_buffer(
-        self,
-        video: Option<&mut VideoOut>,
-        fps: u32,
-        rate: u32,
-    ) -> Result<gst::Buffer, gst::FlowError> {
-        let at = |n: u64, per_second: u32| {
-            gst::ClockTime::SECOND
-                .mul_div_floor(n, u64::from(per_second))
-                .ok_or(gst::FlowError::Error)
-        };
-        match self {
-            Media::Video { index, rgb } => {
-                let out = video.ok_or(gst::FlowError::NotNegotiated)?;
-                let info = &out.info;
-                let (pts, next) = (at(index, fps)?, at(index + 1, fps)?);
-                let mut buffer = out.pool.acquire_buffer(None)?;
-                {
-                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
-                    buffer.set_pts(pts);
-                    buffer.set_duration(next - pts);
-                    let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
-                    let (width, height) = (info.width() as usize, info.height() as usize);
-                    match info.format() {
-                        gst_video::VideoFormat::I420 => {
-                            let at = |i: usize| info.offset()[i];
-                            let stride = |i: usize| info.stride()[i] as usize;
-                            let planes = crate::color::Planes {
-                                offsets: [at(0), at(1), at(2)],
-                                strides: [stride(0), stride(1), stride(2)],
-                            };
-                            out.i420.convert(rgb, width, height, planes, &mut map);
-                        }
-                        _ => {
-                            // GStreamer's RGB rows are padded to 4 bytes; the renderer's
-                            // are not.
-                            let stride = info.stride()[0] as usize;
-                            let row = width * 3;
-                            for (dst, src) in
-                                map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row))
-                            {
-                                dst[..row].copy_from_slice(src);
-                            }
-                        }
-                    }
-                }
-                Ok(buffer)
-            }
-            Media::Audio { offset, samples } => {
-                let n = samples.len() as u64;
-                let (pts, end) = (at(offset, rate)?, at(offset + n, rate)?);
-                let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
-                let mut buffer = gst::Buffer::from_mut_slice(bytes);
-                {
-                    let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
-                    buffer.set_pts(pts);
-                    buffer.set_duration(end - pts);
-                    buffer.set_offset(offset);
-                    buffer.set_offset_end(offset + n);
-                }
-                Ok(buffer)
-            }
-        }
-    }
-}
-
-/// An element's clock as a live producer sees it: the running time, which starts when
-/// the pipeline starts playing and is what buffer timestamps are compared with.
-#[derive(Clone)]
-pub struct Clock {
-    element: glib::WeakRef<gst::Element>,
-}
-
-impl Clock {
-    /// The clock of `element`'s pipeline (held weakly: the element may own its producer).
-    pub fn of(element: &gst::Element) -> Clock {
-        Clock {
-            element: element.downgrade(),
-        }
-    }
-
-    fn now_and_base(&self) -> (Option<gst::Clock>, Option<gst::ClockTime>) {
-        match self.element.upgrade() {
-            Some(e) => (e.clock(), e.base_time()),
-            None => (None, None),
-        }
-    }
-
-    /// The running time, once the pipeline plays.
-    pub fn running_time(&self) -> Option<Duration> {
-        let (clock, base) = self.now_and_base();
-        let now = clock?.time().checked_sub(base?)?;
-        Some(Duration::from_nanos(now.nseconds()))
-    }
-
-    /// Waits until the running time reaches `t`; returns at once if it has. Before the
-    /// pipeline plays there is no running time: it waits a little and returns false, for
-    /// the caller to check whether it should still wait.
-    pub fn wait_until(&self, t: Duration) -> bool {
-        let (Some(clock), Some(base)) = self.now_and_base() else {
-            std::thread::sleep(Duration::from_millis(5));
-            return false;
-        };
-        let at = base + gst::ClockTime::from_nseconds(t.as_nanos() as u64);
-        let _ = clock.new_single_shot_id(at).wait();
-        true
     }
 }
 

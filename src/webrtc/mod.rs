@@ -121,14 +121,11 @@ pub fn sinks(pipeline: &gst::Bin) -> Vec<gst::Element> {
 /// The element name `whipclientsink` has in the whip template.
 pub const WHIP_SINK: &str = "whip";
 
-/// A failed push to the WHIP endpoint `url` told in one sentence, or None if `error` is not
-/// one. whipclientsink reports an endpoint's refusal or silence as a generic GStreamer
+/// A failed push to the WHIP endpoint `url` told in one sentence, or None if what `element`
+/// reported (`message`) is not one. whipclientsink reports an endpoint's refusal or silence as a generic GStreamer
 /// stream error with the signaller's words in its debug text, which name neither the
 /// endpoint nor what to do.
-pub fn whip_failure(error: &crate::pipeline::Error, url: &str) -> Option<String> {
-    let crate::pipeline::Error::Element { element, message } = error else {
-        return None;
-    };
+pub fn whip_failure(element: &str, message: &str, url: &str) -> Option<String> {
     if element != WHIP_SINK || !message.contains("Signalling error") {
         return None;
     }

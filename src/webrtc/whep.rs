@@ -451,7 +451,7 @@ fn oversized(sdp: &gst_sdp::SDPMessageRef) -> Option<String> {
         match counts.iter_mut().find(|(k, _)| *k == kind) {
             Some((_, n)) => *n += 1,
             None => {
-                let shown = crate::input::truncated(kind, 20);
+                let shown = miketalk_core::input::truncated(kind, 20);
                 return Some(format!(
                     "a section of media {shown:?}, which this stream has not"
                 ));

@@ -15,7 +15,7 @@ use image::RgbImage;
 /// The FG-NET talking-face clip, which `scripts/setup.sh` fetches. A test that needs it
 /// fails, loudly, when it is missing: it is part of the set-up, not optional.
 pub fn franck_clip() -> PathBuf {
-    let path = gstmiketalk::paths::franck_clip();
+    let path = miketalk_core::paths::franck_clip();
     assert!(
         path.is_file(),
         "{} is missing: run scripts/setup.sh (it fetches the FG-NET clip)",
@@ -36,7 +36,7 @@ pub fn franck_frames(indices: &[usize]) -> Vec<RgbImage> {
         .collect();
     if !missing.is_empty() {
         let frames =
-            gstmiketalk::video::read_frames(&franck_clip(), &missing).expect("the clip decodes");
+            miketalk_core::video::read_frames(&franck_clip(), &missing).expect("the clip decodes");
         cache.extend(missing.into_iter().zip(frames));
     }
     indices
@@ -69,7 +69,7 @@ impl Rng {
 /// The pixels that change between two frames: luma differs by more than 4 % after a
 /// light blur. Quality is measured there, where a morph can be told from a dissolve.
 pub fn moving_mask(a: &RgbImage, b: &RgbImage) -> Vec<bool> {
-    use gstmiketalk::flow::Plane;
+    use miketalk_core::flow::Plane;
     let (la, lb) = (Plane::luma(a).blur(1.0), Plane::luma(b).blur(1.0));
     la.data
         .iter()
@@ -94,7 +94,7 @@ pub fn psnr_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
 
 /// Mean SSIM (Wang et al., Gaussian window σ = 1.5, on luma) over the masked pixels.
 pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
-    use gstmiketalk::flow::Plane;
+    use miketalk_core::flow::Plane;
     let (x, y) = (Plane::luma(a), Plane::luma(b));
     let product = |p: &Plane, q: &Plane| Plane {
         width: p.width,
@@ -123,8 +123,8 @@ pub fn ssim_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> f64 {
 
 /// A smooth field: a sum of Gaussian bumps plus a gentle zoom about a random centre,
 /// scaled so that its largest displacement is `max` pixels.
-pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> gstmiketalk::flow::Flow {
-    let mut field = gstmiketalk::flow::Flow::zero(w, h);
+pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> miketalk_core::flow::Flow {
+    let mut field = miketalk_core::flow::Flow::zero(w, h);
     let bumps: Vec<[f32; 5]> = (0..4)
         .map(|_| {
             let angle = rng.range(0.0, std::f32::consts::TAU);
@@ -166,10 +166,10 @@ pub fn smooth_field(w: usize, h: usize, max: f32, rng: &mut Rng) -> gstmiketalk:
 
 /// B(x) = A(x + G(x)): the flow from B to A is then G itself.
 pub fn warp_back(
-    a: &gstmiketalk::flow::Plane,
-    g: &gstmiketalk::flow::Flow,
-) -> gstmiketalk::flow::Plane {
-    let mut b = gstmiketalk::flow::Plane::new(a.width, a.height);
+    a: &miketalk_core::flow::Plane,
+    g: &miketalk_core::flow::Flow,
+) -> miketalk_core::flow::Plane {
+    let mut b = miketalk_core::flow::Plane::new(a.width, a.height);
     for y in 0..a.height {
         for x in 0..a.width {
             let i = y * a.width + x;
@@ -182,8 +182,8 @@ pub fn warp_back(
 /// Mean end-point error and the share of pixels over 1 px, away from the borders (and
 /// from pixels whose match lies outside the image).
 pub fn endpoint_error(
-    estimate: &gstmiketalk::flow::Flow,
-    truth: &gstmiketalk::flow::Flow,
+    estimate: &miketalk_core::flow::Flow,
+    truth: &miketalk_core::flow::Flow,
     margin: usize,
 ) -> (f64, f64) {
     let (w, h) = (truth.width, truth.height);
@@ -248,10 +248,10 @@ pub fn free_udp_port() -> u16 {
 /// tests, in a folder of the binary's own that each run empties first (a static is never
 /// dropped, so a TempDir would be left behind by every run).
 pub fn small_model() -> (
-    &'static gstmiketalk::model::FaceModel,
+    &'static miketalk_core::model::FaceModel,
     &'static std::path::Path,
 ) {
-    use gstmiketalk::model::{self, FaceModel, placeholder::Recipe};
+    use miketalk_core::model::{self, FaceModel, placeholder::Recipe};
     static MODEL: OnceLock<(FaceModel, PathBuf)> = OnceLock::new();
     let (m, p) = MODEL.get_or_init(|| {
         let binary = std::env::current_exe().unwrap();

@@ -1,0 +1,107 @@
+//! Media into buffers: a video pad's pool and its I420 conversion, and the timestamps of
+//! frames and samples.
+
+use gstreamer as gst;
+use gstreamer::glib;
+use gstreamer::prelude::*;
+use gstreamer_video as gst_video;
+
+use miketalk_core::frame::Media;
+
+/// What turns pictures into a video pad's buffers: their layout, a pool of buffers
+/// reused as downstream lets them go, and the I420 conversion, which keeps the last
+/// picture.
+pub struct VideoOut {
+    pub info: gst_video::VideoInfo,
+    pool: gst::BufferPool,
+    i420: miketalk_core::color::I420Stream,
+}
+
+impl VideoOut {
+    /// Buffers for `info`, negotiated as `caps`.
+    pub fn new(info: gst_video::VideoInfo, caps: &gst::Caps) -> Result<VideoOut, glib::BoolError> {
+        let pool = gst_video::VideoBufferPool::new().upcast::<gst::BufferPool>();
+        let mut config = pool.config();
+        config.set_params(Some(caps), info.size() as u32, 2, 0);
+        pool.set_config(config)?;
+        pool.set_active(true)?;
+        Ok(VideoOut {
+            info,
+            pool,
+            i420: miketalk_core::color::I420Stream::new(),
+        })
+    }
+}
+
+impl Drop for VideoOut {
+    fn drop(&mut self) {
+        // Buffers still downstream are freed as they come back.
+        let _ = self.pool.set_active(false);
+    }
+}
+
+/// The buffer of `media`: a frame (RGB, or I420 converted here, laid out as `video` says,
+/// at `fps`) or samples (S16LE mono at `rate`), timestamped from its frame index or sample
+/// offset: the one frame-time rule of the elements.
+pub fn buffer(
+    media: Media,
+    video: Option<&mut VideoOut>,
+    fps: u32,
+    rate: u32,
+) -> Result<gst::Buffer, gst::FlowError> {
+    let at = |n: u64, per_second: u32| {
+        gst::ClockTime::SECOND
+            .mul_div_floor(n, u64::from(per_second))
+            .ok_or(gst::FlowError::Error)
+    };
+    match media {
+        Media::Video { index, rgb } => {
+            let out = video.ok_or(gst::FlowError::NotNegotiated)?;
+            let info = &out.info;
+            let (pts, next) = (at(index, fps)?, at(index + 1, fps)?);
+            let mut buffer = out.pool.acquire_buffer(None)?;
+            {
+                let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
+                buffer.set_pts(pts);
+                buffer.set_duration(next - pts);
+                let mut map = buffer.map_writable().map_err(|_| gst::FlowError::Error)?;
+                let (width, height) = (info.width() as usize, info.height() as usize);
+                match info.format() {
+                    gst_video::VideoFormat::I420 => {
+                        let at = |i: usize| info.offset()[i];
+                        let stride = |i: usize| info.stride()[i] as usize;
+                        let planes = miketalk_core::color::Planes {
+                            offsets: [at(0), at(1), at(2)],
+                            strides: [stride(0), stride(1), stride(2)],
+                        };
+                        out.i420.convert(rgb, width, height, planes, &mut map);
+                    }
+                    _ => {
+                        // GStreamer's RGB rows are padded to 4 bytes; the renderer's
+                        // are not.
+                        let stride = info.stride()[0] as usize;
+                        let row = width * 3;
+                        for (dst, src) in map.chunks_exact_mut(stride).zip(rgb.chunks_exact(row)) {
+                            dst[..row].copy_from_slice(src);
+                        }
+                    }
+                }
+            }
+            Ok(buffer)
+        }
+        Media::Audio { offset, samples } => {
+            let n = samples.len() as u64;
+            let (pts, end) = (at(offset, rate)?, at(offset + n, rate)?);
+            let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
+            let mut buffer = gst::Buffer::from_mut_slice(bytes);
+            {
+                let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
+                buffer.set_pts(pts);
+                buffer.set_duration(end - pts);
+                buffer.set_offset(offset);
+                buffer.set_offset_end(offset + n);
+            }
+            Ok(buffer)
+        }
+    }
+}

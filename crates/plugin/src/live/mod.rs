@@ -1,0 +1,186 @@
+//! The live face: a stream that never stops (the face at rest when nothing is said), a
+//! Festival speaker that synthesizes queued texts ahead of it, and the one state both
+//! share. `miketalksrc is-live=true` runs it; `serve` drives it through [`Shared`].
+
+mod clock;
+pub mod metrics;
+pub mod state;
+pub mod stream;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam_channel::Sender;
+
+pub use clock::Clock;
+use miketalk_core::festival::Festival;
+use miketalk_core::frame::Media;
+use miketalk_core::model::FaceModel;
+pub use state::{Event, Phase, Refusal, Said, Shared, Snapshot};
+pub use stream::{Notice, Pace};
+
+/// Where the stream goes: what takes its media, what hears of requests starting and
+/// ending, and the flag that stops it.
+pub struct Output {
+    pub deliver: Box<dyn Fn(Media) -> bool + Send>,
+    pub notice: Box<dyn Fn(Notice) + Send>,
+    pub stop: Arc<AtomicBool>,
+}
+
+/// A running live face: the speaker and the stream threads.
+pub struct Engine {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Engine {
+    /// Starts the speaker (with `festival`) and the stream (of `model`, paced on `clock`)
+    /// into `out`, taking requests from `shared`. Both stop when `out.stop` is set.
+    pub fn start(
+        festival: Festival,
+        model: Arc<FaceModel>,
+        shared: Arc<Shared>,
+        (pace, clock): (Pace, Clock),
+        out: Output,
+    ) -> std::io::Result<Engine> {
+        let Output {
+            deliver,
+            notice,
+            stop,
+        } = out;
+        let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
+        let speaker = {
+            let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("speaker".into())
+                .spawn(move || {
+                    let _gone = SpeakerGone(&shared);
+                    speak(festival, &shared, &events_tx, &stop);
+                })?
+        };
+        let live = {
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("live".into())
+                .spawn(move || {
+                    stream::Live::new(&model, pace, &shared, clock)
+                        .run(&events_rx, &*deliver, &stop, &*notice)
+                })
+        };
+        let live = match live {
+            Ok(t) => t,
+            Err(e) => {
+                stop.store(true, Ordering::SeqCst);
+                let _ = speaker.join();
+                return Err(e);
+            }
+        };
+        Ok(Engine {
+            stop,
+            threads: vec![speaker, live],
+        })
+    }
+
+    /// Stops both threads and joins them.
+    pub fn stop(mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Tells the state, however the speaker ends, that nothing more will be synthesized.
+struct SpeakerGone<'a>(&'a Shared);
+
+impl Drop for SpeakerGone<'_> {
+    fn drop(&mut self) {
+        self.0.speaker_stopped();
+    }
+}
+
+/// The Festival speaker: synthesizes queued texts sentence by sentence, ahead of the
+/// stream, and ends each request with an [`Event::End`] behind its sentences. A recording
+/// goes to the stream as it is, with its end behind it.
+fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
+    while !stop.load(Ordering::Relaxed) {
+        let Some(taken) = shared.take(Duration::from_millis(50)) else {
+            continue;
+        };
+        let text = match taken.said {
+            Said::Text(text) => text,
+            Said::Recording(utterance) => {
+                let id = taken.id;
+                let sentence = Event::Sentence {
+                    id,
+                    utterance: *utterance,
+                };
+                let end = Event::End {
+                    id,
+                    outcome: Phase::Done,
+                };
+                if !send(events, sentence, stop) || !send(events, end, stop) {
+                    return;
+                }
+                continue;
+            }
+        };
+        let mut outcome = Phase::Done;
+        for sentence in miketalk_core::speech::Sentences::new(&text) {
+            if shared.lock().generation() != taken.generation || stop.load(Ordering::Relaxed) {
+                outcome = Phase::Interrupted;
+                break;
+            }
+            let result = festival.synthesize(sentence);
+            shared.lock().festival_restarts(festival.restarts());
+            match result {
+                Ok(u) if u.is_empty() => {}
+                Ok(utterance) => {
+                    let id = taken.id;
+                    if !send(events, Event::Sentence { id, utterance }, stop) {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!("utterance {} failed: {e}", taken.id);
+                    outcome = Phase::Failed;
+                    break;
+                }
+            }
+            // Festival's heap grows with every utterance until it is collected. Collect
+            // (~15 ms) unless it would delay what the stream waits for: a queued text
+            // with no sentence already on its way.
+            if (shared.lock().nothing_waits() || !events.is_empty())
+                && let Err(e) = festival.collect_garbage()
+            {
+                tracing::warn!("Festival's garbage collection failed: {e}");
+            }
+        }
+        let end = Event::End {
+            id: taken.id,
+            outcome,
+        };
+        if !send(events, end, stop) {
+            return;
+        }
+    }
+}
+
+/// Sends `event` to the stream, waiting for room unless `stop` is set; false when the
+/// stream is gone or stopping.
+fn send(events: &Sender<Event>, event: Event, stop: &AtomicBool) -> bool {
+    let mut event = event;
+    loop {
+        match events.send_timeout(event, Duration::from_millis(50)) {
+            Ok(()) => return true,
+            Err(crossbeam_channel::SendTimeoutError::Timeout(back))
+                if !stop.load(Ordering::Relaxed) =>
+            {
+                event = back
+            }
+            Err(_) => return false,
+        }
+    }
+}
