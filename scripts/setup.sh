@@ -19,14 +19,17 @@ for arg in "$@"; do
   esac
 done
 
-PACKAGES=(
-  # Build: GStreamer 1.22 development headers for the gstreamer-rs crates.
+# Build: GStreamer 1.22 development headers for the gstreamer-rs crates. Installed first,
+# so that the Rust build can start while the rest is installed.
+BUILD_PACKAGES=(
   pkg-config
   libglib2.0-dev
   libgstreamer1.0-dev
   libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev
   libgstrtspserver-1.0-dev
+)
+PACKAGES=(
   # Run: the elements the pipelines use (x264enc, avenc_aac, mp4mux, rtp, opus ...).
   gstreamer1.0-tools
   gstreamer1.0-plugins-base
@@ -81,18 +84,47 @@ else
   SUDO=
 fi
 
-missing=()
-for p in "${PACKAGES[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup: all ${#PACKAGES[@]} system packages already installed"
-else
-  echo "setup: installing ${missing[*]}"
+# The packages of a list not yet installed.
+missing() {
+  for p in "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || echo "$p"
+  done
+}
+UPDATED=0
+install() {
+  [ $# -eq 0 ] && return 0
+  echo "setup: installing $*"
   export DEBIAN_FRONTEND=noninteractive
-  $SUDO apt-get update -q
-  $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+  if [ "$UPDATED" = 0 ]; then
+    $SUDO apt-get update -q
+    UPDATED=1
+  fi
+  $SUDO apt-get install -y -q --no-install-recommends "$@"
+}
+
+install $(missing "${BUILD_PACKAGES[@]}")
+
+# The Rust build (what build-franck.sh needs first) runs beside the rest of the set-up: the
+# packages below and the clip's download take no build's headers.
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "setup: cargo is not on the PATH: install Rust (rustup) first" >&2
+  exit 1
+fi
+mkdir -p "$TARGET"
+BUILD_LOG="$TARGET/setup-build.log"
+echo "setup: building miketalk (cargo build --release) beside the rest; its log: $BUILD_LOG"
+cargo build --release --manifest-path "$ROOT/Cargo.toml" >"$BUILD_LOG" 2>&1 &
+BUILD=$!
+# Should the set-up fail before it waits for the build, the build is not left running.
+trap 'kill $BUILD 2>/dev/null || true' EXIT
+
+rest=$(missing "${PACKAGES[@]}")
+if [ -z "$rest" ] && [ "$UPDATED" = 0 ]; then
+  echo "setup: all $(( ${#BUILD_PACKAGES[@]} + ${#PACKAGES[@]} )) system packages already installed"
+else
+  install $rest
 fi
 
 # Phone recognition for `say --audio FILE --recognize` (with --recognizer or --tests):
@@ -112,10 +144,15 @@ if [ "$RECOGNIZER" = 1 ]; then
 fi
 
 "$(dirname "$0")/fetch-franck.sh"
-"$(dirname "$0")/build-franck.sh"
 
-ROOT=$(cd "$(dirname "$0")/.." && pwd)
-TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
+if ! wait $BUILD; then
+  tail -n 40 "$BUILD_LOG" >&2
+  echo "setup: the Rust build failed (the lines above are the end of $BUILD_LOG)" >&2
+  exit 1
+fi
+trap - EXIT
+echo "setup: built miketalk"
+"$(dirname "$0")/build-franck.sh"
 
 # The contact sheet of the mouth in docs/lipsync.md: "My mama baked a big apple pie." with
 # the default face, 20 frames of the lips from frame 4, into docs/mouth-sheet.png (ignored
