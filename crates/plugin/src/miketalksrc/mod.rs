@@ -3,8 +3,11 @@
 //! the face plays at rest and speaks each text it is given.
 
 mod imp;
+mod preparation;
+mod run;
+mod settings;
 
-pub use imp::{MAX_TEXT_BYTES, UNSPEAKABLE};
+pub use settings::{MAX_TEXT_BYTES, UNSPEAKABLE};
 
 use gstreamer as gst;
 use gstreamer::glib;
