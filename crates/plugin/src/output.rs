@@ -37,6 +37,9 @@ const VIDEO_QUEUE_FRAMES: usize = 8;
 /// audio backs up. 30 s of 16 kHz mono is under 1 MB.
 const AUDIO_QUEUE_SECONDS: usize = 30;
 
+/// What a producer's own waits need to end when the run finishes.
+type Unlock = Box<dyn Fn() + Send + Sync>;
+
 /// A run's two signals. Each is given once, by dropping its sender: every receiver's
 /// wait then ends at once, whoever waits and however many.
 struct Control {
@@ -44,13 +47,29 @@ struct Control {
     stop: Arc<AtomicBool>,
     finish: Mutex<Option<Sender<()>>>,
     halt: Mutex<Option<Sender<()>>>,
+    /// The producer's unlocks (its clock wait, its waits for work), called on `finish`.
+    unlocks: Mutex<Vec<Unlock>>,
 }
 
 impl Control {
     /// The producer stops; the pads push what is queued, then EOS.
     fn finish(&self) {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.store(true, Ordering::SeqCst);
         lock(&self.finish).take();
+        for unlock in lock(&self.unlocks).iter() {
+            unlock();
+        }
+    }
+
+    /// Adds `unlock` to what `finish` calls; called at once if the run has finished.
+    fn on_finish(&self, unlock: Unlock) {
+        let mut unlocks = lock(&self.unlocks);
+        if lock(&self.finish).is_none() {
+            drop(unlocks);
+            unlock();
+        } else {
+            unlocks.push(unlock);
+        }
     }
 
     /// The pads stop now (and the producer with them).
@@ -94,6 +113,7 @@ pub struct Feed {
     /// Ends its waits when the run finishes (or halts): it is never sent to.
     finished: Receiver<()>,
     failed: Arc<AtomicBool>,
+    control: Arc<Control>,
 }
 
 impl Feed {
@@ -127,6 +147,12 @@ impl Feed {
 
     pub fn stopping(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Makes the run's finish (a stop, an EOS asked for, both pads' downstream ended)
+    /// also call `unlock`: what ends a producer's own waits, as an element's unlock does.
+    pub fn on_finish(&self, unlock: impl Fn() + Send + Sync + 'static) {
+        self.control.on_finish(Box::new(unlock));
     }
 
     /// The run failed and said so on the bus: the pads end without EOS, which would claim
@@ -330,6 +356,7 @@ impl Outputs {
             stop: Arc::clone(&stop),
             finish: Mutex::new(Some(finish)),
             halt: Mutex::new(Some(halt)),
+            unlocks: Mutex::new(Vec::new()),
         });
         let failed = Arc::new(AtomicBool::new(false));
         let (video_tx, video_rx) = crossbeam_channel::bounded(VIDEO_QUEUE_FRAMES);
@@ -386,6 +413,7 @@ impl Outputs {
             stop,
             finished,
             failed,
+            control,
         })
     }
 

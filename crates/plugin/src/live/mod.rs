@@ -10,7 +10,6 @@ pub mod stream;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use crossbeam_channel::Sender;
 
@@ -32,12 +31,24 @@ pub struct Output {
 /// A running live face: the speaker and the stream threads.
 pub struct Engine {
     stop: Arc<AtomicBool>,
+    /// What ends their waits: the stream's on the clock, the speaker's for a text.
+    clock: Clock,
+    shared: Arc<Shared>,
     threads: Vec<JoinHandle<()>>,
+}
+
+/// Ends the waits of a live face whose stop flag is set: the stream's clock wait (it
+/// then ends, and with it the speaker's wait to hand it a sentence) and the speaker's
+/// wait for a text.
+pub fn wake(clock: &Clock, shared: &Shared) {
+    clock.unlock();
+    shared.wake_speaker();
 }
 
 impl Engine {
     /// Starts the speaker (with `festival`) and the stream (of `model`, paced on `clock`)
-    /// into `out`, taking requests from `shared`. Both stop when `out.stop` is set.
+    /// into `out`, taking requests from `shared`. Both stop when `out.stop` is set and
+    /// their waits are ended ([`wake`], which [`Engine::stop`] calls).
     pub fn start(
         festival: Festival,
         model: Arc<FaceModel>,
@@ -51,6 +62,7 @@ impl Engine {
             stop,
         } = out;
         let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
+        let waker = (clock.clone(), Arc::clone(&shared));
         let speaker = {
             let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
             std::thread::Builder::new()
@@ -62,6 +74,7 @@ impl Engine {
         };
         let live = {
             let stop = Arc::clone(&stop);
+            let shared = Arc::clone(&shared);
             std::thread::Builder::new()
                 .name("live".into())
                 .spawn(move || {
@@ -73,12 +86,16 @@ impl Engine {
             Ok(t) => t,
             Err(e) => {
                 stop.store(true, Ordering::SeqCst);
+                wake(&waker.0, &waker.1);
                 let _ = speaker.join();
                 return Err(e);
             }
         };
+        let (clock, shared) = waker;
         Ok(Engine {
             stop,
+            clock,
+            shared,
             threads: vec![speaker, live],
         })
     }
@@ -86,6 +103,7 @@ impl Engine {
     /// Stops both threads and joins them.
     pub fn stop(mut self) {
         self.stop.store(true, Ordering::SeqCst);
+        wake(&self.clock, &self.shared);
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
@@ -106,8 +124,8 @@ impl Drop for SpeakerGone<'_> {
 /// goes to the stream as it is, with its end behind it.
 fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
-        let Some(taken) = shared.take(Duration::from_millis(50)) else {
-            continue;
+        let Some(taken) = shared.take(stop) else {
+            return;
         };
         let text = match taken.said {
             Said::Text(text) => text,
@@ -168,19 +186,8 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
     }
 }
 
-/// Sends `event` to the stream, waiting for room unless `stop` is set; false when the
-/// stream is gone or stopping.
+/// Sends `event` to the stream, waiting for room; false when the stream is gone (a
+/// stopped stream ends, and its end ends the wait) or stopping.
 fn send(events: &Sender<Event>, event: Event, stop: &AtomicBool) -> bool {
-    let mut event = event;
-    loop {
-        match events.send_timeout(event, Duration::from_millis(50)) {
-            Ok(()) => return true,
-            Err(crossbeam_channel::SendTimeoutError::Timeout(back))
-                if !stop.load(Ordering::Relaxed) =>
-            {
-                event = back
-            }
-            Err(_) => return false,
-        }
-    }
+    !stop.load(Ordering::Relaxed) && events.send(event).is_ok()
 }

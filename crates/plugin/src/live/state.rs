@@ -7,8 +7,9 @@
 //! been shown, is what closes it; an interrupt ends everything at once.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use super::metrics::Histogram;
 use miketalk_core::speech::Utterance;
@@ -292,13 +293,17 @@ impl Shared {
         interrupt_all(&mut self.lock());
     }
 
-    /// The speaker takes the next request, waiting up to `wait` for one.
-    pub fn take(&self, wait: Duration) -> Option<Taken> {
+    /// The speaker takes the next request, waiting for one; None once `stop` is set
+    /// (and [`Shared::wake_speaker`] called, which ends the wait).
+    pub fn take(&self, stop: &AtomicBool) -> Option<Taken> {
         let s = self.lock();
-        let (mut s, _) = self
+        let mut s = self
             .work
-            .wait_timeout_while(s, wait, |s| s.queue.is_empty())
+            .wait_while(s, |s| s.queue.is_empty() && !stop.load(Ordering::SeqCst))
             .unwrap_or_else(|e| e.into_inner());
+        if stop.load(Ordering::SeqCst) {
+            return None;
+        }
         let w = s.queue.pop_front()?;
         s.active.push_back(Active {
             id: w.id,
@@ -311,6 +316,14 @@ impl Shared {
             said: w.said,
             generation: s.generation,
         })
+    }
+
+    /// Wakes the speaker waiting in [`Shared::take`], to see its stop flag (set before).
+    pub fn wake_speaker(&self) {
+        // Taken and let go: a speaker between its look at the flag and its wait holds the
+        // lock, so the notification can't fall between the two.
+        drop(self.lock());
+        self.work.notify_all();
     }
 
     /// The speaker is gone: what it had and what waits for it can never be said (a
@@ -346,11 +359,39 @@ mod tests {
     }
 
     #[test]
+    fn a_waiting_speaker_is_woken_by_a_text() {
+        let sh = std::sync::Arc::new(shared());
+        let speaker = {
+            let sh = sh.clone();
+            std::thread::spawn(move || sh.take(&AtomicBool::new(false)).map(|t| t.id))
+        };
+        let id = sh.enqueue("Hello.", false).unwrap();
+        assert_eq!(speaker.join().unwrap(), Some(id));
+    }
+
+    #[test]
+    fn a_waiting_speaker_is_woken_by_its_stop() {
+        let sh = std::sync::Arc::new(shared());
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let speaker = {
+            let (sh, stop) = (sh.clone(), stop.clone());
+            std::thread::spawn(move || sh.take(&stop).is_none())
+        };
+        stop.store(true, Ordering::SeqCst);
+        sh.wake_speaker();
+        assert!(speaker.join().unwrap(), "a stopped speaker took a request");
+        // What is queued stays for the next speaker.
+        sh.enqueue("Hello.", false).unwrap();
+        assert!(sh.take(&stop).is_none());
+        assert!(sh.take(&AtomicBool::new(false)).is_some());
+    }
+
+    #[test]
     fn a_request_goes_through_every_phase_once() {
         let sh = shared();
         let id = sh.enqueue("Hello.", false).unwrap();
         assert_eq!(sh.lock().snapshot().queued, 1);
-        let t = sh.take(Duration::ZERO).unwrap();
+        let t = sh.take(&AtomicBool::new(false)).unwrap();
         assert_eq!(t.id, id);
         assert!(!sh.idle());
         assert!(
@@ -369,7 +410,7 @@ mod tests {
     fn a_failure_after_some_sentences_leaves_nothing_speaking() {
         let sh = shared();
         let id = sh.enqueue("One. Two.", false).unwrap();
-        sh.take(Duration::ZERO).unwrap();
+        sh.take(&AtomicBool::new(false)).unwrap();
         sh.lock().playing(id);
         sh.lock().end(id, Phase::Failed);
         let s = sh.lock().snapshot();
@@ -382,7 +423,7 @@ mod tests {
         let sh = shared();
         let a = sh.enqueue("One.", false).unwrap();
         sh.enqueue("Two.", false).unwrap();
-        sh.take(Duration::ZERO).unwrap();
+        sh.take(&AtomicBool::new(false)).unwrap();
         sh.lock().playing(a);
         let g = sh.lock().generation();
         sh.interrupt();
@@ -402,7 +443,7 @@ mod tests {
         sh.enqueue("Two.", false).unwrap();
         assert_eq!(sh.enqueue("Three.", false), Err(Refusal::QueueFull));
         assert_eq!(sh.enqueue("  ", false), Err(Refusal::Empty));
-        sh.take(Duration::ZERO).unwrap();
+        sh.take(&AtomicBool::new(false)).unwrap();
         sh.speaker_stopped();
         assert_eq!(sh.enqueue("Four.", false), Err(Refusal::Unavailable));
         let s = sh.lock().snapshot();

@@ -116,11 +116,10 @@ impl<'a> Live<'a> {
             let frame = self.frame(k, a0, &mut samples);
             self.shown = frame;
             let rgb = self.renderer.picture(&frame);
-            // The frame goes in when its time comes on the pipeline's clock.
-            while !self.clock.wait_until(pts) {
-                if stop.load(Ordering::Relaxed) {
-                    return;
-                }
+            // The frame goes in when its time comes on the pipeline's clock (a wait the
+            // run's stop unschedules).
+            if !self.clock.wait_until(pts) {
+                return;
             }
             let audio = Media::Audio {
                 offset: a0,

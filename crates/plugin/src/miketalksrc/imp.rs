@@ -166,13 +166,30 @@ impl ElementImpl for MiketalkSrc {
             },
             _ => None,
         };
-        if transition == gst::StateChange::PausedToReady {
-            // Unlock first: the producer stops, and the pad tasks let go of their stream
-            // locks, which deactivating the pads waits for.
-            self.outputs.halt();
+        match transition {
+            gst::StateChange::PausedToReady => {
+                // Unlock first: the producer stops (its clock wait unscheduled), and the
+                // pad tasks let go of their stream locks, which deactivating the pads
+                // waits for.
+                self.outputs.halt();
+            }
+            // Out of PLAYING: the live stream's clock wait is unscheduled, and it waits
+            // for PLAYING again, as a live source's create does.
+            gst::StateChange::PlayingToPaused => {
+                if let Some(clock) = self.live_clock() {
+                    clock.paused();
+                }
+            }
+            _ => {}
         }
         let mut success = self.parent_change_state(transition)?;
         match transition {
+            // The base time is set: the live stream's running time starts.
+            gst::StateChange::PausedToPlaying => {
+                if let Some(clock) = self.live_clock() {
+                    clock.playing();
+                }
+            }
             gst::StateChange::ReadyToPaused => {
                 if let Some(prepared) = prepared
                     && let Err(e) = self.start(prepared)

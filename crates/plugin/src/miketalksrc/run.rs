@@ -29,10 +29,21 @@ pub(super) enum State {
     Live {
         engine: live::Engine,
         shared: Arc<Shared>,
+        /// The stream's clock wait, which the state changes start and unschedule.
+        clock: Clock,
     },
 }
 
 impl MiketalkSrc {
+    /// The live stream's clock wait, while it runs: told when the element plays and
+    /// stops playing.
+    pub(super) fn live_clock(&self) -> Option<Clock> {
+        match lock(&self.state).as_ref() {
+            Some(State::Live { clock, .. }) => Some(clock.clone()),
+            _ => None,
+        }
+    }
+
     /// The live face's state, while it runs.
     pub(super) fn live_shared(&self) -> Option<Arc<Shared>> {
         match lock(&self.state).as_ref() {
@@ -111,6 +122,13 @@ impl MiketalkSrc {
                     element.imp().post_notice(&n);
                 }
             };
+            let clock = Clock::of(obj.upcast_ref());
+            {
+                // The run's finish (an EOS asked for, a stop, downstream gone) ends the
+                // stream's clock wait and the speaker's wait for a text.
+                let (clock, shared) = (clock.clone(), Arc::clone(&shared));
+                feed.on_finish(move || live::wake(&clock, &shared));
+            }
             let out = live::Output {
                 stop: feed.stop_handle(),
                 deliver: Box::new(move |m| feed.deliver(m)),
@@ -126,11 +144,15 @@ impl MiketalkSrc {
                 festival,
                 p.model,
                 Arc::clone(&shared),
-                (pace, Clock::of(obj.upcast_ref())),
+                (pace, clock.clone()),
                 out,
             )
             .map_err(thread)?;
-            State::Live { engine, shared }
+            State::Live {
+                engine,
+                shared,
+                clock,
+            }
         } else {
             let weak = obj.downgrade();
             let handle = std::thread::Builder::new()
