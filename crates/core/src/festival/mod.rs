@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
@@ -152,10 +152,71 @@ struct Process {
     child: Child,
     stdin: ChildStdin,
     lines: Receiver<String>,
-    stderr_tail: Arc<Mutex<VecDeque<String>>>,
+    stderr_tail: Arc<Tail>,
 }
 
 const STDERR_TAIL_LINES: usize = 8;
+/// How long an error line may take to follow the reply it explains (stderr and stdout
+/// are read by different threads).
+const STDERR_ERROR_WAIT: Duration = Duration::from_millis(100);
+/// How long a process whose output closed may take to exit.
+const EXIT_WAIT: Duration = Duration::from_millis(500);
+
+/// The last lines Festival wrote on stderr, and a condition variable told of each new
+/// one (and of the pipe's end).
+#[derive(Default)]
+struct Tail {
+    lines: Mutex<TailLines>,
+    grew: Condvar,
+}
+
+#[derive(Default)]
+struct TailLines {
+    lines: VecDeque<String>,
+    /// Stderr closed: no line comes again.
+    closed: bool,
+}
+
+impl Tail {
+    fn lock(&self) -> std::sync::MutexGuard<'_, TailLines> {
+        self.lines.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn push(&self, line: String) {
+        let mut tail = self.lock();
+        if tail.lines.len() == STDERR_TAIL_LINES {
+            tail.lines.pop_front();
+        }
+        tail.lines.push_back(line);
+        drop(tail);
+        self.grew.notify_all();
+    }
+
+    /// The last error line, waiting up to `limit` for one (woken by each line, and at
+    /// once by the end of stderr); empty if none came.
+    fn error_within(&self, limit: Duration) -> String {
+        let error = |t: &TailLines| t.lines.iter().rev().find(|l| l.contains("ERROR")).cloned();
+        let (tail, _) = self
+            .grew
+            .wait_timeout_while(self.lock(), limit, |t| !t.closed && error(t).is_none())
+            .unwrap_or_else(|e| e.into_inner());
+        error(&tail).unwrap_or_default()
+    }
+
+    fn close(&self) {
+        self.lock().closed = true;
+        self.grew.notify_all();
+    }
+}
+
+/// Closes the tail however the stderr reader ends.
+struct Closing(Arc<Tail>);
+
+impl Drop for Closing {
+    fn drop(&mut self) {
+        self.0.close();
+    }
+}
 
 /// Festival's Scheme heap at start, in cells of 32 bytes. Debian's default of ten million
 /// has the kernel zero 320 MB before the first word (0.15–0.8 s, and that memory stays);
@@ -467,19 +528,15 @@ impl Process {
                     }
                 }
             })?;
-        let stderr_tail = Arc::new(Mutex::new(VecDeque::with_capacity(STDERR_TAIL_LINES)));
-        let tail = Arc::clone(&stderr_tail);
+        let stderr_tail = Arc::new(Tail::default());
+        let tail = Closing(Arc::clone(&stderr_tail));
         std::thread::Builder::new()
             .name("festival-stderr".into())
             .spawn(move || {
                 for line in BufReader::new(stderr).lines() {
                     let Ok(line) = line else { break };
                     tracing::debug!("festival: {line}");
-                    let mut tail = tail.lock().unwrap_or_else(|e| e.into_inner());
-                    if tail.len() == STDERR_TAIL_LINES {
-                        tail.pop_front();
-                    }
-                    tail.push_back(line);
+                    tail.0.push(line);
                 }
             })?;
         Ok(Process {
@@ -492,42 +549,71 @@ impl Process {
 
     /// The last lines Festival wrote on stderr, joined.
     fn stderr_detail(&self) -> String {
-        let tail = self.stderr_tail.lock().unwrap_or_else(|e| e.into_inner());
-        tail.iter()
+        let tail = self.stderr_tail.lock();
+        tail.lines
+            .iter()
             .map(String::as_str)
             .collect::<Vec<_>>()
             .join(" / ")
     }
 
-    /// The last error line Festival wrote on stderr, waiting briefly for it to arrive:
-    /// stderr and stdout are read by different threads.
+    /// The last error line Festival wrote on stderr, waiting up to [`STDERR_ERROR_WAIT`]
+    /// for it to arrive (woken by each line): stderr and stdout are read by different
+    /// threads.
     fn stderr_error(&self) -> String {
-        for _ in 0..20 {
-            {
-                let tail = self.stderr_tail.lock().unwrap_or_else(|e| e.into_inner());
-                if let Some(line) = tail.iter().rev().find(|l| l.contains("ERROR")) {
-                    return line.clone();
-                }
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        String::new()
+        self.stderr_tail.error_within(STDERR_ERROR_WAIT)
     }
 
     fn exit_status(&mut self) -> String {
         // The pipe closed: the process is exiting, give it a moment to be reaped.
-        for _ in 0..50 {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return describe_status(status);
-            }
-            std::thread::sleep(Duration::from_millis(10));
+        match exit_within(&mut self.child, EXIT_WAIT) {
+            Ok(Some(status)) => describe_status(status),
+            _ => "its output closed".into(),
         }
-        "its output closed".into()
     }
 
     fn stop(mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// Waits up to `limit` for `child` to exit, blocked on the exit itself (a thread waits
+/// for it without reaping, so the time out is the only deadline): its status once it
+/// has, None if it still runs (it is left running, unreaped: a kill after reaches it and
+/// no other process).
+pub(crate) fn exit_within(
+    child: &mut Child,
+    limit: Duration,
+) -> std::io::Result<Option<std::process::ExitStatus>> {
+    if let Some(status) = child.try_wait()? {
+        return Ok(Some(status));
+    }
+    let pid = child.id() as libc::id_t;
+    let (exited, exit) = crossbeam_channel::bounded::<()>(1);
+    std::thread::Builder::new()
+        .name("child-exit".into())
+        .spawn(move || {
+            loop {
+                // SAFETY: a zeroed siginfo_t is a valid out-parameter, written by waitid
+                // only; WNOWAIT leaves the child to be reaped by its `Child`.
+                let done = unsafe {
+                    let mut info: libc::siginfo_t = std::mem::zeroed();
+                    libc::waitid(libc::P_PID, pid, &mut info, libc::WEXITED | libc::WNOWAIT)
+                };
+                if done == 0
+                    || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted
+                {
+                    break;
+                }
+            }
+            // It exited, or can't be waited for (already reaped): look at it.
+            let _ = exited.send(());
+        })?;
+    match exit.recv_timeout(limit) {
+        Ok(()) => child.try_wait(),
+        Err(RecvTimeoutError::Timeout) => Ok(None),
+        Err(RecvTimeoutError::Disconnected) => child.try_wait(),
     }
 }
 
@@ -555,4 +641,44 @@ fn read_wave(path: &std::path::Path) -> Result<(u32, Vec<i16>), Error> {
     }
     let samples = reader.samples::<i16>().collect::<Result<Vec<_>, _>>()?;
     Ok((spec.sample_rate, samples))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bound no test waits out: what ends each wait is an event, not the time.
+    const FOREVER: Duration = Duration::from_secs(600);
+
+    #[test]
+    fn an_exit_ends_the_wait_and_a_running_child_is_left_running() {
+        let mut done = Command::new("sh").args(["-c", "exit 3"]).spawn().unwrap();
+        let status = exit_within(&mut done, FOREVER).unwrap().unwrap();
+        assert_eq!(status.code(), Some(3));
+        // `cat` runs until its stdin closes: no time passes for it to exit.
+        let mut cat = Command::new("cat").stdin(Stdio::piped()).spawn().unwrap();
+        assert!(exit_within(&mut cat, Duration::ZERO).unwrap().is_none());
+        drop(cat.stdin.take());
+        let status = exit_within(&mut cat, FOREVER).unwrap().unwrap();
+        assert_eq!(status.code(), Some(0));
+    }
+
+    #[test]
+    fn an_error_line_or_the_end_of_stderr_ends_the_wait_for_one() {
+        let tail = Arc::new(Tail::default());
+        tail.push("a warning".into());
+        let waiter = {
+            let tail = Arc::clone(&tail);
+            std::thread::spawn(move || tail.error_within(FOREVER))
+        };
+        tail.push("SIOD ERROR: unbound variable".into());
+        assert_eq!(waiter.join().unwrap(), "SIOD ERROR: unbound variable");
+        let quiet = Arc::new(Tail::default());
+        let waiter = {
+            let quiet = Arc::clone(&quiet);
+            std::thread::spawn(move || quiet.error_within(FOREVER))
+        };
+        drop(Closing(Arc::clone(&quiet)));
+        assert_eq!(waiter.join().unwrap(), "");
+    }
 }
