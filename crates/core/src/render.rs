@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::frame::{Media, Picture, PicturePool};
+use crate::frame::{Media, Picture, PicturePool, Timebase};
 use crate::life::{Life, Living, Voice};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
@@ -271,8 +271,8 @@ fn draw_speech(
                     done: &mut Rendered| {
         while let Some(frame) = sync.next_frame() {
             while let Some((offset, _)) = audio.front() {
-                // offset / rate <= index / fps, in integers.
-                if *offset * u64::from(fps) > frame.index * u64::from(rate) {
+                // Audio up to the sample frame `index`'s start falls in.
+                if *offset > Timebase::new(fps, rate).frame_first_sample(frame.index) {
                     break;
                 }
                 let (offset, samples) = audio.pop_front().expect("front exists");

@@ -6,7 +6,7 @@ use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer_video as gst_video;
 
-use miketalk_core::frame::Media;
+use miketalk_core::frame::{Media, Timebase};
 
 /// What turns pictures into a video pad's buffers: their layout, a pool of buffers
 /// reused as downstream lets them go, and the I420 conversion, which keeps the last
@@ -40,25 +40,26 @@ impl Drop for VideoOut {
     }
 }
 
-/// The buffer of `media`: a frame (RGB, or I420 converted here, laid out as `video` says,
-/// at `fps`) or samples (S16LE mono at `rate`), timestamped from its frame index or sample
-/// offset: the one frame-time rule of the elements.
+/// The buffer of `media`: a frame (RGB, or I420 converted here, laid out as `video` says)
+/// or samples (S16LE mono), timestamped from its frame index or sample offset in
+/// `timebase`, the one time rule of the elements.
 pub fn buffer(
     media: Media,
     video: Option<&mut VideoOut>,
-    fps: u32,
-    rate: u32,
+    timebase: Timebase,
 ) -> Result<gst::Buffer, gst::FlowError> {
-    let at = |n: u64, per_second: u32| {
-        gst::ClockTime::SECOND
-            .mul_div_floor(n, u64::from(per_second))
+    let at = |ns: Option<u64>| {
+        ns.map(gst::ClockTime::from_nseconds)
             .ok_or(gst::FlowError::Error)
     };
     match media {
         Media::Video { index, rgb } => {
             let out = video.ok_or(gst::FlowError::NotNegotiated)?;
             let info = &out.info;
-            let (pts, next) = (at(index, fps)?, at(index + 1, fps)?);
+            let (pts, next) = (
+                at(timebase.frame_ns(index))?,
+                at(timebase.frame_ns(index + 1))?,
+            );
             let mut buffer = out.pool.acquire_buffer(None)?;
             {
                 let buffer = buffer.get_mut().ok_or(gst::FlowError::Error)?;
@@ -91,7 +92,10 @@ pub fn buffer(
         }
         Media::Audio { offset, samples } => {
             let n = samples.len() as u64;
-            let (pts, end) = (at(offset, rate)?, at(offset + n, rate)?);
+            let (pts, end) = (
+                at(timebase.sample_ns(offset))?,
+                at(timebase.sample_ns(offset + n))?,
+            );
             let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
             let mut buffer = gst::Buffer::from_mut_slice(bytes);
             {

@@ -526,19 +526,15 @@ impl Stream {
         match next {
             Some(_) if self.ended => {}
             Some(item) => {
-                let pushed = crate::buffers::buffer(
-                    item,
-                    self.video.as_mut(),
-                    self.format.fps,
-                    self.format.sample_rate,
-                )
-                .map(|mut b| {
-                    if first {
-                        b.make_mut().set_flags(gst::BufferFlags::DISCONT);
-                    }
-                    b
-                })
-                .and_then(|b| self.pad.push(b));
+                let pushed =
+                    crate::buffers::buffer(item, self.video.as_mut(), self.format.timebase())
+                        .map(|mut b| {
+                            if first {
+                                b.make_mut().set_flags(gst::BufferFlags::DISCONT);
+                            }
+                            b
+                        })
+                        .and_then(|b| self.pad.push(b));
                 if pushed == Err(gst::FlowError::Eos) {
                     // As a base source does: EOS returned by downstream ends this pad's
                     // stream with an EOS event, which a downstream that only returns EOS

@@ -10,7 +10,7 @@ use crossbeam_channel::{Receiver, TryRecvError};
 
 use super::Clock;
 use super::state::{Event, Phase, Shared};
-use miketalk_core::frame::Media;
+use miketalk_core::frame::{Media, Timebase};
 use miketalk_core::lipsync::{Coarticulation, Frame, Lipsync};
 use miketalk_core::model::FaceModel;
 use miketalk_core::render::Renderer;
@@ -24,6 +24,13 @@ pub struct Pace {
     pub coarticulation: Coarticulation,
     /// Blinks and head motion, the same as `say`'s for the same seed.
     pub life: miketalk_core::life::Life,
+}
+
+impl Pace {
+    /// The stream's frames and samples against time.
+    pub fn timebase(&self) -> Timebase {
+        Timebase::new(self.fps, self.sample_rate)
+    }
 }
 
 /// What the stream tells its owner, at the running time of the frame it happens on.
@@ -100,18 +107,19 @@ impl<'a> Live<'a> {
         stop: &AtomicBool,
         notice: &dyn Fn(Notice),
     ) {
-        let (fps, rate) = (u64::from(self.pace.fps), u64::from(self.pace.sample_rate));
-        let frame_time = Duration::from_nanos(1_000_000_000 / fps);
+        let timebase = self.pace.timebase();
+        let frame_time = timebase.frame_start(1);
         for k in 0u64.. {
             if stop.load(Ordering::Relaxed) {
                 return;
             }
-            let pts = Duration::from_nanos(k * 1_000_000_000 / fps);
+            let pts = timebase.frame_start(k);
             self.barge_in(pts, notice);
             if self.playing.is_none() && !self.next_sentence(events, k, pts, notice) {
                 return;
             }
-            let (a0, a1) = (k * rate / fps, (k + 1) * rate / fps);
+            let audio = timebase.frame_samples(k);
+            let (a0, a1) = (audio.start, audio.end);
             let mut samples = vec![0i16; (a1 - a0) as usize];
             let frame = self.frame(k, a0, &mut samples);
             self.shown = frame;
@@ -231,10 +239,11 @@ impl<'a> Live<'a> {
     /// Frame `k`: the sentence's, with its audio copied into `samples` (which start at
     /// sample `a0`), or rest.
     fn frame(&mut self, k: u64, a0: u64, samples: &mut [i16]) -> Frame {
-        let (fps, rate) = (u64::from(self.pace.fps), u64::from(self.pace.sample_rate));
+        let fps = u64::from(self.pace.fps);
+        let timebase = self.pace.timebase();
         if let Some(p) = self.playing.as_mut() {
             if let Some(f) = p.sync.next_frame() {
-                let start = p.first_frame * rate / fps;
+                let start = timebase.frame_first_sample(p.first_frame);
                 let from = (a0 - start) as usize;
                 for (s, v) in samples.iter_mut().zip(p.samples.iter().skip(from)) {
                     *s = *v;

@@ -534,7 +534,10 @@ impl Miketalk {
                 if let Some(run) = lock(&self.run).as_ref()
                     && run.texts.fresh()
                 {
-                    let frame = segment.start().map(|t| first_frame_at(t, run.format.fps));
+                    let timebase = run.format.timebase();
+                    let frame = segment
+                        .start()
+                        .map(|t| timebase.frame_at_or_after(t.nseconds()));
                     run.texts.restart(None, frame);
                 }
                 true
@@ -597,18 +600,16 @@ impl Miketalk {
             return Ok(gst::FlowSuccess::Ok);
         }
         let feed = &state.feed;
-        let (fps, rate) = (
-            u64::from(state.format.fps),
-            u64::from(state.format.sample_rate),
-        );
-        let asked = at.map_or(0, |t| first_frame_at(t, state.format.fps));
+        let timebase = state.format.timebase();
+        let asked = at.map_or(0, |t| timebase.frame_at_or_after(t.nseconds()));
         let start = asked.max(state.next_frame);
         // The gap: the face at rest, in silence.
         let rest = state.model.visemes[state.model.silence()].image.as_raw();
         for k in state.next_frame..start {
-            let samples = vec![0i16; ((k + 1) * rate / fps - k * rate / fps) as usize];
+            let audio = timebase.frame_samples(k);
+            let samples = vec![0i16; (audio.end - audio.start) as usize];
             let silence = Media::Audio {
-                offset: k * rate / fps,
+                offset: audio.start,
                 samples,
             };
             if !feed.deliver(silence)
@@ -622,7 +623,7 @@ impl Miketalk {
         }
         state.utterances += 1;
         let id = state.utterances;
-        let seconds = |frame: u64| std::time::Duration::from_nanos(frame * 1_000_000_000 / fps);
+        let seconds = |frame: u64| timebase.frame_start(frame);
         post_notice(
             self.obj().upcast_ref(),
             &Notice::Started {
@@ -631,7 +632,7 @@ impl Miketalk {
                 at: seconds(start),
             },
         );
-        let a0 = start * rate / fps;
+        let a0 = timebase.frame_first_sample(start);
         let shifted = |item: Media| {
             feed.deliver(match item {
                 Media::Video { index, rgb } => Media::Video {
@@ -669,7 +670,7 @@ impl Miketalk {
         }
         let end = start + rendered.frames;
         // Silence to the end of the last frame, so the next utterance's audio follows on.
-        let (spoken_end, frame_end) = (a0 + rendered.samples, end * rate / fps);
+        let (spoken_end, frame_end) = (a0 + rendered.samples, timebase.frame_first_sample(end));
         if frame_end > spoken_end {
             let samples = vec![0i16; (frame_end - spoken_end) as usize];
             if !feed.deliver(Media::Audio {
@@ -743,13 +744,6 @@ fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: 
     // The queues close here, after a failure is marked: the pads see the end after it.
     drop(state);
     texts.done(ended.err().unwrap_or(gst::FlowError::Eos));
-}
-
-/// The first frame at `fps` that starts at or after `t`.
-fn first_frame_at(t: gst::ClockTime, fps: u32) -> u64 {
-    t.nseconds()
-        .saturating_mul(u64::from(fps))
-        .div_ceil(gst::ClockTime::SECOND.nseconds())
 }
 
 /// Where the text up to its last complete sentence ends: after a `.`, `!`, `?` or `;`

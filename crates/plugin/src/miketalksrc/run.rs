@@ -263,7 +263,7 @@ fn render_once(element: glib::WeakRef<super::MiketalkSrc>, mut p: Prepared, feed
                 } else {
                     Phase::Done
                 };
-                let at = Duration::from_nanos(r.frames * 1_000_000_000 / u64::from(p.format.fps));
+                let at = p.format.timebase().frame_start(r.frames);
                 imp.post_notice(&Notice::Ended { id: 1, outcome, at });
             });
             None
