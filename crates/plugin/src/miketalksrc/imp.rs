@@ -11,21 +11,13 @@ use gstreamer::subclass::prelude::*;
 
 use super::preparation::Provided;
 use super::run::State;
-use super::settings::{self, Settings};
+use super::settings::{self, CAT, Settings};
 use crate::live::Shared;
 use crate::lock;
 use crate::output::{self, Outputs};
 use miketalk_core::festival::Festival;
 use miketalk_core::model::FaceModel;
 use miketalk_core::tts::Speaker;
-
-pub(super) static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
-    gst::DebugCategory::new(
-        "miketalksrc",
-        gst::DebugColorFlags::empty(),
-        Some("miketalk talking-face source"),
-    )
-});
 
 pub struct MiketalkSrc {
     pub(super) outputs: Outputs,

@@ -11,9 +11,9 @@ use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
-use super::imp::{CAT, MiketalkSrc};
+use super::imp::MiketalkSrc;
 use super::preparation::{Prepared, Voice};
-use super::settings::{MAX_TEXT_BYTES, UNSPEAKABLE};
+use super::settings::{CAT, MAX_TEXT_BYTES, UNSPEAKABLE};
 use crate::live::Clock;
 use crate::live::{self, Notice, Phase, Refusal, Shared};
 use crate::output::Feed;

@@ -1,11 +1,22 @@
 //! `miketalksrc`'s properties and the settings they set.
 
 use std::path::{Path, PathBuf};
+use std::sync::LazyLock;
 
+use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
 
 use crate::{FaceSettings, PhoneSet, TimingsFormat, Tts};
+
+/// The element's debug category.
+pub(super) static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
+    gst::DebugCategory::new(
+        "miketalksrc",
+        gst::DebugColorFlags::empty(),
+        Some("miketalk talking-face source"),
+    )
+});
 
 pub(super) const DEFAULT_LATENCY_MS: u32 = 100;
 pub(super) const MAX_LATENCY_MS: u32 = 10_000;
