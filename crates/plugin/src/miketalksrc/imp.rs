@@ -9,7 +9,7 @@ use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
-use super::preparation::Provided;
+use super::preparation::{self, Prepared, Provided};
 use super::run::State;
 use super::settings::{self, CAT, Settings};
 use crate::live::Shared;
@@ -213,6 +213,12 @@ impl ElementImpl for MiketalkSrc {
 }
 
 impl MiketalkSrc {
+    /// The set-up of a start, from the settings as they are now.
+    fn prepare(&self) -> Result<Prepared, gst::ErrorMessage> {
+        let settings = lock(&self.settings).clone();
+        preparation::prepare(self.obj().upcast_ref(), &settings, &self.provided)
+    }
+
     /// Hands the element a model and a started Festival to use instead of loading its
     /// `model` and starting Festival with its `voice`, for its next start.
     pub fn provide(&self, model: Arc<FaceModel>, festival: Festival) {

@@ -2,12 +2,10 @@
 //! loaded, the speech engine started or the recording read with its timings.
 
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use gstreamer as gst;
-use gstreamer::subclass::prelude::*;
 
-use super::imp::MiketalkSrc;
 use super::settings::{MAX_TEXT_BYTES, Settings, UNSPEAKABLE};
 use crate::live::Shared;
 use crate::{Coarticulation, Face, Tts, load_model, lock};
@@ -48,158 +46,167 @@ pub(super) enum Voice {
     Recording(miketalk_core::speech::Utterance),
 }
 
-impl MiketalkSrc {
-    /// The text, the model and a started Festival, or the one sentence that says why not.
-    pub(super) fn prepare(&self) -> Result<Prepared, gst::ErrorMessage> {
-        let settings = lock(&self.settings).clone();
-        let provided = lock(&self.provided).recording.take();
-        if provided.is_some() || settings.audio_location.is_some() {
-            return self.prepare_recording(&settings, provided);
-        }
-        if settings.timings_location.is_some() || settings.recognize {
-            return Err(gst::error_msg!(
-                gst::ResourceError::Settings,
-                ("timings-location or recognize is set but audio-location is not: they are for a recording")
-            ));
-        }
-        let text = read_text(&settings)?;
-        if text.is_none() && !settings.is_live {
-            return Err(gst::error_msg!(
-                gst::ResourceError::Settings,
-                ("there is nothing to speak: set the text or location property")
-            ));
-        }
-        let speaker = lock(&self.provided).speaker.take();
-        if speaker.is_some() || settings.tts != Tts::Festival {
-            return self.prepare_speaker(&settings, text, speaker);
-        }
-        let given = {
-            let mut p = lock(&self.provided);
-            p.model.clone().map(|m| (m, p.festival.take()))
-        };
-        let face = Face::prepare(
-            settings.face.model.as_deref(),
-            &settings.face.voice,
-            settings.face.fps,
-            given,
-        )?;
-        Ok(Prepared {
-            text,
-            coarticulation: settings.face.coarticulation,
-            life: settings.face.life(0),
-            model: face.model,
-            voice: Voice::Festival(face.festival),
-            format: face.format,
-        })
+/// The text, the model and a started Festival, or the one sentence that says why not:
+/// from the element's `settings` and what a program has `provided`; the warnings of a
+/// recording's timings are posted from `element`.
+pub(super) fn prepare(
+    element: &gst::Element,
+    settings: &Settings,
+    provided: &Mutex<Provided>,
+) -> Result<Prepared, gst::ErrorMessage> {
+    let given = lock(provided).recording.take();
+    if given.is_some() || settings.audio_location.is_some() {
+        return prepare_recording(element, settings, provided, given);
     }
-
-    /// The text to speak with an engine other than Festival, `provided` or started from
-    /// the `tts` and `voice` properties, and the model.
-    fn prepare_speaker(
-        &self,
-        settings: &Settings,
-        text: Option<String>,
-        provided: Option<Box<dyn Speaker>>,
-    ) -> Result<Prepared, gst::ErrorMessage> {
-        if settings.is_live {
-            return Err(gst::error_msg!(
-                gst::ResourceError::Settings,
-                ("a live face speaks with Festival: set tts=festival, or is-live=false")
-            ));
-        }
-        let init = |e: tts::Error| gst::error_msg!(gst::LibraryError::Init, ("{e}"));
-        let mut speaker = match provided {
-            Some(s) => s,
-            None => {
-                let voice = settings.face.voice.as_str();
-                let voice = (voice != festival::DEFAULT_VOICE).then_some(voice);
-                tts::Engine::from(settings.tts).start(voice).map_err(init)?
-            }
-        };
-        let sample_rate = speaker.sample_rate().map_err(init)?;
-        self.prepared(settings, text, Voice::Engine(speaker), sample_rate)
+    if settings.timings_location.is_some() || settings.recognize {
+        return Err(gst::error_msg!(
+            gst::ResourceError::Settings,
+            ("timings-location or recognize is set but audio-location is not: they are for a recording")
+        ));
     }
-
-    /// What `start` takes: the model (provided, or at `model`), and the format of its
-    /// frames with the voice's audio at `sample_rate`.
-    fn prepared(
-        &self,
-        settings: &Settings,
-        text: Option<String>,
-        voice: Voice,
-        sample_rate: u32,
-    ) -> Result<Prepared, gst::ErrorMessage> {
-        let given = lock(&self.provided).model.clone();
-        let model = load_model(settings.face.model.as_deref(), given)?;
-        let format = Format {
-            width: model.width,
-            height: model.height,
-            fps: settings.face.fps,
-            sample_rate,
-        };
-        Ok(Prepared {
-            text,
-            coarticulation: settings.face.coarticulation,
-            life: settings.face.life(0),
-            model,
-            voice,
-            format,
-        })
+    let text = read_text(settings)?;
+    if text.is_none() && !settings.is_live {
+        return Err(gst::error_msg!(
+            gst::ResourceError::Settings,
+            ("there is nothing to speak: set the text or location property")
+        ));
     }
+    let speaker = lock(provided).speaker.take();
+    if speaker.is_some() || settings.tts != Tts::Festival {
+        return prepare_speaker(settings, provided, text, speaker);
+    }
+    let given = {
+        let mut p = lock(provided);
+        p.model.clone().map(|m| (m, p.festival.take()))
+    };
+    let face = Face::prepare(
+        settings.face.model.as_deref(),
+        &settings.face.voice,
+        settings.face.fps,
+        given,
+    )?;
+    Ok(Prepared {
+        text,
+        coarticulation: settings.face.coarticulation,
+        life: settings.face.life(0),
+        model: face.model,
+        voice: Voice::Festival(face.festival),
+        format: face.format,
+    })
+}
 
-    /// A recording to speak, `provided` or read from `audio-location` with its timings
-    /// (their warnings posted), and the model: no Festival.
-    fn prepare_recording(
-        &self,
-        settings: &Settings,
-        provided: Option<miketalk_core::speech::Utterance>,
-    ) -> Result<Prepared, gst::ErrorMessage> {
-        let refuse = |why: &str| Err(gst::error_msg!(gst::ResourceError::Settings, ("{why}")));
-        if settings.is_live {
-            return refuse("audio-location plays a recording to its end: it needs is-live=false");
+/// The text to speak with an engine other than Festival, `given` by a program or
+/// started from the `tts` and `voice` properties, and the model.
+fn prepare_speaker(
+    settings: &Settings,
+    provided: &Mutex<Provided>,
+    text: Option<String>,
+    given: Option<Box<dyn Speaker>>,
+) -> Result<Prepared, gst::ErrorMessage> {
+    if settings.is_live {
+        return Err(gst::error_msg!(
+            gst::ResourceError::Settings,
+            ("a live face speaks with Festival: set tts=festival, or is-live=false")
+        ));
+    }
+    let init = |e: tts::Error| gst::error_msg!(gst::LibraryError::Init, ("{e}"));
+    let mut speaker = match given {
+        Some(s) => s,
+        None => {
+            let voice = settings.face.voice.as_str();
+            let voice = (voice != festival::DEFAULT_VOICE).then_some(voice);
+            tts::Engine::from(settings.tts).start(voice).map_err(init)?
         }
-        if settings.text.is_some() || settings.location.is_some() {
-            return refuse(
-                "both a text (text or location) and audio-location are set: set one, the face \
+    };
+    let sample_rate = speaker.sample_rate().map_err(init)?;
+    prepared(
+        settings,
+        provided,
+        text,
+        Voice::Engine(speaker),
+        sample_rate,
+    )
+}
+
+/// What `start` takes: the model (provided, or at `model`), and the format of its
+/// frames with the voice's audio at `sample_rate`.
+fn prepared(
+    settings: &Settings,
+    provided: &Mutex<Provided>,
+    text: Option<String>,
+    voice: Voice,
+    sample_rate: u32,
+) -> Result<Prepared, gst::ErrorMessage> {
+    let given = lock(provided).model.clone();
+    let model = load_model(settings.face.model.as_deref(), given)?;
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps: settings.face.fps,
+        sample_rate,
+    };
+    Ok(Prepared {
+        text,
+        coarticulation: settings.face.coarticulation,
+        life: settings.face.life(0),
+        model,
+        voice,
+        format,
+    })
+}
+
+/// A recording to speak, `given` by a program or read from `audio-location` with its
+/// timings (their warnings posted from `element`), and the model: no Festival.
+fn prepare_recording(
+    element: &gst::Element,
+    settings: &Settings,
+    provided: &Mutex<Provided>,
+    given: Option<miketalk_core::speech::Utterance>,
+) -> Result<Prepared, gst::ErrorMessage> {
+    let refuse = |why: &str| Err(gst::error_msg!(gst::ResourceError::Settings, ("{why}")));
+    if settings.is_live {
+        return refuse("audio-location plays a recording to its end: it needs is-live=false");
+    }
+    if settings.text.is_some() || settings.location.is_some() {
+        return refuse(
+            "both a text (text or location) and audio-location are set: set one, the face \
                  says either",
-            );
-        }
-        let utterance = match (provided, &settings.audio_location) {
-            (Some(u), _) => u,
-            (None, Some(audio)) => {
-                // The readers open only regular files, without blocking: a FIFO or a
-                // device is refused in their sentence, not waited on.
-                let input = |e: &dyn std::fmt::Display| {
-                    gst::error_msg!(gst::ResourceError::Settings, ("{e}"))
-                };
-                let format = settings.timings_format.format();
-                let set = settings.phone_set.set();
-                let voiced = match (settings.recognize, &settings.timings_location) {
-                    (true, Some(_)) => {
-                        return refuse(
-                            "both recognize and timings-location are set: the phones come from one",
-                        );
-                    }
-                    (true, None) => {
-                        miketalk_core::recognize::voiced(audio).map_err(|e| input(&e))?
-                    }
-                    (false, timings) => recording::voiced(audio, timings.as_deref(), format, set)
-                        .map_err(|e| input(&e))?,
-                };
-                for (file, warning) in &voiced.warnings {
-                    gst::element_imp_warning!(
-                        self,
-                        gst::StreamError::Format,
-                        ("{file}: {warning}")
+        );
+    }
+    let utterance = match (given, &settings.audio_location) {
+        (Some(u), _) => u,
+        (None, Some(audio)) => {
+            // The readers open only regular files, without blocking: a FIFO or a
+            // device is refused in their sentence, not waited on.
+            let input =
+                |e: &dyn std::fmt::Display| gst::error_msg!(gst::ResourceError::Settings, ("{e}"));
+            let format = settings.timings_format.format();
+            let set = settings.phone_set.set();
+            let voiced = match (settings.recognize, &settings.timings_location) {
+                (true, Some(_)) => {
+                    return refuse(
+                        "both recognize and timings-location are set: the phones come from one",
                     );
                 }
-                voiced.utterance
+                (true, None) => miketalk_core::recognize::voiced(audio).map_err(|e| input(&e))?,
+                (false, timings) => recording::voiced(audio, timings.as_deref(), format, set)
+                    .map_err(|e| input(&e))?,
+            };
+            for (file, warning) in &voiced.warnings {
+                gst::element_warning!(element, gst::StreamError::Format, ("{file}: {warning}"));
             }
-            (None, None) => return refuse("there is no recording to speak"),
-        };
-        let sample_rate = utterance.sample_rate;
-        self.prepared(settings, None, Voice::Recording(utterance), sample_rate)
-    }
+            voiced.utterance
+        }
+        (None, None) => return refuse("there is no recording to speak"),
+    };
+    let sample_rate = utterance.sample_rate;
+    prepared(
+        settings,
+        provided,
+        None,
+        Voice::Recording(utterance),
+        sample_rate,
+    )
 }
 
 /// The text of `location` or `text` (None if neither is set), checked: there, within
