@@ -10,9 +10,9 @@ use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
 
 use super::preparation::{self, Prepared, Provided};
-use super::run::State;
+use super::run::{self, State};
 use super::settings::{self, CAT, Settings};
-use crate::live::Shared;
+use crate::live::{Clock, Shared};
 use crate::lock;
 use crate::output::{self, Outputs};
 use miketalk_core::festival::Festival;
@@ -87,7 +87,7 @@ impl ObjectImpl for MiketalkSrc {
         {
             // Live and playing: a new text to say.
             if let Some(text) = string() {
-                self.say_with(&shared, &text);
+                run::say_with(&self.obj(), &shared, &text);
             }
             return;
         }
@@ -217,6 +217,41 @@ impl MiketalkSrc {
     fn prepare(&self) -> Result<Prepared, gst::ErrorMessage> {
         let settings = lock(&self.settings).clone();
         preparation::prepare(self.obj().upcast_ref(), &settings, &self.provided)
+    }
+
+    /// Negotiates the pads, starts their tasks and the producer, with the settings as
+    /// they are now.
+    fn start(&self, p: Prepared) -> Result<(), gst::ErrorMessage> {
+        let settings = lock(&self.settings).clone();
+        let state = run::start(&self.obj(), &self.outputs, &settings, &self.provided, p)?;
+        *lock(&self.state) = Some(state);
+        Ok(())
+    }
+
+    /// Stops the run: the producer and both pad tasks, joined.
+    fn stop(&self) {
+        run::stop(&self.obj(), &self.outputs, &self.state);
+    }
+
+    /// The live stream's clock wait, while it runs: told when the element plays and
+    /// stops playing.
+    fn live_clock(&self) -> Option<Clock> {
+        lock(&self.state).as_ref().and_then(State::live_clock)
+    }
+
+    /// The live face's state, while it runs.
+    fn live_shared(&self) -> Option<Arc<Shared>> {
+        lock(&self.state).as_ref().and_then(State::live_shared)
+    }
+
+    fn say(&self, text: &str) -> u64 {
+        run::say(&self.obj(), self.live_shared(), text)
+    }
+
+    fn interrupt(&self) {
+        if let Some(shared) = self.live_shared() {
+            shared.interrupt();
+        }
     }
 
     /// Hands the element a model and a started Festival to use instead of loading its
