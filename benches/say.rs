@@ -7,7 +7,6 @@
 //! and, once `scripts/build-franck.sh` has built it, with the real face by default.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -148,9 +147,7 @@ fn say(
         source.set_property("head-motion", 0.0f64);
     }
     source.provide(Arc::clone(model), festival);
-    let summary = pipeline
-        .run(&AtomicBool::new(false), &|_, _| {})
-        .expect("the pipeline runs");
+    let summary = pipeline.run(&|_, _| {}).expect("the pipeline runs");
     let wall = started.elapsed().as_secs_f64();
     let seconds = summary.frames as f64 / f64::from(fps);
     let first = first

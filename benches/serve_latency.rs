@@ -30,7 +30,7 @@ fn main() {
         std::thread::sleep(Duration::from_secs(1));
     }
     let median = daemon.control.median_latency().expect("latencies") * 1e3;
-    let metrics = daemon.control.prometheus();
+    let metrics = daemon.control.prometheus(None);
     let late = metrics
         .lines()
         .find(|l| l.starts_with("miketalk_late_frames_total"))

@@ -337,7 +337,9 @@ fn metrics_ignore_the_query_and_other_methods_get_405_with_allow() {
     let response = get(served.port, "/metrics?x=1", ANSWER).expect("an answer");
     assert_eq!(code(&response), 200, "{response}");
     assert!(
-        body(&response).contains("# TYPE miketalk_requests_total counter"),
+        body(&response).contains("# TYPE miketalk_requests counter")
+            && body(&response).contains("\nmiketalk_requests_total 0\n")
+            && body(&response).ends_with("# EOF\n"),
         "{response}"
     );
     let response = post(served.port, "/metrics", "", "");

@@ -7,7 +7,6 @@ mod common;
 use miketalk_core::tts::Speaker;
 use std::path::Path;
 use std::process::Command;
-use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 use gstreamer as gst;
@@ -71,7 +70,7 @@ fn fakesink_gets_every_frame_and_sample_with_exact_timestamps() {
     source.set_property("text", TEXT);
     source.set_property("fps", fps);
     source.provide(Arc::new(model.clone()), festival);
-    let summary = pipeline.run(&AtomicBool::new(false), &|_, _| {}).unwrap();
+    let summary = pipeline.run(&|_, _| {}).unwrap();
     assert!(!summary.stopped);
     let pts = video_pts.lock().unwrap();
     assert_eq!(pts.len() as u64, expected_frames, "frames at the sink");

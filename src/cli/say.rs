@@ -4,13 +4,13 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use gstreamer::prelude::*;
 use std::time::Instant;
 
 use clap::Args;
+use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::iterator::{Handle as SignalsHandle, Signals};
 
 use super::model::{load_model, progress_bar as build_progress};
 use super::output::Output;
@@ -380,20 +380,32 @@ pub fn face_and_voice(
     Ok((model, festival, format))
 }
 
-/// Sets a flag on Ctrl-C and SIGTERM.
-pub fn stop_on_signals() -> Result<Arc<AtomicBool>, Failure> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
-    }
-    Ok(stop)
+/// Takes `signals` from the process (their default actions are replaced): they wait in
+/// the returned iterator, from now on, until it is read.
+pub fn catch_signals(signals: &[std::ffi::c_int]) -> Result<Signals, Failure> {
+    Signals::new(signals).map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))
+}
+
+/// Stops `pipeline` at the first of `signals` (caught before it was built, so that one
+/// that came meanwhile stops it at once). The thread ends when the returned handle is
+/// closed.
+fn stop_on(mut signals: Signals, pipeline: &pipeline::Pipeline) -> Result<SignalsHandle, Failure> {
+    let (stopper, handle) = (pipeline.stopper(), signals.handle());
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            for _ in signals.forever() {
+                stopper.stop();
+            }
+        })
+        .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
+    Ok(handle)
 }
 
 pub fn run(args: SayArgs) -> Result<(), Failure> {
     // First of all, so that a signal at any point ends the run the same way: nothing
     // left half-written.
-    let stop = stop_on_signals()?;
+    let signals = catch_signals(&[SIGINT, SIGTERM])?;
     let engine = tts::Engine::from_name(&args.tts).map_err(Failure::input)?;
     // A recording is read and checked before any output is made, as a text is.
     let speech = match &args.recording.audio {
@@ -467,7 +479,9 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     source.set_property_from_str("coarticulation", args.coarticulation.nick());
     args.life.set_on(source.upcast_ref());
     let started = Instant::now();
-    let played = pipeline.run(&stop, &|done, _| bar.set_position(done));
+    let signals = stop_on(signals, &pipeline)?;
+    let played = pipeline.run(&|done, _| bar.set_position(done));
+    signals.close();
     bar.finish_and_clear();
     let summary = played.map_err(|e| match e {
         pipeline::Error::Input(_) => Failure::input(e),

@@ -5,7 +5,6 @@
 use std::io::BufRead;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::Args;
@@ -13,7 +12,10 @@ use clap::parser::{ArgMatches, ValueSource};
 use gstreamer::prelude::*;
 use serde::Deserialize;
 
-use super::say::{PipelineArgs, build, describe, face_and_voice, stop_on_signals};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+use signal_hook::iterator::{Handle as SignalsHandle, Signals};
+
+use super::say::{PipelineArgs, build, catch_signals, describe, face_and_voice};
 use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
 
@@ -177,7 +179,8 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     } else {
         Some(daemon::http::bind(&args.listen).map_err(Failure::input)?)
     };
-    let stop = stop_on_signals()?;
+    // Taken now, so that one that comes while the daemon starts is heard once it runs.
+    let signals = catch_signals(&[SIGTERM, SIGINT, SIGHUP])?;
     let settings = daemon::Settings {
         fps: args.fps,
         coarticulation: args.coarticulation.nick(),
@@ -237,10 +240,11 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             .map(|t| t.as_str().to_owned())
             .or_else(|| generated.clone()),
     ));
-    let reload = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))
-        .map_err(|e| Failure::runtime(format!("can't handle SIGHUP: {e}")))?;
+    let (heard, signals_handle) = forward_signals(signals)?;
     let control = daemon.control.clone();
+    // The control API's stop; standard input's lines, each taken once the last is queued.
+    let (stop_http, http_stopped) = daemon::http::stop_channel();
+    let (line_tx, lines) = crossbeam_channel::bounded::<String>(0);
     if let Some(server) = server {
         let listen = server
             .address()
@@ -267,63 +271,105 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
                 .unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
             allowed_hosts: args.allowed_host.clone(),
         };
-        let stop = Arc::clone(&stop);
         std::thread::Builder::new()
             .name("http".into())
-            .spawn(move || daemon::http::serve(server, api, &stop))
+            .spawn(move || daemon::http::serve(server, api, http_stopped))
             .map_err(|e| Failure::runtime(format!("can't start the control API: {e}")))?;
+        drop(line_tx);
     } else {
-        let stop = Arc::clone(&stop);
         std::thread::Builder::new()
             .name("stdin".into())
             .spawn(move || {
-                'lines: for line in std::io::stdin().lock().lines() {
+                for line in std::io::stdin().lock().lines() {
+                    // Ends when the line can't be read, or the daemon takes no more.
                     let Ok(line) = line else { break };
-                    loop {
-                        match control.say(line.as_str(), false) {
-                            Ok(_) | Err(Refusal::Empty) => break,
-                            Err(Refusal::Unavailable) => break 'lines,
-                            Err(Refusal::QueueFull) => {
-                                std::thread::sleep(Duration::from_millis(50))
-                            }
-                        }
+                    if line_tx.send(line).is_err() {
+                        break;
                     }
                 }
-                // All read: stop once all is said (or failed: every request ends).
-                while !control.idle() {
-                    std::thread::sleep(Duration::from_millis(50));
-                }
-                stop.store(true, Ordering::SeqCst);
             })
             .map_err(|e| Failure::runtime(format!("can't read standard input: {e}")))?;
     }
+    let reload = || {
+        reload_token(
+            args.config.as_deref(),
+            args.token_from_command_line,
+            (generated.as_deref(), exposed),
+            &token,
+        )
+    };
+    // Standard input: the line waiting for room in the queue, and whether all is read.
+    let mut waiting: Option<String> = None;
+    let mut read = !args.stdin;
     let mut busy = false;
-    while !stop.load(Ordering::Relaxed) && daemon.is_running() {
-        if reload.swap(false, Ordering::SeqCst) {
-            reload_token(
-                args.config.as_deref(),
-                args.token_from_command_line,
-                (generated.as_deref(), exposed),
-                &token,
-            );
+    // Whether a signal (or the end of standard input, all said) asked to stop.
+    let mut asked = false;
+    let never = crossbeam_channel::never();
+    loop {
+        if let Some(line) = waiting.take() {
+            match control.say(line.as_str(), false) {
+                Ok(_) | Err(Refusal::Empty) => {}
+                Err(Refusal::Unavailable) => read = true,
+                // Tried again when the requests next change (one is taken, or ends).
+                Err(Refusal::QueueFull) => waiting = Some(line),
+            }
         }
+        let idle = control.idle();
         // Once all is said, what saying it took (a long recording, its timings) is given
         // back to the system, so that the idle daemon's size returns near its start.
-        let idle = daemon.control.idle();
         if busy && idle {
             daemon::trim();
         }
         busy = !idle;
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    if args.on_stop == OnStop::Finish {
-        // The control API has stopped taking requests; say what was already taken.
-        while daemon.is_running() && !daemon.control.idle() {
-            std::thread::sleep(Duration::from_millis(50));
+        // All read and said (or failed: every request ends).
+        if args.stdin && read && waiting.is_none() && idle {
+            asked = true;
+            break;
+        }
+        let next_line = if read || waiting.is_some() {
+            &never
+        } else {
+            &lines
+        };
+        crossbeam_channel::select! {
+            recv(heard) -> signal => match signal {
+                Ok(SIGHUP) => reload(),
+                _ => {
+                    asked = true;
+                    break;
+                }
+            },
+            recv(daemon.events()) -> event => match event {
+                Ok(daemon::Event::Changed) => {}
+                _ => break,
+            },
+            recv(next_line) -> line => match line {
+                Ok(line) => waiting = Some(line),
+                Err(_) => read = true,
+            },
         }
     }
+    // The control API takes no more requests.
+    let _ = stop_http.send(true);
+    drop(lines);
+    if asked && args.on_stop == OnStop::Finish {
+        // Say what was already taken; a second signal cuts it.
+        while daemon.is_running() && !daemon.control.idle() {
+            crossbeam_channel::select! {
+                recv(heard) -> signal => match signal {
+                    Ok(SIGHUP) => reload(),
+                    _ => break,
+                },
+                recv(daemon.events()) -> event => match event {
+                    Ok(daemon::Event::Changed) => {}
+                    _ => break,
+                },
+            }
+        }
+    }
+    signals_handle.close();
     // Not asked to stop (no signal, input not all said): the stream ended by itself.
-    let unasked = !stop.load(Ordering::Relaxed);
+    let unasked = !asked;
     let summary = daemon.stop().map_err(|e| {
         let url = args.out.whip_url.as_deref().unwrap_or_default();
         let whip = match &e {
@@ -350,6 +396,26 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         return Err(Failure::runtime("the live stream ended by itself"));
     }
     Ok(())
+}
+
+/// Forwards the `signals` caught into a channel that the main loop selects on; the thread
+/// ends when the handle is closed.
+fn forward_signals(
+    mut signals: Signals,
+) -> Result<(crossbeam_channel::Receiver<i32>, SignalsHandle), Failure> {
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let handle = signals.handle();
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            for signal in signals.forever() {
+                if tx.send(signal).is_err() {
+                    break;
+                }
+            }
+        })
+        .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
+    Ok((rx, handle))
 }
 
 /// A bearer token: printable ASCII without spaces, not empty. An empty or mistyped token

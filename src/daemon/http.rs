@@ -25,7 +25,6 @@
 //! across origins without asking first).
 
 use std::convert::Infallible;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
@@ -73,9 +72,6 @@ pub const LIMITS: Limits = Limits {
     lifetime: Duration::from_secs(300),
     accept_backoff: Duration::from_millis(100),
 };
-
-/// How often the accept loop looks at the stop flag.
-const STOP_POLL: Duration = Duration::from_millis(50);
 
 /// The route of a WHEP session's path, `/v1/whep/ID`.
 const WHEP_SESSION: &str = "/v1/whep/{id}";
@@ -159,22 +155,35 @@ pub struct Api {
     pub allowed_hosts: Vec<String>,
 }
 
-/// Serves `api` on `listener` until `stop` is set.
-pub fn serve(listener: Listener, api: Api, stop: &AtomicBool) {
+/// What stops [`serve`]: `true` sent (or the sender dropped).
+pub type Stop = tokio::sync::watch::Receiver<bool>;
+
+/// A [`Stop`] and what sets it.
+pub fn stop_channel() -> (tokio::sync::watch::Sender<bool>, Stop) {
+    tokio::sync::watch::channel(false)
+}
+
+/// Serves `api` on `listener` until `stop` says so.
+pub fn serve(listener: Listener, api: Api, mut stop: Stop) {
     let Listener { runtime, listener } = listener;
     let api = Arc::new(api);
-    runtime.block_on(accept(listener, api, stop));
+    runtime.block_on(async {
+        tokio::select! {
+            () = accept(listener, api) => {}
+            // An error: the sender is gone, and with it whoever could ask.
+            _ = stop.wait_for(|stop| *stop) => {}
+        }
+    });
     // Dropping the runtime ends the connections still open: the daemon is stopping.
 }
 
-async fn accept(listener: tokio::net::TcpListener, api: Arc<Api>, stop: &AtomicBool) {
+async fn accept(listener: tokio::net::TcpListener, api: Arc<Api>) {
     let slots = Arc::new(Semaphore::new(LIMITS.connections));
     let mut failing = false;
-    while !stop.load(Ordering::Relaxed) {
-        let stream = match tokio::time::timeout(STOP_POLL, listener.accept()).await {
-            Err(_) => continue,
-            Ok(Ok((stream, _))) => stream,
-            Ok(Err(e)) => {
+    loop {
+        let stream = match listener.accept().await {
+            Ok((stream, _)) => stream,
+            Err(e) => {
                 // Out of descriptors (EMFILE, ENFILE), or a client gone before it was taken
                 // (ECONNABORTED): none is the listener's fault, so wait and take the next.
                 // Once per burst: a flood of connections must not become a flood of logs.
@@ -307,21 +316,15 @@ async fn answer(api: &Api, request: Request<Incoming>, path: &str) -> Reply {
         }
         ("GET", "/healthz") => reply(StatusCode::OK, json!({ "ok": true })),
         ("GET", "/metrics") => {
-            let mut text = control.prometheus();
-            if let Some(whep) = &api.whep {
-                text.push_str(&format!(
-                    "# HELP miketalk_whep_viewers WHEP viewers watching or joining.\n\
-                     # TYPE miketalk_whep_viewers gauge\nmiketalk_whep_viewers {}\n\
-                     # HELP miketalk_whep_sessions_total WHEP sessions started.\n\
-                     # TYPE miketalk_whep_sessions_total counter\nmiketalk_whep_sessions_total {}\n",
-                    whep.viewers(),
-                    whep.sessions()
-                ));
-            }
+            let whep = api
+                .whep
+                .as_ref()
+                .map(|w| (w.viewers() as u64, w.sessions()));
+            let text = control.prometheus(whep);
             let mut reply = Response::new(Full::new(Bytes::from(text)));
             reply.headers_mut().insert(
                 header::CONTENT_TYPE,
-                HeaderValue::from_static("text/plain; version=0.0.4"),
+                HeaderValue::from_static(super::METRICS_TYPE),
             );
             reply
         }

@@ -9,8 +9,9 @@ pub mod rtsp;
 pub mod upload;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
+
+use crossbeam_channel::Receiver;
 
 use gstreamer::prelude::*;
 
@@ -80,81 +81,100 @@ impl Control {
         })
     }
 
-    /// The metrics in Prometheus's text format.
-    pub fn prometheus(&self) -> String {
-        let state = self.shared.lock();
-        let s = state.snapshot();
-        let mut out = String::new();
-        let mut metric = |kind: &str, name: &str, help: &str, value: u64| {
-            out.push_str(&format!(
-                "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}\n"
-            ));
+    /// The metrics in the OpenMetrics text format (which Prometheus reads), encoded by
+    /// `prometheus-client`; `whep` adds the WHEP viewers watching or joining and the
+    /// sessions started.
+    pub fn prometheus(&self, whep: Option<(u64, u64)>) -> String {
+        use prometheus_client::metrics::counter::ConstCounter;
+        use prometheus_client::metrics::gauge::ConstGauge;
+        let mut registry = prometheus_client::registry::Registry::default();
+        // The encoder ends each counter's sample name in `_total` and each help in a period.
+        let mut counter = |name: &str, help: &str, value: u64| {
+            registry.register(name, help, ConstCounter::new(value));
         };
-        let counters = [
-            (
-                "miketalk_requests_total",
-                "Texts accepted for speaking.",
-                s.requests,
-            ),
-            (
-                "miketalk_utterances_spoken_total",
-                "Texts spoken to the end.",
-                s.spoken,
-            ),
-            (
-                "miketalk_utterances_failed_total",
-                "Texts Festival failed to synthesize.",
-                s.failed,
-            ),
-            (
-                "miketalk_utterances_interrupted_total",
-                "Texts cut or dropped by an interrupt.",
-                s.interrupted,
-            ),
-            (
-                "miketalk_frames_total",
-                "Video frames sent into the pipeline.",
-                s.frames,
-            ),
-            (
-                "miketalk_late_frames_total",
-                "Frames produced after their due time.",
-                s.late_frames,
-            ),
-            (
-                "miketalk_dropped_frames_total",
-                "Frames dropped (none are: late frames are sent late).",
-                0,
-            ),
-            (
-                "miketalk_festival_restarts_total",
-                "Times Festival was restarted.",
-                s.festival_restarts,
-            ),
-        ];
-        for (name, help, value) in counters {
-            metric("counter", name, help, value);
+        let (s, latency) = {
+            let state = self.shared.lock();
+            let mut latency = String::new();
+            state.write_latency(
+                &mut latency,
+                "miketalk_latency_seconds",
+                "From a request to its first frame entering the pipeline.",
+            );
+            (state.snapshot(), latency)
+        };
+        counter(
+            "miketalk_requests",
+            "Texts accepted for speaking",
+            s.requests,
+        );
+        counter(
+            "miketalk_utterances_spoken",
+            "Texts spoken to the end",
+            s.spoken,
+        );
+        counter(
+            "miketalk_utterances_failed",
+            "Texts Festival failed to synthesize",
+            s.failed,
+        );
+        counter(
+            "miketalk_utterances_interrupted",
+            "Texts cut or dropped by an interrupt",
+            s.interrupted,
+        );
+        counter(
+            "miketalk_frames",
+            "Video frames sent into the pipeline",
+            s.frames,
+        );
+        counter(
+            "miketalk_late_frames",
+            "Frames produced after their due time",
+            s.late_frames,
+        );
+        counter(
+            "miketalk_dropped_frames",
+            "Frames dropped (none are: late frames are sent late)",
+            0,
+        );
+        counter(
+            "miketalk_festival_restarts",
+            "Times Festival was restarted",
+            s.festival_restarts,
+        );
+        if let Some((_, sessions)) = whep {
+            counter("miketalk_whep_sessions", "WHEP sessions started", sessions);
         }
-        metric(
-            "gauge",
+        let gauge = |value: u64| ConstGauge::new(i64::try_from(value).unwrap_or(i64::MAX));
+        registry.register(
             "miketalk_queue_depth",
-            "Texts waiting.",
-            s.queued as u64,
+            "Texts waiting",
+            gauge(s.queued as u64),
         );
-        metric(
-            "gauge",
+        registry.register(
             "miketalk_speaking",
-            "Whether a text is being spoken.",
-            u64::from(s.speaking.is_some()),
+            "Whether a text is being spoken",
+            gauge(u64::from(s.speaking.is_some())),
         );
-        state.write_latency(
-            &mut out,
-            "miketalk_latency_seconds",
-            "From a request to its first frame entering the pipeline.",
-        );
+        if let Some((viewers, _)) = whep {
+            registry.register(
+                "miketalk_whep_viewers",
+                "WHEP viewers watching or joining",
+                gauge(viewers),
+            );
+        }
+        let mut out = String::new();
+        let _ = prometheus_client::encoding::text::encode_registry(&mut out, &registry);
+        // The latency histogram is kept (and written) by the live state, in the same
+        // format; the end of the exposition comes after it.
+        out.push_str(&latency);
+        let _ = prometheus_client::encoding::text::encode_eof(&mut out);
         out
     }
 }
+
+/// The content type of [`Control::prometheus`]'s text.
+pub const METRICS_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
 /// The daemon's knobs.
 #[derive(Debug, Clone, Copy)]
@@ -182,10 +202,21 @@ impl Default for Settings {
     }
 }
 
+/// What a running daemon tells the program around it, on [`Daemon::events`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Event {
+    /// The requests changed: one was queued, taken, ended or cut (seen at the next frame
+    /// the stream sends, so that [`Control::idle`] can be asked again).
+    Changed,
+    /// The pipeline has stopped, asked to or not; [`Daemon::stop`] says how it ended.
+    Ended,
+}
+
 /// A running daemon: the pipeline playing, with its live source.
 pub struct Daemon {
     pub control: Control,
-    stop: Arc<AtomicBool>,
+    stopper: pipeline::Stopper,
+    events: Receiver<Event>,
     pipeline: Option<JoinHandle<Result<pipeline::Summary, pipeline::Error>>>,
 }
 
@@ -199,7 +230,7 @@ impl Daemon {
         settings: Settings,
     ) -> Daemon {
         let shared = Arc::new(Shared::new(settings.queue));
-        let stop = Arc::new(AtomicBool::new(false));
+        let (events, heard) = crossbeam_channel::unbounded();
         let source = pipeline.source();
         source.set_property("fps", settings.fps);
         source.set_property_from_str("coarticulation", settings.coarticulation);
@@ -212,25 +243,54 @@ impl Daemon {
         pipeline.set_live(settings.lead);
         // The pipeline has taken media: it plays.
         pipeline.on_first_frame(|| {
-            notify::notify("READY=1");
+            notify::notify(&[notify::State::Ready]);
         });
         if notify::watchdog_enabled() {
             pipeline.every_frames(u64::from(settings.fps), || {
-                notify::notify("WATCHDOG=1");
+                notify::notify(&[notify::State::Watchdog]);
             });
         }
-        let pipeline = {
-            let stop = Arc::clone(&stop);
-            std::thread::Builder::new()
-                .name("pipeline".into())
-                .spawn(move || pipeline.run(&stop, &|_, _| {}))
-                .expect("a thread")
-        };
+        // The stream changes the requests' phases only at its frames, and the speaker takes
+        // one between them: each frame, the requests' counts are compared with the last
+        // frame's, and a change is told.
+        {
+            let (shared, events) = (Arc::clone(&shared), events.clone());
+            let mut last = None;
+            pipeline.watch(move |_| {
+                let s = shared.lock().snapshot();
+                let now = (
+                    s.queued,
+                    s.speaking,
+                    s.requests,
+                    s.spoken,
+                    s.failed,
+                    s.interrupted,
+                );
+                if last.replace(now) != Some(now) {
+                    let _ = events.send(Event::Changed);
+                }
+            });
+        }
+        let stopper = pipeline.stopper();
+        let pipeline = std::thread::Builder::new()
+            .name("pipeline".into())
+            .spawn(move || {
+                let result = pipeline.run(&|_, _| {});
+                let _ = events.send(Event::Ended);
+                result
+            })
+            .expect("a thread");
         Daemon {
             control: Control { shared },
-            stop,
+            stopper,
+            events: heard,
             pipeline: Some(pipeline),
         }
+    }
+
+    /// What the daemon tells: the requests changed, the pipeline ended.
+    pub fn events(&self) -> &Receiver<Event> {
+        &self.events
     }
 
     /// Whether the pipeline is still running.
@@ -240,7 +300,8 @@ impl Daemon {
 
     /// Stops: ends the stream (recordings are finalized at its end) and joins the threads.
     pub fn stop(mut self) -> Result<pipeline::Summary, pipeline::Error> {
-        self.stop.store(true, Ordering::SeqCst);
+        notify::notify(&[notify::State::Stopping]);
+        self.stopper.stop();
         self.control.interrupt();
         let result = self.pipeline.take().map(|p| {
             p.join().unwrap_or(Err(pipeline::Error::Init(

@@ -92,6 +92,34 @@ pub struct Pipeline {
     samples: Arc<AtomicU64>,
     /// Called with each video frame's number as it leaves the source.
     watchers: Watchers,
+    stopper: Stopper,
+}
+
+/// The name of the application message a [`Stopper`] posts on the pipeline's bus.
+const STOP: &str = "miketalk-stop";
+
+/// Asks a pipeline to end its stream early (the source ends it and the pipeline drains),
+/// from any thread, before or during [`Pipeline::run`]: it posts a message on the
+/// pipeline's bus, which wakes the run's wait for the next message.
+#[derive(Clone)]
+pub struct Stopper {
+    asked: Arc<AtomicBool>,
+    bus: gst::Bus,
+}
+
+impl Stopper {
+    pub fn stop(&self) {
+        if !self.asked.swap(true, Ordering::SeqCst) {
+            let message = gst::message::Application::new(gst::Structure::new_empty(STOP));
+            // Refused only by a bus that is flushing: the pipeline is already stopping.
+            let _ = self.bus.post(message);
+        }
+    }
+
+    /// Whether a stop was asked.
+    pub fn asked(&self) -> bool {
+        self.asked.load(Ordering::SeqCst)
+    }
 }
 
 type Watchers = Arc<std::sync::Mutex<Vec<Box<dyn FnMut(u64) + Send>>>>;
@@ -114,6 +142,8 @@ struct Bridge {
     sources: [gst_app::AppSrc; 2],
     /// Set before the pipeline stops, so that a wait for room in an appsrc ends.
     closing: Arc<AtomicBool>,
+    /// The waits for room, one for each appsrc, woken when `closing` is set.
+    rooms: [Arc<Room>; 2],
 }
 
 impl Bridge {
@@ -126,10 +156,14 @@ impl Bridge {
         };
         let (video, audio) = (appsrc("video")?, appsrc("audio")?);
         let closing = Arc::new(AtomicBool::new(false));
-        for (name, src, max) in [
+        let rooms: [Arc<Room>; 2] = Default::default();
+        for ((name, src, max), room) in [
             ("video", &video, VIDEO_QUEUE),
             ("audio", &audio, AUDIO_QUEUE),
-        ] {
+        ]
+        .into_iter()
+        .zip(&rooms)
+        {
             src.set_format(gst::Format::Time);
             src.set_stream_type(gst_app::AppStreamType::Stream);
             src.set_max_bytes(0);
@@ -139,11 +173,11 @@ impl Bridge {
             // waits in `forward`, for room or for the pipeline to close.
             src.set_block(false);
             src.set_property("min-percent", 50u32);
-            let room: Arc<Room> = Arc::default();
+            let room = Arc::clone(room);
             let wake = Arc::clone(&room);
             src.set_callbacks(
                 gst_app::AppSrcCallbacks::builder()
-                    .need_data(move |_, _| wake.1.notify_all())
+                    .need_data(move |_, _| wake.wake())
                     .build(),
             );
             let pad = source
@@ -191,7 +225,16 @@ impl Bridge {
         Ok(Bridge {
             sources: [video, audio],
             closing,
+            rooms,
         })
+    }
+
+    /// Ends every wait for room: the pipeline is stopping.
+    fn close(&self) {
+        self.closing.store(true, Ordering::SeqCst);
+        for room in &self.rooms {
+            room.wake();
+        }
     }
 }
 
@@ -202,22 +245,32 @@ fn forward(
     room: &Room,
     closing: &AtomicBool,
 ) -> Result<(), gst::FlowError> {
-    let (lock, cvar) = room;
-    let mut guard = lock.lock().unwrap_or_else(|e| e.into_inner());
+    let mut guard = room.lock.lock().unwrap_or_else(|e| e.into_inner());
     while src.current_level_time() >= max {
-        if closing.load(Ordering::Relaxed) {
+        if closing.load(Ordering::SeqCst) {
             return Err(gst::FlowError::Flushing);
         }
-        guard = cvar
-            .wait_timeout(guard, Duration::from_millis(20))
-            .unwrap_or_else(|e| e.into_inner())
-            .0;
+        // Woken by the appsrc's need-data (its level fell below half of `max`) or by the
+        // close; both take the lock first, so neither slips in between the check and the
+        // wait.
+        guard = room.ready.wait(guard).unwrap_or_else(|e| e.into_inner());
     }
     Ok(())
 }
 
 /// Where a wait for room in an appsrc sleeps, woken when it asks for data.
-type Room = (std::sync::Mutex<()>, std::sync::Condvar);
+#[derive(Default)]
+struct Room {
+    lock: std::sync::Mutex<()>,
+    ready: std::sync::Condvar,
+}
+
+impl Room {
+    fn wake(&self) {
+        let _held = self.lock.lock().unwrap_or_else(|e| e.into_inner());
+        self.ready.notify_all();
+    }
+}
 
 impl Pipeline {
     /// Builds the pipeline of `description`: its `miketalksrc`, or its two appsrc
@@ -299,7 +352,14 @@ impl Pipeline {
             None
         };
         priming::compensate(&pipeline);
+        let stopper = Stopper {
+            asked: Arc::default(),
+            bus: pipeline
+                .bus()
+                .ok_or_else(|| Error::Init("a pipeline without a bus".into()))?,
+        };
         Ok(Pipeline {
+            stopper,
             pipeline,
             source,
             bridge,
@@ -356,35 +416,34 @@ impl Pipeline {
         });
     }
 
-    fn watch(&self, watcher: impl FnMut(u64) + Send + 'static) {
+    /// What asks this pipeline to stop, from any thread.
+    pub fn stopper(&self) -> Stopper {
+        self.stopper.clone()
+    }
+
+    /// Calls `watcher` with each video frame's number as it leaves the source, on the
+    /// source's streaming thread: keep it short.
+    pub fn watch(&self, watcher: impl FnMut(u64) + Send + 'static) {
         self.watchers
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .push(Box::new(watcher));
     }
 
-    /// Plays the pipeline until its stream ends (or `stop` is set: then the source ends
-    /// it early) and the pipeline has drained. `progress` hears the source's progress
-    /// (bytes of text done, of all).
-    pub fn run(self, stop: &AtomicBool, progress: &dyn Fn(u64, u64)) -> Result<Summary, Error> {
-        let bus = self
-            .pipeline
-            .bus()
-            .ok_or_else(|| Error::Init("a pipeline without a bus".into()))?;
-        let result = self.play(&bus, stop, progress);
+    /// Plays the pipeline until its stream ends (or its [`Stopper`] is used: then the
+    /// source ends it early) and the pipeline has drained. `progress` hears the source's
+    /// progress (bytes of text done, of all).
+    pub fn run(self, progress: &dyn Fn(u64, u64)) -> Result<Summary, Error> {
+        let bus = self.stopper.bus.clone();
+        let result = self.play(&bus, progress);
         if let Some(b) = &self.bridge {
-            b.closing.store(true, Ordering::SeqCst);
+            b.close();
         }
         let _ = self.pipeline.set_state(gst::State::Null);
         result
     }
 
-    fn play(
-        &self,
-        bus: &gst::Bus,
-        stop: &AtomicBool,
-        progress: &dyn Fn(u64, u64),
-    ) -> Result<Summary, Error> {
+    fn play(&self, bus: &gst::Bus, progress: &dyn Fn(u64, u64)) -> Result<Summary, Error> {
         self.pipeline.set_state(gst::State::Playing).map_err(|_| {
             let first = bus.pop_filtered(&[gst::MessageType::Error]);
             first
@@ -398,25 +457,40 @@ impl Pipeline {
                 })
         })?;
         let mut summary = Summary::default();
-        let mut draining: Option<Instant> = None;
-        loop {
-            if draining.is_none() && stop.load(Ordering::Relaxed) {
+        // Once the stream is ending: by when the pipeline must have drained.
+        let mut deadline: Option<Instant> = None;
+        let drain = |summary: &mut Summary, deadline: &mut Option<Instant>| {
+            if deadline.is_none() {
                 summary.stopped = true;
                 // Encoders and muxers finish what they hold; a file is complete at EOS.
                 self.source.send_event(gst::event::Eos::new());
-                draining = Some(Instant::now());
+                *deadline = Some(Instant::now() + DRAIN_LIMIT);
             }
-            if let Some(since) = draining
-                && since.elapsed() > DRAIN_LIMIT
-            {
+        };
+        // A stop asked before the pipeline played (its message may have been flushed).
+        if self.stopper.asked() {
+            drain(&mut summary, &mut deadline);
+        }
+        loop {
+            // Without a deadline, the wait ends only with a message: the stream's end, an
+            // error, the source's progress or a stop.
+            let timeout = deadline.map(|by| {
+                let left = by.saturating_duration_since(Instant::now());
+                gst::ClockTime::from_nseconds(left.as_nanos() as u64)
+            });
+            let msg = bus.timed_pop(timeout);
+            if deadline.is_some_and(|by| Instant::now() >= by) {
                 return Err(Error::Stalled(DRAIN_LIMIT));
             }
-            let Some(msg) = bus.timed_pop(gst::ClockTime::from_mseconds(50)) else {
-                continue;
-            };
+            let Some(msg) = msg else { continue };
             match msg.view() {
                 gst::MessageView::Eos(_) => break,
                 gst::MessageView::Error(err) => return Err(element_error(err, &self.source)),
+                gst::MessageView::Application(m)
+                    if m.structure().is_some_and(|s| s.name() == STOP) =>
+                {
+                    drain(&mut summary, &mut deadline);
+                }
                 gst::MessageView::Element(m) => {
                     if let Some(s) = m.structure().filter(|s| s.name() == "miketalk-progress") {
                         let field = |f| s.get::<u64>(f).unwrap_or(0);
