@@ -808,7 +808,8 @@ fn notifications(
     let mut buf = [0u8; 256];
     let status = loop {
         if let Ok(n) = listener.recv(&mut buf) {
-            let state = String::from_utf8_lossy(&buf[..n]).into_owned();
+            // One state a line, each ended by a newline (as sd-notify sends them).
+            let state = String::from_utf8_lossy(&buf[..n]).trim_end().to_owned();
             let ready = state == "READY=1";
             states.push(state);
             if ready {

@@ -351,6 +351,9 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     }
     // The control API takes no more requests.
     let _ = stop_http.send(true);
+    if asked {
+        daemon::notify::notify(&[daemon::notify::State::Stopping]);
+    }
     drop(lines);
     if asked && args.on_stop == OnStop::Finish {
         // Say what was already taken; a second signal cuts it.

@@ -300,7 +300,6 @@ impl Daemon {
 
     /// Stops: ends the stream (recordings are finalized at its end) and joins the threads.
     pub fn stop(mut self) -> Result<pipeline::Summary, pipeline::Error> {
-        notify::notify(&[notify::State::Stopping]);
         self.stopper.stop();
         self.control.interrupt();
         let result = self.pipeline.take().map(|p| {
