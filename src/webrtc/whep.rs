@@ -93,15 +93,21 @@ struct Viewer {
     pipeline: Option<glib::WeakRef<gst::Pipeline>>,
 }
 
-/// A session to end, and its pipeline if it has one.
-type Ending = (String, Option<glib::WeakRef<gst::Pipeline>>);
+/// What the reaper hears.
+enum Note {
+    /// A session to end, and its pipeline if it has one.
+    End(String, Option<glib::WeakRef<gst::Pipeline>>),
+    /// A session's webrtcbin changed state (gathering, ICE, connection), or its deadline
+    /// to connect was set: what waits on it is looked at again.
+    Changed,
+}
 
 struct Shared {
     viewers: Mutex<HashMap<String, Viewer>>,
     /// Sessions started since the daemon started.
     started: std::sync::atomic::AtomicU64,
-    /// Sessions to end.
-    end: crossbeam_channel::Sender<Ending>,
+    /// Sessions to end, and changes to look at.
+    end: crossbeam_channel::Sender<Note>,
     signaller: Signaller,
 }
 
@@ -116,15 +122,20 @@ impl Shared {
         let known = viewer.is_some();
         let _ = self
             .end
-            .send((id.to_owned(), viewer.and_then(|v| v.pipeline)));
+            .send(Note::End(id.to_owned(), viewer.and_then(|v| v.pipeline)));
         known
+    }
+
+    /// Has the reaper look again at the sessions it waits on.
+    fn changed(&self) {
+        let _ = self.end.send(Note::Changed);
     }
 }
 
 impl Whep {
     /// Serves WHEP viewers from `sink`, a `webrtcsink` of a pipeline not yet playing.
     pub fn attach(sink: &gst::Element, settings: Settings) -> Whep {
-        let (end, ends) = crossbeam_channel::unbounded::<Ending>();
+        let (end, ends) = crossbeam_channel::unbounded::<Note>();
         let signaller: Signaller = glib::Object::new();
         let shared = Arc::new(Shared {
             viewers: Mutex::default(),
@@ -305,12 +316,24 @@ fn watch(shared: &Arc<Shared>, id: String, webrtcbin: &gst::Element, connect_wit
             (Some(tx), Some(sdp)) => {
                 viewer.connect_by = Some(Instant::now() + connect_within);
                 let _ = tx.send(sdp);
+                drop(viewers);
+                shared.changed();
             }
             (_, None) => {
                 drop(viewers);
                 shared.end(&session);
             }
-            _ => {}
+            _ => {
+                // Gathering done: a session ended while it gathered may be settled now.
+                drop(viewers);
+                shared.changed();
+            }
+        }
+    });
+    let weak = Arc::downgrade(shared);
+    webrtcbin.connect_notify(Some("ice-connection-state"), move |_, _| {
+        if let Some(shared) = weak.upgrade() {
+            shared.changed();
         }
     });
     let weak = Arc::downgrade(shared);
@@ -330,18 +353,18 @@ fn watch(shared: &Arc<Shared>, id: String, webrtcbin: &gst::Element, connect_wit
             }
             _ => {}
         }
+        shared.changed();
     });
 }
 
 /// Ends the sessions asked for, and those not connected in time, until `stop` closes.
 fn reap(
     shared: &std::sync::Weak<Shared>,
-    ends: &crossbeam_channel::Receiver<Ending>,
+    ends: &crossbeam_channel::Receiver<Note>,
     stop: &crossbeam_channel::Receiver<()>,
     signaller: &Signaller,
     settings: Settings,
 ) {
-    let tick = crossbeam_channel::tick(Duration::from_millis(250));
     // Sessions to end once their pipeline is up, and by when regardless.
     let mut unsettled: Vec<(String, glib::WeakRef<gst::Pipeline>, Instant)> = Vec::new();
     // When to give memory back: a moment after the last session ended, once webrtcsink has
@@ -356,41 +379,52 @@ fn reap(
         *trims = TRIMS.iter().map(|after| now + *after).collect();
     };
     loop {
+        // What is due: sessions settled (or out of time to), memory to give back, viewers
+        // that did not connect in time; then a wait for the next note or the next deadline.
+        let now = Instant::now();
+        unsettled.retain(|(id, pipeline, by)| {
+            let done = settled(id, pipeline) || *by <= now;
+            if done {
+                end(id, &mut trims);
+            }
+            !done
+        });
+        if trims.first().is_some_and(|at| *at <= now) && ends.is_empty() {
+            trims.remove(0);
+            give_back_memory();
+        }
+        let Some(alive) = shared.upgrade() else {
+            return;
+        };
+        let (late, connect_by): (Vec<_>, Vec<_>) = alive
+            .viewers()
+            .iter()
+            .filter_map(|(id, v)| Some((id.clone(), v.connect_by?)))
+            .partition(|(_, by)| *by <= now);
+        for (id, _) in late {
+            tracing::info!("WHEP viewer {id} did not connect in time");
+            alive.end(&id);
+        }
+        drop(alive);
+        let next = unsettled
+            .iter()
+            .map(|(_, _, by)| *by)
+            .chain(trims.first().copied())
+            .chain(connect_by.into_iter().map(|(_, by)| by))
+            .min();
+        let due = next.map_or_else(crossbeam_channel::never, crossbeam_channel::at);
         crossbeam_channel::select! {
-            recv(ends) -> ending => {
-                let Ok((id, pipeline)) = ending else { return };
-                match pipeline {
+            recv(ends) -> note => match note {
+                Err(_) => return,
+                Ok(Note::Changed) => {}
+                Ok(Note::End(id, pipeline)) => match pipeline {
                     Some(p) if !settled(&id, &p) => {
                         unsettled.push((id, p, Instant::now() + settings.settle_within));
                     }
                     _ => end(&id, &mut trims),
-                }
-            }
-            recv(tick) -> _ => {
-                let now = Instant::now();
-                unsettled.retain(|(id, pipeline, by)| {
-                    let done = settled(id, pipeline) || *by < now;
-                    if done {
-                        end(id, &mut trims);
-                    }
-                    !done
-                });
-                if trims.first().is_some_and(|at| *at < now) && ends.is_empty() {
-                    trims.remove(0);
-                    give_back_memory();
-                }
-                let Some(shared) = shared.upgrade() else { return };
-                let late: Vec<String> = shared
-                    .viewers()
-                    .iter()
-                    .filter(|(_, v)| v.connect_by.is_some_and(|by| by < now))
-                    .map(|(id, _)| id.clone())
-                    .collect();
-                for id in late {
-                    tracing::info!("WHEP viewer {id} did not connect in time");
-                    shared.end(&id);
-                }
-            }
+                },
+            },
+            recv(due) -> _ => {}
             recv(stop) -> _ => return,
         }
     }
