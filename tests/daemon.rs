@@ -674,6 +674,16 @@ fn a_token_that_is_not_a_non_empty_string_is_refused_at_start() {
         ("colour = \"blue\"\n", "unknown field `colour`"),
         ("head_motion = 1.5\n", "head_motion = 1.5 is outside 0..1"),
         ("blinks = \"maybe\"\n", "unknown variant `maybe`"),
+        // Checked as it is read, by the command line's own parsers, with the line.
+        ("\nqueue = 0\n", "line 2: queue = 0 is outside 1..=10000"),
+        (
+            "cors_origin = [\"https://ok.example\", \"ftp://x\"]\n",
+            "line 1: cors_origin = \"ftp://x\": an origin is http://HOST[:PORT]",
+        ),
+        (
+            "lead_ms = \"soon\"\n",
+            "lead_ms = \"soon\": soon is not a whole number",
+        ),
     ] {
         let (_dir, config) = config_with(text);
         let out = Command::new(env!("CARGO_BIN_EXE_miketalk"))

@@ -19,7 +19,7 @@ use super::say::{PipelineArgs, build, catch_signals, describe, face_and_voice};
 use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
 
-const FPS: std::ops::RangeInclusive<i64> = 1..=120;
+const FPS: std::ops::RangeInclusive<u64> = 1..=120;
 const LEAD_MS: std::ops::RangeInclusive<u64> = 40..=5000;
 const LEAD_DEFAULT_MS: u64 = 300;
 /// WebRTC's lead: with 50 ms the browser decodes a request's first frame about 50 ms after
@@ -27,6 +27,39 @@ const LEAD_DEFAULT_MS: u64 = 300;
 const LEAD_WEBRTC_MS: u64 = 50;
 const QUEUE: std::ops::RangeInclusive<u64> = 1..=10_000;
 const VIEWERS: std::ops::RangeInclusive<u64> = 1..=1000;
+
+/// A whole number in `range`: the one check of `--fps`, `--lead-ms`, `--queue` and
+/// `--max-viewers`, on the command line and in the --config file alike.
+fn ranged(text: &str, range: &std::ops::RangeInclusive<u64>) -> Result<u64, String> {
+    let v: u64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text} is not a whole number"))?;
+    if !range.contains(&v) {
+        return Err(format!(
+            "{v} is outside {}..={}",
+            range.start(),
+            range.end()
+        ));
+    }
+    Ok(v)
+}
+
+fn fps(text: &str) -> Result<u32, String> {
+    ranged(text, &FPS).map(|v| v as u32)
+}
+
+fn lead_ms(text: &str) -> Result<u64, String> {
+    ranged(text, &LEAD_MS)
+}
+
+fn queue(text: &str) -> Result<u64, String> {
+    ranged(text, &QUEUE)
+}
+
+fn max_viewers(text: &str) -> Result<u64, String> {
+    ranged(text, &VIEWERS)
+}
 
 /// A `--cors-origin`: scheme, host and port, as browsers send it in `Origin`.
 fn origin(text: &str) -> Result<String, String> {
@@ -89,7 +122,7 @@ pub struct ServeArgs {
     #[arg(long, value_name = "MODEL")]
     pub model: Option<PathBuf>,
     /// Frames per second.
-    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(FPS))]
+    #[arg(long, default_value_t = 25, value_parser = fps)]
     pub fps: u32,
     /// How the mouth moves between visemes: trajectory solves the smoothest path through
     /// every phone's target, sentence by sentence; dominance mixes neighbouring visemes by
@@ -102,18 +135,18 @@ pub struct ServeArgs {
     /// encode and send each frame after its time comes on the pipeline's clock. By default
     /// 300, and 50 for the whep and whip pipelines, whose one encoder takes a few
     /// milliseconds and whose viewers see every millisecond of it.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(LEAD_MS))]
+    #[arg(long, value_parser = lead_ms)]
     pub lead_ms: Option<u64>,
     /// On SIGTERM or Ctrl-C: cut what is being said, or finish saying it (and what is
     /// queued; systemd's TimeoutStopSec bounds the wait).
     #[arg(long, value_enum, default_value_t = OnStop::Cut)]
     pub on_stop: OnStop,
     /// How many texts may wait; beyond, requests are refused (HTTP 429).
-    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(QUEUE))]
+    #[arg(long, default_value_t = 16, value_parser = queue)]
     pub queue: u64,
     /// The whep pipeline: how many WHEP viewers may watch at once; beyond, offers are
     /// refused (HTTP 503).
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(VIEWERS))]
+    #[arg(long, default_value_t = 64, value_parser = max_viewers)]
     pub max_viewers: u64,
     /// An origin (https://example.org) whose pages may post recordings (forms) to /v1/say
     /// and to /v1/interrupt, besides the daemon's own page, and use /v1/whep (which pages of
@@ -454,7 +487,9 @@ impl<'de> Deserialize<'de> for Token {
     }
 }
 
-/// A --config file: the long options of `serve`, typed, each optional.
+/// A --config file: the long options of `serve`, typed, each optional. Every value is
+/// checked while the file is read, by the parser that checks the same option on the command
+/// line, so that a bad one is refused with its line.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigFile {
@@ -468,24 +503,104 @@ pub struct ConfigFile {
     sdp: Option<PathBuf>,
     model: Option<PathBuf>,
     voice: Option<String>,
+    #[serde(default, deserialize_with = "file::fps")]
     fps: Option<u32>,
     coarticulation: Option<super::Coarticulation>,
     blinks: Option<super::Switch>,
+    #[serde(default, deserialize_with = "file::head_motion")]
     head_motion: Option<f32>,
     seed: Option<u64>,
+    #[serde(default, deserialize_with = "file::lead_ms")]
     lead_ms: Option<u64>,
+    #[serde(default, deserialize_with = "file::queue")]
     queue: Option<u64>,
     on_stop: Option<OnStop>,
+    #[serde(default, deserialize_with = "file::whip_url")]
     whip_url: Option<String>,
+    #[serde(default, deserialize_with = "file::stun")]
     stun: Option<String>,
+    #[serde(default, deserialize_with = "file::turn")]
     turn: Option<Vec<String>>,
+    #[serde(default, deserialize_with = "file::ice_ip")]
     ice_ip: Option<Vec<String>>,
-    ice_ports: Option<String>,
+    #[serde(default, deserialize_with = "file::ice_ports")]
+    ice_ports: Option<(u16, u16)>,
+    #[serde(default, deserialize_with = "file::max_viewers")]
     max_viewers: Option<u64>,
+    #[serde(default, deserialize_with = "file::cors_origin")]
     cors_origin: Option<Vec<String>>,
+    #[serde(default, deserialize_with = "file::allowed_host")]
     allowed_host: Option<Vec<String>>,
     token: Option<Token>,
     whip_token: Option<Token>,
+}
+
+/// The --config file's values read through the command line's parsers.
+mod file {
+    use serde::Deserialize;
+    use serde::de::{Deserializer, Error};
+
+    /// A value as the file writes it: text, or a number (whose text the parser reads).
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Raw {
+        Text(String),
+        Whole(i64),
+        Real(f64),
+    }
+
+    fn read<T, E: Error>(
+        key: &str,
+        raw: Raw,
+        parse: fn(&str) -> Result<T, String>,
+    ) -> Result<T, E> {
+        match raw {
+            Raw::Text(text) => {
+                parse(&text).map_err(|e| E::custom(format!("{key} = {text:?}: {e}")))
+            }
+            // A number's message starts with the number.
+            Raw::Whole(n) => parse(&n.to_string()).map_err(|e| E::custom(format!("{key} = {e}"))),
+            Raw::Real(x) => parse(&x.to_string()).map_err(|e| E::custom(format!("{key} = {e}"))),
+        }
+    }
+
+    macro_rules! one {
+        ($($name:ident: $parse:path => $t:ty;)*) => {$(
+            pub fn $name<'de, D: Deserializer<'de>>(d: D) -> Result<Option<$t>, D::Error> {
+                read(stringify!($name), Raw::deserialize(d)?, $parse).map(Some)
+            }
+        )*};
+    }
+
+    macro_rules! many {
+        ($($name:ident: $parse:path;)*) => {$(
+            pub fn $name<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<String>>, D::Error> {
+                Vec::<Raw>::deserialize(d)?
+                    .into_iter()
+                    .map(|raw| read(stringify!($name), raw, $parse))
+                    .collect::<Result<_, _>>()
+                    .map(Some)
+            }
+        )*};
+    }
+
+    one! {
+        fps: super::fps => u32;
+        lead_ms: super::lead_ms => u64;
+        queue: super::queue => u64;
+        max_viewers: super::max_viewers => u64;
+        head_motion: super::super::head_motion => f32;
+        whip_url: super::super::say::whip_url => String;
+        stun: super::super::say::stun_url => String;
+        ice_ports: super::super::say::ice_ports => (u16, u16);
+    }
+
+    many! {
+        turn: super::super::say::turn_url;
+        ice_ip: super::super::say::ice_ip;
+        cors_origin: super::origin;
+        allowed_host: super::allowed_host;
+    }
 }
 
 impl ConfigFile {
@@ -507,8 +622,9 @@ impl ConfigFile {
     }
 }
 
-/// Sets each option the file gives and the command line does not (`matches` says where
-/// each value came from), then checks the ranges the command line checks.
+/// Resolves `serve`'s one configuration: each option the file gives and the command line
+/// does not (`matches` says where each value came from) is set from the file, whose values
+/// were checked as it was read. The rest of `serve` reads only the result.
 pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Failure> {
     let Some(path) = args.config.clone() else {
         args.token_from_command_line = args.token.is_some();
@@ -551,64 +667,20 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.cors_origin => args.cors_origin, "cors_origin";
         file.allowed_host => args.allowed_host, "allowed_host";
     );
-    let name = path.display();
-    // What the command line checks, checked again for the file's values.
-    let check = |key: &str, value: &str, parse: fn(&str) -> Result<String, String>| {
-        parse(value).map_err(|e| Failure::input(format!("{name}: {key} = {value:?}: {e}")))
-    };
     if let Some(url) = file.whip_url
         && !given("whip_url")
     {
-        args.out.whip_url = Some(check("whip_url", &url, super::say::whip_url)?);
-    }
-    for (key, values, parse) in [
-        (
-            "stun",
-            args.out.ice.stun.iter().cloned().collect::<Vec<_>>(),
-            super::say::stun_url as fn(&str) -> _,
-        ),
-        ("turn", args.out.ice.turn.clone(), super::say::turn_url),
-        ("ice_ip", args.out.ice.ice_ip.clone(), super::say::ice_ip),
-        ("cors_origin", args.cors_origin.clone(), origin),
-        ("allowed_host", args.allowed_host.clone(), allowed_host),
-    ] {
-        for value in values {
-            check(key, &value, parse)?;
-        }
+        args.out.whip_url = Some(url);
     }
     if let Some(ports) = file.ice_ports
         && !given("ice_ports")
     {
-        args.out.ice.ice_ports = Some(
-            super::say::ice_ports(&ports)
-                .map_err(|e| Failure::input(format!("{name}: ice_ports = {ports:?}: {e}")))?,
-        );
+        args.out.ice.ice_ports = Some(ports);
     }
     args.whip_token = file.whip_token;
     args.token_from_command_line = given("token");
     if !args.token_from_command_line {
         args.token = file.token;
-    }
-    let fps = (*FPS.start() as u64)..=(*FPS.end() as u64);
-    for (key, value, range) in [
-        ("fps", u64::from(args.fps), fps),
-        ("lead_ms", args.lead_ms.unwrap_or(LEAD_DEFAULT_MS), LEAD_MS),
-        ("queue", args.queue, QUEUE),
-        ("max_viewers", args.max_viewers, VIEWERS),
-    ] {
-        if !range.contains(&value) {
-            return Err(Failure::input(format!(
-                "{name}: {key} = {value} is outside {}..={}",
-                range.start(),
-                range.end()
-            )));
-        }
-    }
-    if !(0.0..=1.0).contains(&args.life.head_motion) {
-        return Err(Failure::input(format!(
-            "{name}: head_motion = {} is outside 0..1",
-            args.life.head_motion
-        )));
     }
     Ok(())
 }
