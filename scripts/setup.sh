@@ -91,7 +91,7 @@ missing() {
   done
 }
 UPDATED=0
-install() {
+apt_install() {
   [ $# -eq 0 ] && return 0
   echo "setup: installing $*"
   export DEBIAN_FRONTEND=noninteractive
@@ -102,7 +102,7 @@ install() {
   $SUDO apt-get install -y -q --no-install-recommends "$@"
 }
 
-install $(missing "${BUILD_PACKAGES[@]}")
+apt_install $(missing "${BUILD_PACKAGES[@]}")
 
 # The Rust build (what build-franck.sh needs first) runs beside the rest of the set-up: the
 # packages below and the clip's download take no build's headers.
@@ -124,7 +124,7 @@ rest=$(missing "${PACKAGES[@]}")
 if [ -z "$rest" ] && [ "$UPDATED" = 0 ]; then
   echo "setup: all $(( ${#BUILD_PACKAGES[@]} + ${#PACKAGES[@]} )) system packages already installed"
 else
-  install $rest
+  apt_install $rest
 fi
 
 # Phone recognition for `say --audio FILE --recognize` (with --recognizer or --tests):
