@@ -429,6 +429,12 @@ fn soak_a_request_a_second_with_flat_memory() {
     // load of 5 on 2 cores); a stream that cannot keep up misses far more. Unloaded, and
     // in `cargo bench --bench serve_latency`, none is late.
     assert!(late * 200 <= frames, "{late} of {frames} frames late");
+    // Every request's latency is in the histogram, each in one bucket below +Inf's total.
+    let (timed, all) = (
+        value("miketalk_latency_seconds_count "),
+        value("miketalk_latency_seconds_bucket{le=\"+Inf\"} "),
+    );
+    assert!(timed >= seconds / 2 && all == timed, "{metrics}");
     // No gaps: the stream kept up with the clock (25 fps) within a second.
     assert!(
         frames as f64 >= (elapsed - 1.5) * 25.0,

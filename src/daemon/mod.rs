@@ -94,12 +94,12 @@ impl Control {
         };
         let (s, latency) = {
             let state = self.shared.lock();
-            let mut latency = String::new();
-            state.write_latency(
-                &mut latency,
-                "miketalk_latency_seconds",
-                "From a request to its first frame entering the pipeline.",
-            );
+            let (count, sum) = state.latencies().count_and_sum();
+            let latency = Latencies {
+                count,
+                sum,
+                buckets: state.latencies().buckets(),
+            };
             (state.snapshot(), latency)
         };
         counter(
@@ -163,13 +163,40 @@ impl Control {
                 gauge(viewers),
             );
         }
+        registry.register(
+            "miketalk_latency_seconds",
+            "From a request to its first frame entering the pipeline",
+            latency,
+        );
         let mut out = String::new();
-        let _ = prometheus_client::encoding::text::encode_registry(&mut out, &registry);
-        // The latency histogram is kept (and written) by the live state, in the same
-        // format; the end of the exposition comes after it.
-        out.push_str(&latency);
-        let _ = prometheus_client::encoding::text::encode_eof(&mut out);
+        let _ = prometheus_client::encoding::text::encode(&mut out, &registry);
         out
+    }
+}
+
+/// The latency histogram the live state keeps, as prometheus-client encodes one.
+#[derive(Debug)]
+struct Latencies {
+    count: u64,
+    sum: f64,
+    buckets: Vec<(f64, u64)>,
+}
+
+impl prometheus_client::encoding::EncodeMetric for Latencies {
+    fn encode(
+        &self,
+        mut encoder: prometheus_client::encoding::MetricEncoder,
+    ) -> Result<(), std::fmt::Error> {
+        encoder.encode_histogram::<prometheus_client::encoding::NoLabelSet>(
+            self.sum,
+            self.count,
+            &self.buckets,
+            None,
+        )
+    }
+
+    fn metric_type(&self) -> prometheus_client::metrics::MetricType {
+        prometheus_client::metrics::MetricType::Histogram
     }
 }
 

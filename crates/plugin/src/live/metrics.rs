@@ -1,7 +1,6 @@
 //! A latency histogram in Prometheus's buckets, with the recent values kept for medians.
 
 use std::collections::VecDeque;
-use std::fmt::Write;
 
 /// Upper bounds of the buckets, in seconds.
 const BUCKETS: &[f64] = &[0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0, 2.0, 5.0];
@@ -40,17 +39,26 @@ impl Histogram {
         Some(values[values.len() / 2])
     }
 
-    /// Appends the histogram in Prometheus's text format.
-    pub fn write(&self, out: &mut String, name: &str, help: &str) {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
-        for (bound, count) in BUCKETS.iter().zip(self.counts) {
-            let _ = writeln!(out, "{name}_bucket{{le=\"{bound}\"}} {count}");
-        }
-        let _ = writeln!(
-            out,
-            "{name}_bucket{{le=\"+Inf\"}} {}\n{name}_sum {}\n{name}_count {}",
-            self.count, self.sum, self.count
-        );
+    /// The buckets: each upper bound (the last infinite) with the values that fell in it
+    /// and in no lower one.
+    pub fn buckets(&self) -> Vec<(f64, u64)> {
+        let mut below = 0;
+        let mut buckets: Vec<(f64, u64)> = BUCKETS
+            .iter()
+            .zip(self.counts)
+            .map(|(bound, cumulative)| {
+                let in_it = cumulative - below;
+                below = cumulative;
+                (*bound, in_it)
+            })
+            .collect();
+        buckets.push((f64::INFINITY, self.count - below));
+        buckets
+    }
+
+    /// How many values were observed, and their sum.
+    pub fn count_and_sum(&self) -> (u64, f64) {
+        (self.count, self.sum)
     }
 }
 
@@ -65,11 +73,11 @@ mod tests {
             h.observe(v);
         }
         assert_eq!(h.median(), Some(0.12));
-        let mut text = String::new();
-        h.write(&mut text, "x", "help");
-        assert!(text.contains("x_bucket{le=\"0.025\"} 1"), "{text}");
-        assert!(text.contains("x_bucket{le=\"0.15\"} 4"), "{text}");
-        assert!(text.contains("x_bucket{le=\"+Inf\"} 5"), "{text}");
-        assert!(text.contains("x_count 5"), "{text}");
+        let buckets = h.buckets();
+        let at = |bound: f64| buckets.iter().find(|b| b.0 == bound).unwrap().1;
+        assert_eq!((at(0.025), at(0.075), at(0.15), at(5.0)), (1, 1, 2, 1));
+        assert_eq!(buckets.last(), Some(&(f64::INFINITY, 0)));
+        assert_eq!(buckets.iter().map(|b| b.1).sum::<u64>(), 5);
+        assert_eq!(h.count_and_sum().0, 5);
     }
 }

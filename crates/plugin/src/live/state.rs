@@ -230,8 +230,9 @@ impl State {
         self.latency.median()
     }
 
-    pub fn write_latency(&self, out: &mut String, name: &str, help: &str) {
-        self.latency.write(out, name, help);
+    /// The histogram of the latencies from a request to its first frame.
+    pub fn latencies(&self) -> &super::metrics::Histogram {
+        &self.latency
     }
 }
 
