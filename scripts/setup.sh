@@ -102,10 +102,6 @@ apt_install() {
   $SUDO apt-get install -y -q --no-install-recommends "$@"
 }
 
-apt_install $(missing "${BUILD_PACKAGES[@]}")
-
-# The Rust build (what build-franck.sh needs first) runs beside the rest of the set-up: the
-# packages below and the clip's download take no build's headers.
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
 if ! command -v cargo >/dev/null 2>&1; then
@@ -114,11 +110,22 @@ if ! command -v cargo >/dev/null 2>&1; then
 fi
 mkdir -p "$TARGET"
 BUILD_LOG="$TARGET/setup-build.log"
+# The Rust build (what build-franck.sh needs first) runs beside the rest of the set-up: its
+# crates download while the build's headers install, and it compiles while the packages
+# below install and the clip downloads, which take no build's headers.
+cargo fetch --manifest-path "$ROOT/Cargo.toml" --quiet >"$BUILD_LOG" 2>&1 &
+FETCH=$!
+# Should the set-up fail before it waits for them, neither is left running.
+trap 'kill $FETCH ${BUILD:-} 2>/dev/null || true' EXIT
+apt_install $(missing "${BUILD_PACKAGES[@]}")
+if ! wait $FETCH; then
+  cat "$BUILD_LOG" >&2
+  echo "setup: cargo could not fetch the crates miketalk is built from (above)" >&2
+  exit 1
+fi
 echo "setup: building miketalk (cargo build --release) beside the rest; its log: $BUILD_LOG"
-cargo build --release --manifest-path "$ROOT/Cargo.toml" >"$BUILD_LOG" 2>&1 &
+cargo build --release --manifest-path "$ROOT/Cargo.toml" >>"$BUILD_LOG" 2>&1 &
 BUILD=$!
-# Should the set-up fail before it waits for the build, the build is not left running.
-trap 'kill $BUILD 2>/dev/null || true' EXIT
 
 rest=$(missing "${PACKAGES[@]}")
 if [ -z "$rest" ] && [ "$UPDATED" = 0 ]; then
