@@ -41,6 +41,7 @@ pub mod label;
 pub mod render;
 
 // Shared by all.
+pub mod child;
 pub mod input;
 pub mod leftovers;
 pub mod paths;

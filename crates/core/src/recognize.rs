@@ -225,7 +225,7 @@ fn run(
             .map(|p| Box::new(p) as Box<dyn Read + Send>),
     );
     // Blocked on the child's exit, up to the limit.
-    let status = match crate::festival::exit_within(&mut child, limit) {
+    let status = match crate::child::exit_within(&mut child, limit) {
         Ok(Some(status)) => status,
         Ok(None) => {
             let _ = child.kill();
