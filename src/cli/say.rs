@@ -386,18 +386,16 @@ pub fn catch_signals(signals: &[std::ffi::c_int]) -> Result<Signals, Failure> {
     Signals::new(signals).map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))
 }
 
-/// Stops `pipeline` at the first of `signals` (caught before it was built, so that one
-/// that came meanwhile stops it at once). The thread ends when the returned handle is
-/// closed.
-fn stop_on(mut signals: Signals, pipeline: &pipeline::Pipeline) -> Result<SignalsHandle, Failure> {
-    let (stopper, handle) = (pipeline.stopper(), signals.handle());
+/// Calls `heard` with each of `signals` (caught before, so that one that came meanwhile is
+/// heard at once), on a thread of its own, which ends when the returned handle is closed.
+pub fn on_signals(
+    mut signals: Signals,
+    mut heard: impl FnMut(std::ffi::c_int) + Send + 'static,
+) -> Result<SignalsHandle, Failure> {
+    let handle = signals.handle();
     std::thread::Builder::new()
         .name("signals".into())
-        .spawn(move || {
-            for _ in signals.forever() {
-                stopper.stop();
-            }
-        })
+        .spawn(move || signals.forever().for_each(&mut heard))
         .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
     Ok(handle)
 }
@@ -479,7 +477,8 @@ pub fn run(args: SayArgs) -> Result<(), Failure> {
     source.set_property_from_str("coarticulation", args.coarticulation.nick());
     args.life.set_on(source.upcast_ref());
     let started = Instant::now();
-    let signals = stop_on(signals, &pipeline)?;
+    let stopper = pipeline.stopper();
+    let signals = on_signals(signals, move |_| stopper.stop())?;
     let played = pipeline.run(&|done, _| bar.set_position(done));
     signals.close();
     bar.finish_and_clear();

@@ -13,9 +13,8 @@ use gstreamer::prelude::*;
 use serde::Deserialize;
 
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
-use signal_hook::iterator::{Handle as SignalsHandle, Signals};
 
-use super::say::{PipelineArgs, build, catch_signals, describe, face_and_voice};
+use super::say::{PipelineArgs, build, catch_signals, describe, face_and_voice, on_signals};
 use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
 
@@ -273,7 +272,11 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
             .map(|t| t.as_str().to_owned())
             .or_else(|| generated.clone()),
     ));
-    let (heard, signals_handle) = forward_signals(signals)?;
+    // The signals, into a channel the main loop selects on.
+    let (tx, heard) = crossbeam_channel::unbounded();
+    let signals_handle = on_signals(signals, move |signal| {
+        let _ = tx.send(signal);
+    })?;
     let control = daemon.control.clone();
     // The control API's stop; standard input's lines, each taken once the last is queued.
     let (stop_http, http_stopped) = daemon::http::stop_channel();
@@ -432,26 +435,6 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         return Err(Failure::runtime("the live stream ended by itself"));
     }
     Ok(())
-}
-
-/// Forwards the `signals` caught into a channel that the main loop selects on; the thread
-/// ends when the handle is closed.
-fn forward_signals(
-    mut signals: Signals,
-) -> Result<(crossbeam_channel::Receiver<i32>, SignalsHandle), Failure> {
-    let (tx, rx) = crossbeam_channel::unbounded();
-    let handle = signals.handle();
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            for signal in signals.forever() {
-                if tx.send(signal).is_err() {
-                    break;
-                }
-            }
-        })
-        .map_err(|e| Failure::runtime(format!("can't handle signals: {e}")))?;
-    Ok((rx, handle))
 }
 
 /// A bearer token: printable ASCII without spaces, not empty. An empty or mistyped token
