@@ -28,6 +28,8 @@ BUILD_PACKAGES=(
   libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev
   libgstrtspserver-1.0-dev
+  # The WHIP client's TLS: the system's OpenSSL.
+  libssl-dev
 )
 PACKAGES=(
   # Run: the elements the pipelines use (x264enc, avenc_aac, mp4mux, rtp, opus ...).

@@ -186,8 +186,8 @@ fn vanishing_crowd(
         frames(daemon)
     });
     assert!(b >= a + 25, "the stream stalled: {a} → {b} frames");
-    // The daemon gives memory back once webrtcsink has torn the sessions down, on threads
-    // of its own: a moment after they ended.
+    // The daemon gives memory back once the sessions are torn down, on a thread of its
+    // own: a moment after they ended.
     let given_back = Instant::now() + Duration::from_secs(30);
     let mut after = rss_mb(daemon.child.id());
     while after - before >= (full - before) / KEPT && Instant::now() < given_back {

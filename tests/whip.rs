@@ -42,7 +42,7 @@ struct Receiver {
 impl Receiver {
     fn start() -> Receiver {
         gst::init().unwrap();
-        miketalk::webrtc::register_static().unwrap();
+        gstrswebrtc::plugin_register_static().unwrap();
         let port = free_port();
         let pipeline = gst::Pipeline::new();
         let src = gst::ElementFactory::make("whipserversrc")

@@ -194,12 +194,12 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     let whep = sinks
         .iter()
         .find(|s| s.name() == crate::webrtc::WHEP_SINK)
-        .map(|sink| {
+        .and_then(|sink| {
             let settings = crate::webrtc::whep::Settings {
                 viewers: args.max_viewers as usize,
                 ..Default::default()
             };
-            Arc::new(crate::webrtc::whep::Whep::attach(sink, settings))
+            crate::webrtc::whep::Whep::attach(sink, settings).map(Arc::new)
         });
     if whep.is_some() && args.stdin {
         return Err(Failure::input(
@@ -410,10 +410,9 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
     // Not asked to stop (no signal, input not all said): the stream ended by itself.
     let unasked = !asked;
     let summary = daemon.stop().map_err(|e| {
-        let url = args.out.whip_url.as_deref().unwrap_or_default();
         let whip = match &e {
             crate::pipeline::Error::Element { element, message } => {
-                crate::webrtc::whip_failure(element, message, url)
+                crate::webrtc::whip_failure(element, message)
             }
             _ => None,
         };

@@ -387,7 +387,7 @@ impl Pipeline {
         }
     }
 
-    /// Its sinks of the `webrtcsink` family (WHEP, WHIP), to set their ICE.
+    /// Its WebRTC sinks (`miketalkwebrtcsink`: WHEP, WHIP), to set their ICE.
     pub fn webrtc_sinks(&self) -> Vec<gst::Element> {
         crate::webrtc::sinks(self.pipeline.upcast_ref())
     }

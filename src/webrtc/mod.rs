@@ -1,17 +1,24 @@
-//! WebRTC out of the live pipeline: gst-plugins-rs's `webrtcsink` family, registered in
-//! this process. `whep` serves viewers that post their offers to the control API
-//! ([`whep::Whep`]); `whipclientsink` pushes the stream to a WHIP endpoint. Both send the
-//! one H.264 and Opus encoding the pipeline makes, and both take their ICE from [`Ice`]:
-//! no STUN or TURN server unless one is configured, and candidates only on the addresses
-//! configured (loopback by default), so that nothing leaves the machine unless asked to.
+//! WebRTC out of the live pipeline, on GStreamer's `webrtcbin`: `miketalkwebrtcsink`
+//! ([`sink::WebrtcSink`]) takes the pipeline's one H.264 and Opus encoding and sends it to
+//! each peer, a session in a pipeline of its own. Without a `whip-endpoint` its peers are
+//! the WHEP viewers that post their offers to the control API ([`whep::Whep`]); with one, it
+//! pushes the stream to that WHIP endpoint ([`whip::Whip`]). Every session takes its ICE
+//! from [`Ice`]: no STUN or TURN server unless one is configured, and candidates only on
+//! the addresses configured (loopback by default), so that nothing leaves the machine
+//! unless asked to.
 
+mod feed;
+pub mod sdp;
+mod session;
+pub mod sink;
 pub mod whep;
+mod whip;
 
 use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
 
-/// The name of the `webrtcsink` the control API serves WHEP viewers from.
+/// The name of the WebRTC sink the control API serves WHEP viewers from.
 pub const WHEP_SINK: &str = "whep";
 
 /// Where ICE may find candidates, and the servers it may ask.
@@ -40,26 +47,23 @@ impl Default for Ice {
 }
 
 impl Ice {
-    /// Sets `sink` (a `webrtcsink`, `whipclientsink` or any of their kind) to gather ICE as
-    /// configured: the servers now, the addresses on each session's webrtcbin as it comes.
+    /// Has `sink` (a `miketalkwebrtcsink`) give its sessions this ICE.
     pub fn apply(&self, sink: &gst::Element) {
-        // webrtcsink asks a public STUN server by default: only the configured one, or none.
-        sink.set_property("stun-server", self.stun.as_deref());
-        let turn: Vec<glib::SendValue> = self.turn.iter().map(|t| t.to_send_value()).collect();
-        sink.set_property("turn-servers", gst::Array::new(turn));
-        // The one encoding serves every session: there is no encoder to slow for one.
-        sink.set_property_from_str("congestion-control", "disabled");
-        let ice = self.clone();
-        sink.connect("consumer-added", false, move |args| {
-            if let Ok(webrtcbin) = args[2].get::<gst::Element>() {
-                ice.configure(&webrtcbin);
-            }
-            None
-        });
+        if let Some(sink) = sink.downcast_ref::<sink::WebrtcSink>() {
+            sink.set_ice(self.clone());
+        }
     }
 
-    /// Restricts the ICE agent of `webrtcbin` before it gathers.
+    /// Restricts the ICE agent of `webrtcbin` before it gathers, and gives it the servers.
     fn configure(&self, webrtcbin: &gst::Element) {
+        if let Some(stun) = &self.stun {
+            webrtcbin.set_property("stun-server", stun);
+        }
+        for turn in &self.turn {
+            if !webrtcbin.emit_by_name::<bool>("add-turn-server", &[turn]) {
+                tracing::warn!("webrtcbin refused the TURN server {turn}");
+            }
+        }
         let agent = webrtcbin.property::<gst::Object>("ice-agent");
         for address in &self.addresses {
             if !agent.emit_by_name::<bool>("add-local-ip-address", &[address]) {
@@ -82,24 +86,18 @@ impl Ice {
     }
 }
 
-/// Gives `sink`'s signaller the bearer token of its endpoint, if it takes one (WHIP's does).
+/// Gives `sink` the bearer token of its WHIP endpoint.
 pub fn give_token(sink: &gst::Element, token: &str) {
-    if let Some(proxy) = sink.dynamic_cast_ref::<gst::ChildProxy>()
-        && let Some(signaller) = proxy.child_by_name("signaller")
-        && signaller.find_property("auth-token").is_some()
-    {
-        signaller.set_property("auth-token", token);
+    if sink.find_property("whip-token").is_some() {
+        sink.set_property("whip-token", token);
     }
 }
 
-/// Registers gst-plugins-rs's WebRTC elements in this process (after `gst::init`; again
-/// is harmless).
+/// Registers `miketalkwebrtcsink` in this process (after `gst::init`; again is harmless).
 pub fn register_static() -> Result<(), glib::BoolError> {
     static REGISTERED: std::sync::OnceLock<Result<(), glib::BoolError>> =
         std::sync::OnceLock::new();
-    REGISTERED
-        .get_or_init(gstrswebrtc::plugin_register_static)
-        .clone()
+    REGISTERED.get_or_init(sink::register).clone()
 }
 
 /// Whether `pipeline` has WebRTC sinks but libnice's elements, which come in a package of
@@ -108,58 +106,21 @@ pub fn needs_nice(pipeline: &gst::Bin) -> bool {
     !sinks(pipeline).is_empty() && gst::ElementFactory::find("nicesrc").is_none()
 }
 
-/// Every sink of the `webrtcsink` family in `pipeline` (whep, whipclientsink, ...).
+/// Every `miketalkwebrtcsink` in `pipeline`.
 pub fn sinks(pipeline: &gst::Bin) -> Vec<gst::Element> {
     pipeline
         .iterate_recurse()
         .into_iter()
         .filter_map(Result::ok)
-        .filter(|e| e.is::<gstrswebrtc::webrtcsink::BaseWebRTCSink>())
+        .filter(|e| e.is::<sink::WebrtcSink>())
         .collect()
 }
 
-/// The element name `whipclientsink` has in the whip template.
+/// The name the WebRTC sink has in the whip template.
 pub const WHIP_SINK: &str = "whip";
 
-/// A failed push to the WHIP endpoint `url` told in one sentence, or None if what `element`
-/// reported (`message`) is not one. whipclientsink reports an endpoint's refusal or silence as a generic GStreamer
-/// stream error with the signaller's words in its debug text, which name neither the
-/// endpoint nor what to do.
-pub fn whip_failure(element: &str, message: &str, url: &str) -> Option<String> {
-    if element != WHIP_SINK || !message.contains("Signalling error") {
-        return None;
-    }
-    // "Unexpected response: 401 - <body>": the status an endpoint answered the offer with.
-    if let Some(rest) = message.split("Unexpected response: ").nth(1) {
-        let status = rest.split_whitespace().next().unwrap_or(rest);
-        let hint = if status.starts_with("401") || status.starts_with("403") {
-            " (its bearer token is whip_token in serve's --config file)"
-        } else {
-            ""
-        };
-        return Some(format!(
-            "the WHIP endpoint {url} refused the stream with HTTP {status}{hint}"
-        ));
-    }
-    // The connection taken, the offer read, no answer within the signaller's timeout
-    // (its `timeout`, 15 s unless changed).
-    if message.contains("Request timeout") {
-        return Some(format!(
-            "the WHIP endpoint {url} took the offer but did not answer it in time"
-        ));
-    }
-    // reqwest's "error sending request": refused or unreachable.
-    if message.contains("error sending request") {
-        return Some(format!(
-            "the WHIP endpoint {url} did not answer (nothing listens there, or it can't be reached)"
-        ));
-    }
-    let said = message
-        .split("Signalling error: ")
-        .nth(1)
-        .unwrap_or(message);
-    Some(format!(
-        "pushing to the WHIP endpoint {url} failed: {}",
-        said.trim_end_matches(')').trim_start_matches("Error: ")
-    ))
+/// What the WebRTC sink `element` reported (`message`), if it is one: its errors are
+/// sentences already, which name the endpoint.
+pub fn whip_failure(element: &str, message: &str) -> Option<String> {
+    (element == WHIP_SINK).then(|| message.to_owned())
 }
