@@ -91,7 +91,8 @@ impl Feed {
 
     /// Starts sending to `tap`; its id, to [`remove`](Self::remove) it by.
     pub fn add(&self, tap: Tap) -> u64 {
-        let caps = lock(&self.caps).clone();
+        // The caps held until the tap is in, so that a change of caps reaches it.
+        let caps = lock(&self.caps);
         for kind in [Kind::Video, Kind::Audio] {
             if let (Some(src), Some(caps)) = (tap.get(kind), &caps[index(kind)]) {
                 src.set_caps(Some(caps));

@@ -40,23 +40,25 @@ pub struct Section {
     pub caps: gst::Caps,
 }
 
-/// The sections of the stream's own offer (as a WHIP client sends it): H.264 Constrained
-/// Baseline with picture-loss feedback, and Opus.
-pub fn own_sections() -> Vec<Section> {
-    vec![
-        Section {
-            mline: 0,
-            kind: Kind::Video,
-            pt: 96,
-            caps: caps(Kind::Video, 96),
-        },
-        Section {
-            mline: 1,
-            kind: Kind::Audio,
-            pt: 111,
-            caps: caps(Kind::Audio, 111),
-        },
-    ]
+/// The sections of the stream's own offer (as a WHIP client sends it) of `kinds`: H.264
+/// with picture-loss feedback on payload type 96, Opus on 111.
+pub fn own_sections(kinds: &[Kind]) -> Vec<Section> {
+    kinds
+        .iter()
+        .enumerate()
+        .map(|(mline, &kind)| {
+            let pt = match kind {
+                Kind::Video => 96,
+                Kind::Audio => 111,
+            };
+            Section {
+                mline: mline as u32,
+                kind,
+                pt,
+                caps: caps(kind, pt),
+            }
+        })
+        .collect()
 }
 
 /// The caps of `kind` sent as payload type `pt`.
@@ -191,7 +193,8 @@ fn payloads(media: &gst_sdp::SDPMediaRef, encoding: &str) -> Vec<(u32, Vec<(Stri
     let mut named: Vec<u32> = rtpmaps
         .filter_map(|a| {
             let mut words = a.value()?.split_whitespace();
-            let pt = words.next()?.parse().ok()?;
+            // RTP has seven bits for it.
+            let pt = words.next()?.parse().ok().filter(|pt| *pt <= 127)?;
             let name = words.next()?.split('/').next()?;
             name.eq_ignore_ascii_case(encoding).then_some(pt)
         })
@@ -291,6 +294,19 @@ mod tests {
         assert_eq!(video.get::<i32>("payload").unwrap(), 106);
         assert_eq!(video.get::<&str>("packetization-mode").unwrap(), "1");
         assert_eq!(video.get::<&str>("encoding-name").unwrap(), "H264");
+    }
+
+    #[test]
+    fn a_payload_type_beyond_rtps_seven_bits_is_not_taken() {
+        gst::init().unwrap();
+        let offer = format!(
+            "{HEAD}m=video 9 UDP/TLS/RTP/SAVPF 200\r\na=rtpmap:200 H264/90000\r\n\
+             a=fmtp:200 packetization-mode=1\r\n"
+        );
+        assert_eq!(
+            refusal(&offer).as_deref(),
+            Some("its video does not offer H264")
+        );
     }
 
     #[test]

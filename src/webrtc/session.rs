@@ -117,9 +117,10 @@ impl Session {
             events(event);
         });
         watch(&webrtcbin, &pipeline, &events);
-        pipeline
-            .set_state(gst::State::Ready)
-            .map_err(|_| "its webrtcbin would not start".to_owned())?;
+        if pipeline.set_state(gst::State::Ready).is_err() {
+            let _ = pipeline.set_state(gst::State::Null);
+            return Err("its webrtcbin would not start".to_owned());
+        }
         let tap = feed.add(sources);
         Ok(Session {
             pipeline,
@@ -138,10 +139,21 @@ impl Session {
         // The offer's transceivers first, so that each pad joins the one of its m-line.
         self.call("set-remote-description", Some(&offer), deadline)?;
         self.link()?;
-        self.play()?;
+        // Answered before the stream flows: from the codec preferences and the offer, not
+        // from the payloader's caps, whose profile (x264's 42c0xx) the offer may not name.
         let answer = self.call("create-answer", None, deadline)?;
         let answer = description(&answer, "answer")?;
+        for (section, _) in &self.outputs {
+            let declined = answer
+                .sdp()
+                .media(section.mline)
+                .is_none_or(|m| m.port() == 0);
+            if declined {
+                return Err(format!("webrtcbin declined its {}", section.kind.name()));
+            }
+        }
         self.call("set-local-description", Some(&answer), deadline)?;
+        self.play()?;
         self.gathered(deadline)
     }
 
@@ -269,7 +281,7 @@ impl Session {
         let promise = gst::Promise::with_change_func(move |reply| {
             let _ = tx.send(match reply {
                 Ok(reply) => Ok(reply.map(ToOwned::to_owned)),
-                Err(e) => Err(format!("{e:?}")),
+                Err(_) => Err("webrtcbin stopped before it answered".to_owned()),
             });
         });
         match description {

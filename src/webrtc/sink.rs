@@ -72,9 +72,16 @@ mod imp {
         endpoint: Mutex<Option<String>>,
         token: Mutex<Option<String>>,
         /// The WHIP session, once the stream plays (and its endpoint answered).
-        whip: Arc<Mutex<Option<Whip>>>,
-        /// Whether the WHIP session was started (it may still be setting itself up).
-        whipping: std::sync::atomic::AtomicBool,
+        whip: Arc<Mutex<Whipping>>,
+    }
+
+    /// The WHIP session and which start it is of: a start whose stream stopped before it
+    /// was set up is not the current one, and takes itself down without a word.
+    #[derive(Default)]
+    struct Whipping {
+        start: u64,
+        running: bool,
+        whip: Option<Whip>,
     }
 
     impl WebrtcSink {
@@ -91,21 +98,62 @@ mod imp {
             let feed = self.feed();
             let ice = lock(&self.ice).clone();
             let token = lock(&self.token).clone();
+            let kinds: Vec<Kind> = [Kind::Video, Kind::Audio]
+                .into_iter()
+                .filter(|k| self.obj().static_pad(&format!("{}_0", k.name())).is_some())
+                .collect();
             let slot = Arc::clone(&self.whip);
+            let start = {
+                let mut whipping = lock(&slot);
+                whipping.start += 1;
+                whipping.running = true;
+                whipping.start
+            };
+            let current = {
+                let slot = Arc::downgrade(&slot);
+                move || {
+                    slot.upgrade().is_some_and(|s| {
+                        let whipping = lock(&s);
+                        whipping.running && whipping.start == start
+                    })
+                }
+            };
             let element = self.obj().downgrade();
-            let failed = move |sentence: String| {
-                if let Some(element) = element.upgrade() {
-                    element.post_error_message(gst::error_msg!(
-                        gst::ResourceError::Failed,
-                        ["{}", sentence]
-                    ));
+            let failed = {
+                let current = current.clone();
+                move |sentence: String| {
+                    if current()
+                        && let Some(element) = element.upgrade()
+                    {
+                        element.post_error_message(gst::error_msg!(
+                            gst::ResourceError::Failed,
+                            ["{}", sentence]
+                        ));
+                    }
                 }
             };
             std::thread::Builder::new()
                 .name("whip".into())
                 .spawn(move || {
-                    match Whip::start(&feed, &ice, &endpoint, token.as_deref(), failed.clone()) {
-                        Ok(whip) => *lock(&slot) = Some(whip),
+                    let started = Whip::start(
+                        &feed,
+                        &kinds,
+                        &ice,
+                        &endpoint,
+                        token.as_deref(),
+                        failed.clone(),
+                    );
+                    match started {
+                        Ok(whip) => {
+                            let mut whipping = lock(&slot);
+                            if whipping.running && whipping.start == start {
+                                whipping.whip = Some(whip);
+                            } else {
+                                // Stopped meanwhile: its resource deleted, off the lock.
+                                drop(whipping);
+                                drop(whip);
+                            }
+                        }
                         Err(sentence) => failed(sentence),
                     }
                 })
@@ -251,15 +299,16 @@ mod imp {
         ) -> Result<gst::StateChangeSuccess, gst::StateChangeError> {
             if transition == gst::StateChange::PausedToReady {
                 // Ends the WHIP session: its resource deleted at the endpoint.
-                lock(&self.whip).take();
-                self.whipping
-                    .store(false, std::sync::atomic::Ordering::SeqCst);
+                let whip = {
+                    let mut whipping = lock(&self.whip);
+                    whipping.running = false;
+                    whipping.whip.take()
+                };
+                drop(whip);
             }
             let success = self.parent_change_state(transition)?;
             if transition == gst::StateChange::PausedToPlaying
-                && !self
-                    .whipping
-                    .swap(true, std::sync::atomic::Ordering::SeqCst)
+                && !lock(&self.whip).running
                 && let Some(endpoint) = lock(&self.endpoint).clone()
             {
                 // Its sessions run on the stream's clock and base time, now set.

@@ -112,8 +112,18 @@ impl Shared {
     fn end(&self, id: &str) -> bool {
         let viewer = self.viewers().remove(id);
         let known = viewer.is_some();
-        let _ = self.notes.send(Note::End(viewer.and_then(|v| v.session)));
+        self.retire(viewer.and_then(|v| v.session));
         known
+    }
+
+    /// Has `session` taken down off the calling thread, which may be one of its own: by
+    /// the reaper, or, once the reaper is gone, by a thread of its own.
+    fn retire(&self, session: Option<Session>) {
+        if let Err(crossbeam_channel::SendError(Note::End(Some(session)))) =
+            self.notes.send(Note::End(session))
+        {
+            take_down(session);
+        }
     }
 
     fn event(&self, id: &str, event: Event) {
@@ -273,10 +283,28 @@ fn answer(
         }
         None => {
             drop(viewers);
-            let _ = shared.notes.send(Note::End(Some(session)));
+            shared.retire(Some(session));
+            return Err("the viewer was gone before its answer".into());
         }
     }
     answer
+}
+
+/// Takes `session` down on a thread of its own.
+fn take_down(session: Session) {
+    let _ = std::thread::Builder::new()
+        .name("whep-end".into())
+        .spawn(move || drop(session));
+}
+
+impl Drop for Shared {
+    fn drop(&mut self) {
+        // The last reference may go on a GStreamer thread of one of the sessions.
+        let viewers = std::mem::take(self.viewers.get_mut().unwrap_or_else(|e| e.into_inner()));
+        for session in viewers.into_values().filter_map(|v| v.session) {
+            take_down(session);
+        }
+    }
 }
 
 /// Ends an unanswered session when its request goes.

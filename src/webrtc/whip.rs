@@ -25,9 +25,14 @@ const MOST_ANSWER_BYTES: u64 = 256 * 1024;
 
 /// A stream pushed to a WHIP endpoint; dropped, it ends the session there.
 pub struct Whip {
+    _resource: Resource,
     _session: Session,
+}
+
+/// The session's resource at the endpoint, deleted when dropped.
+struct Resource {
     agent: ureq::Agent,
-    resource: Option<String>,
+    url: Option<String>,
     token: Option<String>,
 }
 
@@ -37,12 +42,13 @@ impl Whip {
     /// by itself later.
     pub fn start(
         feed: &Arc<Feed>,
+        kinds: &[sdp::Kind],
         ice: &Ice,
         endpoint: &str,
         token: Option<&str>,
         failed: impl Fn(String) + Send + Sync + 'static,
     ) -> Result<Whip, String> {
-        let sections = sdp::own_sections();
+        let sections = sdp::own_sections(kinds);
         let told = AtomicBool::new(false);
         let connected = Arc::new(AtomicBool::new(false));
         let url = endpoint.to_owned();
@@ -98,17 +104,24 @@ impl Whip {
                 "the WHIP endpoint {endpoint} refused the stream with HTTP {status}{hint}"
             ));
         }
-        let resource = response
-            .headers()
-            .get("location")
-            .and_then(|l| l.to_str().ok())
-            .map(|l| resolve(endpoint, l));
+        // Deleted from here on if anything fails.
+        let resource = Resource {
+            agent: agent_within(DELETE_WITHIN),
+            url: response
+                .headers()
+                .get("location")
+                .and_then(|l| l.to_str().ok())
+                .map(|l| resolve(endpoint, l)),
+            token: token.map(str::to_owned),
+        };
         let answer = response
             .body_mut()
             .with_config()
             .limit(MOST_ANSWER_BYTES)
             .read_to_string()
-            .map_err(|e| unreached(endpoint, &e))?;
+            .map_err(|e| {
+                format!("the WHIP endpoint {endpoint} took the offer but its answer could not be read: {e}")
+            })?;
         session
             .accept(&answer, Instant::now() + ANSWER_WITHIN)
             .map_err(|why| {
@@ -116,17 +129,15 @@ impl Whip {
             })?;
         tracing::info!("pushing to the WHIP endpoint {endpoint}");
         Ok(Whip {
+            _resource: resource,
             _session: session,
-            agent: agent_within(DELETE_WITHIN),
-            resource,
-            token: token.map(str::to_owned),
         })
     }
 }
 
-impl Drop for Whip {
+impl Drop for Resource {
     fn drop(&mut self) {
-        let Some(resource) = &self.resource else {
+        let Some(resource) = &self.url else {
             return;
         };
         let mut request = self.agent.delete(resource);
@@ -188,7 +199,12 @@ fn ice_hint(addresses: &[String]) -> String {
 /// `location` (a WHIP answer's Location header) as a URL: as it is when absolute, else
 /// against `endpoint`.
 fn resolve(endpoint: &str, location: &str) -> String {
-    if location.contains("://") {
+    let scheme = location.split_once("://").map(|(s, _)| s);
+    if scheme.is_some_and(|s| {
+        !s.is_empty()
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c))
+    }) {
         return location.to_owned();
     }
     let origin_end = endpoint
