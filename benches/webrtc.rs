@@ -2,9 +2,8 @@
 //! watched by headless Chromium over WHEP, in a network namespace that has only loopback.
 //!
 //! - Glass-to-glass latency over 20 requests: from the POST of a sentence to the first
-//!   frame of its utterance decoded, as requestVideoFrameCallback reports it. What the page
-//!   can see is the first frame whose mouth has moved; the frames of the utterance before it
-//!   (its leading pause) are counted in a render of the same sentence and taken off.
+//!   decoded frame whose mouth has moved, as requestVideoFrameCallback reports it (the face
+//!   still but for its mouth, so that the page can tell).
 //! - CPU of the daemon (Festival included) per stream and per viewer, while the face speaks:
 //!   with 0, 1, 5 and 20 viewers.
 //! - Memory of the whole process tree with 1, 5 and 20 viewers.
@@ -125,40 +124,6 @@ fn in_namespace() {
     );
 }
 
-/// How many frames of `SENTENCE`'s utterance come before its mouth visibly moves, by the
-/// page's measure (over 20 pixels of the lower two thirds off by more than 40 levels),
-/// in a render of it with the same face and options.
-fn lead_in_frames(binary: &Path, model_args: &[&str], width: u32, height: u32) -> usize {
-    let dir = tempfile::tempdir().expect("a temporary folder");
-    let mp4 = dir.path().join("sentence.mp4");
-    release::run(
-        Command::new(binary)
-            .args(["say", SENTENCE, "-o"])
-            .arg(&mp4)
-            .args(model_args)
-            .args(["--blinks", "off", "--head-motion", "0"]),
-    );
-    let raw = release::run(
-        Command::new("ffmpeg")
-            .args(["-v", "error", "-i"])
-            .arg(&mp4)
-            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]),
-    );
-    let size = (width * height * 3) as usize;
-    let frames: Vec<&[u8]> = raw.chunks_exact(size).collect();
-    let rest = frames[0];
-    frames
-        .iter()
-        .position(|f| {
-            let changed = (0..(width * height) as usize)
-                .filter(|&p| p / width as usize >= height as usize / 3)
-                .filter(|&p| (0..3).any(|c| rest[3 * p + c].abs_diff(f[3 * p + c]) > 40))
-                .count();
-            changed > 20
-        })
-        .expect("the mouth never moved in the render")
-}
-
 /// The CPU time of `pid` and its descendants so far, in seconds.
 fn cpu_seconds(pid: u32) -> f64 {
     proc::tree(pid)
@@ -195,7 +160,6 @@ fn main() {
     };
     let extra = std::env::var("MIKETALK_WEBRTC_ARGS").unwrap_or_default();
     let mut model_args: Vec<&str> = model_args.iter().map(String::as_str).collect();
-    let say_args = model_args.clone();
     model_args.extend(extra.split_whitespace());
 
     // Latency, with a still face, so that only the mouth changes.
@@ -210,11 +174,6 @@ fn main() {
         true,
         "the page did not play"
     );
-    let (width, height) = (
-        tab.eval("miketalk.width").as_u64().unwrap() as u32,
-        tab.eval("miketalk.height").as_u64().unwrap() as u32,
-    );
-    let lead_in = lead_in_frames(&binary, &say_args, width, height);
     let mut seen = Vec::new();
     for _ in 0..20 {
         let spoken = tab.eval(&format!("speak({SENTENCE:?}, 5000)"));
@@ -223,23 +182,11 @@ fn main() {
         daemon.wait_until("the sentence to end", |s| s["state"] == "idle");
         tab.eval("until(() => false, 300)");
     }
-    let fps = 25.0;
-    let mut latency: Vec<f64> = seen
-        .iter()
-        .map(|ms| ms - lead_in as f64 * 1e3 / fps)
-        .collect();
-    latency.sort_by(f64::total_cmp);
     seen.sort_by(f64::total_cmp);
     println!(
         "webrtc: request to a moving mouth decoded: median {:.0} ms, 95th percentile {:.0} ms (20 requests)",
         percentile(&seen, 0.5),
         percentile(&seen, 0.95)
-    );
-    println!(
-        "webrtc: the mouth moves {lead_in} frames ({:.0} ms) into the utterance: request to its first frame decoded: median {:.0} ms, 95th percentile {:.0} ms",
-        lead_in as f64 * 1e3 / fps,
-        percentile(&latency, 0.5),
-        percentile(&latency, 0.95)
     );
     let metrics = daemon.request("GET", "/metrics", "").unwrap_or_default();
     let late = metrics
