@@ -41,7 +41,7 @@ fn main() -> ExitCode {
 /// GLib 2.76 and later allocate those blocks with malloc, which `G_SLICE=always-malloc`
 /// has 2.74 do too. GLib reads it as it loads, before `main`: so `serve`, the one command
 /// that runs for long, runs itself again with it set (same process, same arguments),
-/// unless it is set already (systemd/miketalk.service sets it). Every other command, and
+/// unless it is set already (systemd/miketalk@.service sets it). Every other command, and
 /// `--help`, runs as it is.
 fn allocate_slices_with_malloc() {
     use std::os::unix::process::CommandExt;

@@ -1,5 +1,6 @@
-//! The systemd unit: `systemd-analyze verify` accepts it (with ExecStart pointing at the
-//! binary just built), and the example config is one `miketalk serve` takes.
+//! The systemd unit, a template of one instance per stream: `systemd-analyze verify` accepts
+//! an instance of it (with ExecStart pointing at the binary just built), and the example
+//! config is one `miketalk serve` takes.
 
 use std::process::Command;
 
@@ -7,9 +8,13 @@ use std::process::Command;
 fn systemd_analyze_accepts_the_unit() {
     let unit = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/systemd/miketalk.service"
+        "/systemd/miketalk@.service"
     ))
     .unwrap();
+    assert!(
+        unit.contains("--config /etc/miketalk/%i.toml"),
+        "an instance is not configured by its own file"
+    );
     assert!(
         unit.contains("Type=notify")
             && unit.contains("WatchdogSec=")
@@ -26,18 +31,16 @@ fn systemd_analyze_accepts_the_unit() {
     }
     let dir = tempfile::tempdir().unwrap();
     let local = unit.replace("/usr/local/bin/miketalk", env!("CARGO_BIN_EXE_miketalk"));
-    let path = dir.path().join("miketalk.service");
-    std::fs::write(&path, local).unwrap();
+    std::fs::write(dir.path().join("miketalk@.service"), local).unwrap();
+    // An instance, as `systemctl enable miketalk@face` makes it, from the template beside it.
+    let instance = dir.path().join("miketalk@face.service");
     let out = Command::new("systemd-analyze")
-        .args(["verify", path.to_str().unwrap()])
+        .args(["verify", instance.to_str().unwrap()])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    // Lines about the host's own units are not ours; any about miketalk.service are.
-    let ours: Vec<&str> = err
-        .lines()
-        .filter(|l| l.contains("miketalk.service"))
-        .collect();
+    // Lines about the host's own units are not ours; any about miketalk's are.
+    let ours: Vec<&str> = err.lines().filter(|l| l.contains("miketalk")).collect();
     assert!(
         out.status.success() && ours.is_empty(),
         "systemd-analyze: {err}"

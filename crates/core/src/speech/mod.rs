@@ -102,7 +102,10 @@ mod tests {
 
     #[test]
     fn a_leading_pause_is_cut_to_what_is_kept_and_the_rest_moves_earlier() {
-        let mut u = test_utterance(&[("sil", 0.0, 0.25), ("m", 0.25, 0.3), ("sil", 0.3, 0.5)], 0);
+        let mut u = test_utterance(
+            &[("sil", 0.0, 0.25), ("m", 0.25, 0.3), ("sil", 0.3, 0.5)],
+            0,
+        );
         u.words.push(Word {
             text: "m".into(),
             start: 0.25,
