@@ -96,6 +96,29 @@ impl Utterance {
     }
 }
 
+/// An utterance of phones given as (paper label, start, end) at 1000 samples a second,
+/// silent, starting at sample `offset`: for the tests of the stages after this one.
+#[cfg(test)]
+pub(crate) fn test_utterance(phones: &[(&str, f64, f64)], offset: u64) -> Utterance {
+    let end = phones.last().map_or(0.0, |p| p.2);
+    Utterance {
+        text: String::new(),
+        phones: phones
+            .iter()
+            .map(|&(l, s, e)| Phone {
+                name: l.into(),
+                phoneme: Phoneme::from_label(l).expect("a paper label"),
+                start: s,
+                end: e,
+            })
+            .collect(),
+        words: Vec::new(),
+        sample_rate: 1000,
+        samples: vec![0; (end * 1000.0).round() as usize],
+        offset,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,28 +151,5 @@ mod tests {
         let mut none = test_utterance(&[("m", 0.0, 0.1)], 0);
         none.trim_leading_pause(0.0);
         assert_eq!(none.samples.len(), 100);
-    }
-}
-
-/// An utterance of phones given as (paper label, start, end) at 1000 samples a second,
-/// silent, starting at sample `offset`: for the tests of the stages after this one.
-#[cfg(test)]
-pub(crate) fn test_utterance(phones: &[(&str, f64, f64)], offset: u64) -> Utterance {
-    let end = phones.last().map_or(0.0, |p| p.2);
-    Utterance {
-        text: String::new(),
-        phones: phones
-            .iter()
-            .map(|&(l, s, e)| Phone {
-                name: l.into(),
-                phoneme: Phoneme::from_label(l).expect("a paper label"),
-                start: s,
-                end: e,
-            })
-            .collect(),
-        words: Vec::new(),
-        sample_rate: 1000,
-        samples: vec![0; (end * 1000.0).round() as usize],
-        offset,
     }
 }
