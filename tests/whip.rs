@@ -540,3 +540,86 @@ fn an_endpoint_that_takes_the_offer_and_never_answers_stops_the_daemon() {
         "the silence is not told: {stderr}"
     );
 }
+
+/// Reads one HTTP request from `stream`: its head, and its body by its Content-Length.
+fn read_request(stream: &mut std::net::TcpStream) -> String {
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") && stream.read(&mut byte).unwrap_or(0) == 1 {
+        head.push(byte[0]);
+    }
+    let head = String::from_utf8_lossy(&head).into_owned();
+    let length: usize = head
+        .lines()
+        .find_map(|l| {
+            let (k, v) = l.split_once(':')?;
+            k.eq_ignore_ascii_case("content-length")
+                .then(|| v.trim().parse().ok())?
+        })
+        .unwrap_or(0);
+    let mut body = vec![0u8; length];
+    let _ = stream.read_exact(&mut body);
+    head
+}
+
+#[test]
+fn an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted() {
+    if !loopback_only("an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted") {
+        return;
+    }
+    // It creates the session's resource, then answers with an SDP that has no media: the
+    // daemon must say so, and delete the resource it was given (with its token).
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (tx, heads) = mpsc::channel();
+    std::thread::spawn(move || {
+        for stream in listener.incoming() {
+            let Ok(mut stream) = stream else { return };
+            stream
+                .set_read_timeout(Some(Duration::from_secs(10)))
+                .unwrap();
+            let head = read_request(&mut stream);
+            let reply: &[u8] = if head.starts_with("POST") {
+                b"HTTP/1.1 201 Created\r\nLocation: /whip/resource/7\r\nContent-Type: application/sdp\r\n\
+                  Content-Length: 34\r\nConnection: close\r\n\r\nv=0\r\no=- 1 1 IN IP4 0.0.0.0\r\ns=-\r\n"
+            } else {
+                b"HTTP/1.1 200 OK\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+            };
+            let _ = stream.write_all(reply);
+            let _ = tx.send(head);
+        }
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("miketalk.toml");
+    std::fs::write(&config, "whip_token = \"w1p-s3cret\"\n").unwrap();
+    let url = format!("http://127.0.0.1:{port}/whip/endpoint");
+    let args = serve_whip(&["--whip-url", &url, "--config", config.to_str().unwrap()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (status, stderr) = run_to_exit(&args, Duration::from_secs(60));
+
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let said = complaint(&stderr);
+    eprintln!("the daemon said: {said}");
+    assert_eq!(said.lines().count(), 1, "not one line: {stderr}");
+    assert!(
+        said.contains(&url) && said.contains("can't be used"),
+        "the unusable answer is not told: {stderr}"
+    );
+    let post = heads
+        .recv_timeout(Duration::from_secs(1))
+        .expect("no offer");
+    assert!(post.starts_with("POST /whip/endpoint "), "{post}");
+    let delete = heads
+        .recv_timeout(Duration::from_secs(5))
+        .expect("the resource was not deleted");
+    let lines: Vec<&str> = delete.lines().collect();
+    assert_eq!(lines[0], "DELETE /whip/resource/7 HTTP/1.1", "{delete}");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.to_ascii_lowercase().starts_with("authorization:")
+                && l.split_once(':').unwrap().1.trim() == "Bearer w1p-s3cret"),
+        "no bearer token on the DELETE: {delete}"
+    );
+}

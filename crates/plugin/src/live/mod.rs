@@ -119,9 +119,14 @@ impl Drop for SpeakerGone<'_> {
     }
 }
 
+/// How much of the silence Festival opens a request's first sentence with is kept, seconds:
+/// two frames at 25 fps, for the mouth to anticipate the first sound.
+const LEADING_PAUSE: f64 = 0.08;
+
 /// The Festival speaker: synthesizes queued texts sentence by sentence, ahead of the
-/// stream, and ends each request with an [`Event::End`] behind its sentences. A recording
-/// goes to the stream as it is, with its end behind it.
+/// stream (a request's first with its leading silence cut), and ends each request with an
+/// [`Event::End`] behind its sentences. A recording goes to the stream as it is, with its
+/// end behind it.
 fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
         let Some(taken) = shared.take(stop) else {
@@ -146,6 +151,7 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
             }
         };
         let mut outcome = Phase::Done;
+        let mut first = true;
         for sentence in miketalk_core::speech::Sentences::new(&text) {
             if shared.lock().generation() != taken.generation || stop.load(Ordering::Relaxed) {
                 outcome = Phase::Interrupted;
@@ -155,7 +161,12 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
             shared.lock().festival_restarts(festival.restarts());
             match result {
                 Ok(u) if u.is_empty() => {}
-                Ok(utterance) => {
+                Ok(mut utterance) => {
+                    if std::mem::take(&mut first) {
+                        // The request's first sentence: its leading silence would only
+                        // delay the answer. Enough stays for the mouth to anticipate.
+                        utterance.trim_leading_pause(LEADING_PAUSE);
+                    }
                     let id = taken.id;
                     if !send(events, Event::Sentence { id, utterance }, stop) {
                         return;

@@ -16,10 +16,6 @@ use miketalk_core::model::FaceModel;
 use miketalk_core::render::Renderer;
 use miketalk_core::speech::Utterance;
 
-/// How much of a request's leading silence is kept, seconds: two frames at 25 fps, for the
-/// mouth to anticipate the first sound.
-const LEADING_PAUSE: f64 = 0.08;
-
 /// The live producer's knobs.
 #[derive(Debug, Clone, Copy)]
 pub struct Pace {
@@ -226,12 +222,7 @@ impl<'a> Live<'a> {
         }
     }
 
-    fn start(&mut self, id: u64, mut utterance: Utterance, k: u64) {
-        if self.on_screen != Some(id) && self.playing.is_none() {
-            // A request's first sentence: its leading silence would only delay the
-            // answer. Enough of it stays for the mouth to anticipate the first sound.
-            utterance.trim_leading_pause(LEADING_PAUSE);
-        }
+    fn start(&mut self, id: u64, utterance: Utterance, k: u64) {
         let mut sync =
             Lipsync::new(self.pace.fps, self.nearest()).coarticulated(self.pace.coarticulation);
         sync.push(&utterance, &|p| self.model.visemes_for(p));
