@@ -623,3 +623,58 @@ fn an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted() {
         "no bearer token on the DELETE: {delete}"
     );
 }
+
+#[test]
+fn say_pushes_its_sentence_to_a_whip_endpoint_at_the_pace_it_is_spoken() {
+    if !loopback_only("say_pushes_its_sentence_to_a_whip_endpoint_at_the_pace_it_is_spoken") {
+        return;
+    }
+    // `say` is not live: the sink must hand its frames on at their time, not as fast as
+    // they are drawn, or the endpoint gets the sentence in a burst (or, before the
+    // session connects, nothing).
+    let (model, _) = common::small_model();
+    let size = (model.width, model.height);
+    let receiver = Receiver::start();
+    let url = receiver.url();
+    let model_path = common::served::small_model().to_str().unwrap().to_owned();
+    let said = std::thread::spawn(move || {
+        run_to_exit(
+            &[
+                "say",
+                "The quick brown fox jumps over the lazy dog, and then it runs away.",
+                "--pipeline",
+                "whip",
+                "--whip-url",
+                &url,
+                "--model",
+                &model_path,
+            ],
+            Duration::from_secs(60),
+        )
+    });
+    let (mut first, mut last, mut frames) = (None, None, 0u32);
+    while !said.is_finished() {
+        receiver.check_bus();
+        if let Ok(Decoded::Frame(w, h)) = receiver.decoded.recv_timeout(Duration::from_millis(200))
+        {
+            assert_eq!((w, h), size, "a frame not at the model's size");
+            let now = Instant::now();
+            first.get_or_insert(now);
+            last = Some(now);
+            frames += 1;
+        }
+    }
+    let (status, stderr) = said.join().unwrap();
+    assert!(status.success(), "{stderr}");
+    let (Some(first), Some(last)) = (first, last) else {
+        panic!("the endpoint decoded no frame: {stderr}");
+    };
+    let span = last.duration_since(first).as_secs_f64();
+    let spoken = f64::from(frames) / 25.0;
+    eprintln!("{frames} frames decoded over {span:.2} s");
+    assert!(frames >= 25, "{frames} frames decoded: {stderr}");
+    assert!(
+        span >= 0.7 * spoken,
+        "{frames} frames ({spoken:.2} s of face) came in {span:.2} s: not at their pace"
+    );
+}

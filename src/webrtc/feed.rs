@@ -107,11 +107,6 @@ impl Feed {
         lock(&self.taps).retain(|(i, _)| *i != id);
     }
 
-    /// How many sessions are sent the stream.
-    pub fn len(&self) -> usize {
-        lock(&self.taps).len()
-    }
-
     /// Sends `sample` of `kind` to every session, at its running time.
     pub fn push(&self, kind: Kind, sample: &gst::Sample) {
         let Some(buffer) = sample.buffer() else {

@@ -159,6 +159,23 @@ mod imp {
                 })
                 .expect("a thread");
         }
+
+        /// Has the appsinks hand buffers on at their time when the stream is not live (a
+        /// `say` to WHIP), as a network sink syncing to the clock does; a live stream
+        /// comes at its pace already, and each buffer goes on as it comes.
+        fn pace_unless_live(&self) {
+            for child in self.obj().children() {
+                let Some(sink) = child.downcast_ref::<gst_app::AppSink>() else {
+                    continue;
+                };
+                let mut query = gst::query::Latency::new();
+                let live = sink
+                    .static_pad("sink")
+                    .is_some_and(|pad| pad.peer_query(&mut query))
+                    && query.result().0;
+                sink.set_sync(!live);
+            }
+        }
     }
 
     #[glib::object_subclass]
@@ -305,6 +322,9 @@ mod imp {
                     whipping.whip.take()
                 };
                 drop(whip);
+            }
+            if transition == gst::StateChange::PausedToPlaying {
+                self.pace_unless_live();
             }
             let success = self.parent_change_state(transition)?;
             if transition == gst::StateChange::PausedToPlaying
