@@ -14,6 +14,8 @@
 #[allow(dead_code)]
 #[path = "../tests/common/browser.rs"]
 mod browser;
+#[path = "common/http.rs"]
+mod http;
 #[allow(dead_code)]
 #[path = "../tests/common/netns.rs"]
 mod netns;
@@ -23,8 +25,6 @@ mod proc;
 #[path = "common/release.rs"]
 mod release;
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -45,10 +45,7 @@ struct Daemon {
 
 impl Daemon {
     fn start(binary: &Path, extra: &[&str]) -> Daemon {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map(|a| a.port())
-            .expect("a free port");
+        let port = http::free_port();
         let child = Command::new(binary)
             .args(["serve", "--pipeline", "whep", "--listen"])
             .arg(format!("127.0.0.1:{port}"))
@@ -67,19 +64,7 @@ impl Daemon {
     }
 
     fn request(&self, method: &str, path: &str, body: &str) -> Option<String> {
-        let mut stream = TcpStream::connect(("127.0.0.1", self.port)).ok()?;
-        stream
-            .set_read_timeout(Some(Duration::from_secs(10)))
-            .ok()?;
-        write!(
-            stream,
-            "{method} {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-            body.len()
-        )
-        .ok()?;
-        let mut response = String::new();
-        stream.read_to_string(&mut response).ok()?;
-        Some(response.split("\r\n\r\n").nth(1).unwrap_or("").to_owned())
+        http::request(self.port, method, path, body).map(|(_, body)| body)
     }
 
     fn status(&self) -> Option<Value> {

@@ -401,15 +401,11 @@ fn the_bearer_token_reaches_the_endpoint_and_a_refusal_stops_the_daemon() {
             stream
                 .set_read_timeout(Some(Duration::from_secs(10)))
                 .unwrap();
-            let mut head = Vec::new();
-            let mut byte = [0u8; 1];
-            while !head.ends_with(b"\r\n\r\n") && stream.read(&mut byte).unwrap_or(0) == 1 {
-                head.push(byte[0]);
-            }
+            let head = read_request(&mut stream);
             let _ = stream.write_all(
                 b"HTTP/1.1 401 Unauthorized\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
             );
-            let _ = tx.send(String::from_utf8_lossy(&head).into_owned());
+            let _ = tx.send(head);
         }
     });
     let dir = tempfile::tempdir().unwrap();
