@@ -5,37 +5,18 @@
 //! `cargo bench --bench soak` runs 10 minutes; `MIKETALK_SOAK_SECONDS` sets another length.
 //! Exits non-zero if the tree grew more than 5 % after its first minute.
 
+#[path = "common/http.rs"]
+mod http;
 #[path = "common/proc.rs"]
 mod proc;
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
 /// POSTs a sentence; the status code, if anything answered.
 fn say(port: u16, text: &str, interrupt: bool) -> Option<u16> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .ok()?;
     let body = format!(r#"{{"text": "{text}", "interrupt": {interrupt}}}"#);
-    write!(
-        stream,
-        "POST /v1/say HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )
-    .ok()?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).ok()?;
-    response.split_whitespace().nth(1)?.parse().ok()
+    http::request(port, "POST", "/v1/say", &body).map(|(code, _)| code)
 }
 
 fn rtsp_client(url: &str) -> Child {
@@ -54,7 +35,7 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(600)
         .max(90);
-    let (port, rtsp_port) = (free_port(), free_port());
+    let (port, rtsp_port) = (http::free_port(), http::free_port());
     let rtsp = format!("127.0.0.1:{rtsp_port}");
     let mut daemon = Command::new(env!("CARGO_BIN_EXE_miketalk"))
         .args(["serve", "--pipeline", "rtsp", "--rtsp-listen", &rtsp])

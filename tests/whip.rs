@@ -392,21 +392,8 @@ fn the_bearer_token_reaches_the_endpoint_and_a_refusal_stops_the_daemon() {
         return;
     }
     // A plain HTTP endpoint that refuses: what the real client sends is what is tested.
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
-    let (tx, heads) = mpsc::channel();
-    std::thread::spawn(move || {
-        for stream in listener.incoming() {
-            let Ok(mut stream) = stream else { return };
-            stream
-                .set_read_timeout(Some(Duration::from_secs(10)))
-                .unwrap();
-            let head = read_request(&mut stream);
-            let _ = stream.write_all(
-                b"HTTP/1.1 401 Unauthorized\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
-            );
-            let _ = tx.send(head);
-        }
+    let (port, heads) = plain_endpoint(|_| {
+        b"HTTP/1.1 401 Unauthorized\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
     });
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("miketalk.toml");
@@ -558,13 +545,9 @@ fn read_request(stream: &mut std::net::TcpStream) -> String {
     head
 }
 
-#[test]
-fn an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted() {
-    if !loopback_only("an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted") {
-        return;
-    }
-    // It creates the session's resource, then answers with an SDP that has no media: the
-    // daemon must say so, and delete the resource it was given (with its token).
+/// A plain HTTP endpoint on loopback that answers each request with `reply` of its head:
+/// its port, and the heads it got, in order. What the real client sends is what is tested.
+fn plain_endpoint(reply: fn(&str) -> &'static [u8]) -> (u16, mpsc::Receiver<String>) {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = listener.local_addr().unwrap().port();
     let (tx, heads) = mpsc::channel();
@@ -575,14 +558,26 @@ fn an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted() {
                 .set_read_timeout(Some(Duration::from_secs(10)))
                 .unwrap();
             let head = read_request(&mut stream);
-            let reply: &[u8] = if head.starts_with("POST") {
-                b"HTTP/1.1 201 Created\r\nLocation: /whip/resource/7\r\nContent-Type: application/sdp\r\n\
-                  Content-Length: 34\r\nConnection: close\r\n\r\nv=0\r\no=- 1 1 IN IP4 0.0.0.0\r\ns=-\r\n"
-            } else {
-                b"HTTP/1.1 200 OK\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
-            };
-            let _ = stream.write_all(reply);
+            let _ = stream.write_all(reply(&head));
             let _ = tx.send(head);
+        }
+    });
+    (port, heads)
+}
+
+#[test]
+fn an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted() {
+    if !loopback_only("an_endpoint_whose_answer_is_unusable_gets_its_resource_deleted") {
+        return;
+    }
+    // It creates the session's resource, then answers with an SDP that has no media: the
+    // daemon must say so, and delete the resource it was given (with its token).
+    let (port, heads) = plain_endpoint(|head| {
+        if head.starts_with("POST") {
+            b"HTTP/1.1 201 Created\r\nLocation: /whip/resource/7\r\nContent-Type: application/sdp\r\n\
+              Content-Length: 34\r\nConnection: close\r\n\r\nv=0\r\no=- 1 1 IN IP4 0.0.0.0\r\ns=-\r\n"
+        } else {
+            b"HTTP/1.1 200 OK\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
         }
     });
     let dir = tempfile::tempdir().unwrap();
