@@ -4,7 +4,7 @@
 
 mod common;
 
-use miketalk_core::life::head::HeadWarp;
+use miketalk_core::life::warp::HeadWarp;
 use miketalk_core::life::{Life, blink};
 use miketalk_core::lipsync::Frame;
 use miketalk_core::model::{FaceModel, extract::ellipse_mask};

@@ -4,6 +4,7 @@
 
 use crate::flow::Rect;
 use crate::frame::Picture;
+use crate::life::warp::{HeadPose, PlaneAt, SLACK, Warper};
 
 /// The layout of one I420 picture: its three planes' offsets and strides in bytes.
 #[derive(Debug, Clone, Copy)]
@@ -41,13 +42,16 @@ pub fn rgb_to_i420(rgb: &[u8], width: usize, height: usize, planes: Planes, out:
 
 /// Converts a stream of RGB frames into I420 pictures, each computed only where its
 /// frame differs from the one before: a talking face changes in the head, most of all in
-/// the mouth, and the background stays, so most of the picture is the last one's.
+/// the mouth, and the background stays, so most of the picture is the last one's. A
+/// frame's head pose is drawn on the converted planes (see [`crate::life::warp`]).
 #[derive(Default)]
 pub struct I420Stream {
-    /// The last frame and its picture, laid out as the last `planes`.
+    /// The last frame, and its picture before its head is drawn, laid out as the last
+    /// `planes` (with the warp's slack after it).
     rgb: Picture,
     picture: Vec<u8>,
     layout: Option<(usize, usize, [usize; 3], [usize; 3])>,
+    head: Warper,
 }
 
 impl I420Stream {
@@ -55,28 +59,52 @@ impl I420Stream {
         I420Stream::default()
     }
 
-    /// The I420 picture of `rgb` into `out`, as [`rgb_to_i420`] would write it.
+    /// The I420 picture of `rgb` with its head at `head` into `out`: [`rgb_to_i420`]'s,
+    /// its planes warped.
     pub fn convert(
         &mut self,
         rgb: Picture,
+        head: Option<&HeadPose>,
         width: usize,
         height: usize,
         planes: Planes,
         out: &mut [u8],
     ) {
         let layout = Some((width, height, planes.offsets, planes.strides));
-        if self.layout != layout || self.rgb.len() != rgb.len() || self.picture.len() != out.len() {
-            rgb_to_i420(&rgb, width, height, planes, out);
+        let n = out.len();
+        let changed = if self.layout != layout
+            || self.rgb.len() != rgb.len()
+            || self.picture.len() != n + SLACK
+        {
             self.picture.clear();
-            self.picture.extend_from_slice(out);
+            self.picture.resize(n + SLACK, 0);
+            rgb_to_i420(&rgb, width, height, planes, &mut self.picture[..n]);
             self.layout = layout;
-        } else if let Some(changed) = changed(&self.rgb, &rgb, width) {
-            convert_rect(&rgb, width, height, changed, planes, &mut self.picture);
-            out.copy_from_slice(&self.picture);
+            self.head.reset();
+            None
         } else {
-            out.copy_from_slice(&self.picture);
-        }
+            let changed = changed(&self.rgb, &rgb, width);
+            if let Some(rect) = changed {
+                convert_rect(&rgb, width, height, rect, planes, &mut self.picture[..n]);
+            }
+            changed
+        };
         self.rgb = rgb;
+        match head {
+            Some(head) => {
+                let at = |i: usize, half| PlaneAt {
+                    offset: planes.offsets[i],
+                    stride: planes.strides[i],
+                    half,
+                };
+                let planes = [at(0, false), at(1, true), at(2, true)];
+                self.head.planes(head, &self.picture, &planes, changed, out);
+            }
+            None => {
+                out.copy_from_slice(&self.picture[..n]);
+                self.head.reset();
+            }
+        }
     }
 }
 
@@ -312,9 +340,119 @@ mod tests {
         for (k, edit) in edits.iter().enumerate() {
             edit(&mut frame);
             let mut out = vec![0; w * h + 2 * cw * ch];
-            stream.convert(frame.clone().into(), w, h, planes, &mut out);
+            stream.convert(frame.clone().into(), None, w, h, planes, &mut out);
             assert_eq!(out, reference(&frame, w, h), "frame {k}");
         }
         assert_eq!(changed(&frame, &frame, w), None);
+    }
+
+    /// franck's head in his 360×288 frame, moved.
+    fn franck_head(dx: f32) -> HeadPose {
+        let head = Rect {
+            x0: 95,
+            y0: 20,
+            x1: 290,
+            y1: 282,
+        };
+        HeadPose {
+            warp: std::sync::Arc::new(crate::life::warp::HeadWarp::new(head, 360, 288)),
+            pose: crate::life::head::Pose {
+                dx,
+                dy: -4.0,
+                degrees: 1.5,
+            },
+        }
+    }
+
+    fn i420_planes(w: usize, h: usize) -> (Planes, usize) {
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        let planes = Planes {
+            offsets: [0, w * h, w * h + cw * ch],
+            strides: [w, cw, cw],
+        };
+        (planes, w * h + 2 * cw * ch)
+    }
+
+    #[test]
+    fn a_head_drawn_on_the_planes_is_the_conversion_of_the_head_drawn_in_rgb() {
+        let (w, h) = (360, 288);
+        let (planes, n) = i420_planes(w, h);
+        // A smooth picture, as faces are at the scale of a pixel.
+        let frame: Vec<u8> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [
+                    (0.5 * x + 0.2 * y) as u8,
+                    (120.0 + 60.0 * (x / 17.0).sin() * (y / 23.0).cos()) as u8,
+                    (0.7 * y) as u8,
+                ]
+            })
+            .collect();
+        let head = franck_head(12.0);
+        let mut out = vec![0; n];
+        I420Stream::new().convert(frame.clone().into(), Some(&head), w, h, planes, &mut out);
+        let mut moved = frame.clone();
+        Warper::new().rgb(&head, &mut moved);
+        let want = reference(&moved, w, h);
+        let luma = out[..w * h]
+            .iter()
+            .zip(&want[..w * h])
+            .map(|(a, b)| a.abs_diff(*b));
+        assert!(luma.max() <= Some(2), "luma off by more than rounding");
+        let chroma: Vec<u8> = out[w * h..]
+            .iter()
+            .zip(&want[w * h..])
+            .map(|(a, b)| a.abs_diff(*b))
+            .collect();
+        let mean = chroma.iter().map(|&d| f64::from(d)).sum::<f64>() / chroma.len() as f64;
+        assert!(
+            chroma.iter().max() <= Some(&4) && mean < 0.5,
+            "chroma off by {mean:.2} on average, {:?} at most",
+            chroma.iter().max()
+        );
+        // And the head did move.
+        assert!(out != reference(&frame, w, h));
+    }
+
+    #[test]
+    fn a_held_head_redraws_what_changed_and_gets_every_picture_right() {
+        // Noise frames whose mouth changes, then nothing, then a pixel by the head's
+        // edge, under one head pose, then another pose: each picture must be a fresh
+        // stream's.
+        let (w, h) = (360, 288);
+        let (planes, n) = i420_planes(w, h);
+        let mut rng = crate::life::Rng::new(5);
+        let mut frame: Vec<u8> = (0..w * h * 3)
+            .map(|_| (rng.uniform() * 256.0) as u8)
+            .collect();
+        let held = franck_head(7.0);
+        let other = franck_head(7.5);
+        let mut stream = I420Stream::new();
+        type Edit<'a> = &'a dyn Fn(&mut Vec<u8>);
+        let edits: [(Edit, &HeadPose); 5] = [
+            (&|_| {}, &held),
+            (
+                &|f| {
+                    for y in 200..230 {
+                        for x in 175..225 {
+                            f[(y * w + x) * 3 + 1] ^= 0x55;
+                        }
+                    }
+                },
+                &held,
+            ),
+            (&|_| {}, &held),
+            (&|f| f[(150 * w + 100) * 3 + 2] ^= 0xff, &held),
+            (&|f| f[(100 * w + 180) * 3] ^= 0x0f, &other),
+        ];
+        for (k, (edit, head)) in edits.iter().enumerate() {
+            edit(&mut frame);
+            let mut out = vec![0; n];
+            stream.convert(frame.clone().into(), Some(head), w, h, planes, &mut out);
+            let mut fresh = vec![0; n];
+            I420Stream::new().convert(frame.clone().into(), Some(head), w, h, planes, &mut fresh);
+            let diff = out.iter().zip(&fresh).position(|(a, b)| a != b);
+            assert!(diff.is_none(), "frame {k}: byte {diff:?} differs");
+        }
     }
 }

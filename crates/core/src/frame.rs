@@ -9,6 +9,8 @@ use std::ops::{Deref, DerefMut};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
+use crate::life::warp::HeadPose;
+
 /// Pictures a pool keeps for reuse: more than the frames in flight between the drawing
 /// and the pad (the pad's queue, the one it converts, the one it keeps to compare).
 const SPARE: usize = 16;
@@ -110,8 +112,13 @@ mod tests {
 
 /// What a producer hands the element's pads, in presentation order.
 pub enum Media {
-    /// Frame `index` (shown at index / fps), RGB rows without padding.
-    Video { index: u64, rgb: Picture },
+    /// Frame `index` (shown at index / fps), RGB rows without padding, and where its head
+    /// goes, drawn as it is converted (None: where it is in `rgb`).
+    Video {
+        index: u64,
+        rgb: Picture,
+        head: Option<HeadPose>,
+    },
     /// Mono samples starting at sample `offset`.
     Audio { offset: u64, samples: Vec<i16> },
 }

@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::frame::{Media, Picture, PicturePool, Timebase};
+use crate::life::warp::{HeadPose, Warper};
 use crate::life::{Life, Living, Voice};
 use crate::lipsync::{Frame, Lipsync};
 use crate::model::FaceModel;
@@ -32,6 +33,8 @@ pub struct Renderer<'m> {
     morpher: Morpher,
     frame: Vec<u8>,
     living: Living,
+    /// Draws the head of [`Renderer::draw`]'s pictures.
+    head: Warper,
     pictures: PicturePool,
 }
 
@@ -43,6 +46,7 @@ impl<'m> Renderer<'m> {
             morpher: Morpher::new(w, h),
             frame: vec![0; w * h * 3],
             living: Living::new(model, fps, life),
+            head: Warper::new(),
             pictures: PicturePool::new(),
         }
     }
@@ -51,15 +55,23 @@ impl<'m> Renderer<'m> {
         self.model
     }
 
-    /// The picture of `frame`, RGB.
+    /// The picture of `frame`, RGB, its head drawn.
     pub fn draw(&mut self, frame: &Frame) -> &[u8] {
-        self.draw_mouth(frame);
-        if !self.living.is_still() {
-            let voice = voice(self.model, frame);
-            self.living
-                .apply(self.model, frame.index, voice, &mut self.frame);
+        if let Some(head) = self.draw_face(frame) {
+            self.head.rgb(&head, &mut self.frame);
         }
         &self.frame
+    }
+
+    /// The mouth and the eyes of `frame` into the frame buffer; where its head goes.
+    fn draw_face(&mut self, frame: &Frame) -> Option<HeadPose> {
+        self.draw_mouth(frame);
+        if self.living.is_still() {
+            return None;
+        }
+        let voice = voice(self.model, frame);
+        self.living
+            .apply(self.model, frame.index, voice, &mut self.frame)
     }
 
     /// This renderer drawing the mouth alone, and the face's life that it drew after it
@@ -72,11 +84,12 @@ impl<'m> Renderer<'m> {
         (self, Some(living))
     }
 
-    /// The picture of `frame` to hand over: [`Renderer::draw`]'s, in a buffer that comes
-    /// back to this renderer when the picture is dropped.
-    pub fn picture(&mut self, frame: &Frame) -> Picture {
-        self.draw(frame);
-        self.pictures.copy(&self.frame)
+    /// The picture of `frame` to hand over, in a buffer that comes back to this renderer
+    /// when the picture is dropped, and where its head goes: [`Renderer::draw`]'s, but
+    /// for the head, which is drawn where the picture is converted.
+    pub fn picture(&mut self, frame: &Frame) -> (Picture, Option<HeadPose>) {
+        let head = self.draw_face(frame);
+        (self.pictures.copy(&self.frame), head)
     }
 
     /// The morph of `frame`'s visemes into the frame buffer.
@@ -214,10 +227,10 @@ pub fn render(
                     .spawn_scoped(scope, move || {
                         for (frame, mut rgb) in frames {
                             let voice = voice(model, &frame);
-                            living.apply(model, frame.index, voice, &mut rgb);
+                            let head = living.apply(model, frame.index, voice, &mut rgb);
                             let index = frame.index;
                             // Refused: the frames no longer reach the stage, which ends.
-                            if !deliver(Media::Video { index, rgb }) {
+                            if !deliver(Media::Video { index, rgb, head }) {
                                 break;
                             }
                         }
@@ -228,12 +241,13 @@ pub fn render(
             None => None,
         };
         let video = |frame: &Frame| {
-            let rgb = renderer.picture(frame);
+            let (rgb, head) = renderer.picture(frame);
             match &lives {
                 Some(tx) => tx.send((*frame, rgb)).is_ok(),
                 None => deliver(Media::Video {
                     index: frame.index,
                     rgb,
+                    head,
                 }),
             }
         };

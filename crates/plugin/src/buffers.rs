@@ -10,11 +10,13 @@ use miketalk_core::frame::{Media, Timebase};
 
 /// What turns pictures into a video pad's buffers: their layout, a pool of buffers
 /// reused as downstream lets them go, and the I420 conversion, which keeps the last
-/// picture.
+/// picture, and draws the head where it goes.
 pub struct VideoOut {
     pub info: gst_video::VideoInfo,
     pool: gst::BufferPool,
     i420: miketalk_core::color::I420Stream,
+    /// Draws the head of RGB frames.
+    head: miketalk_core::life::warp::Warper,
 }
 
 impl VideoOut {
@@ -29,6 +31,7 @@ impl VideoOut {
             info,
             pool,
             i420: miketalk_core::color::I420Stream::new(),
+            head: miketalk_core::life::warp::Warper::new(),
         })
     }
 }
@@ -40,8 +43,8 @@ impl Drop for VideoOut {
     }
 }
 
-/// The buffer of `media`: a frame (RGB, or I420 converted here, laid out as `video` says)
-/// or samples (S16LE mono), timestamped from its frame index or sample offset in
+/// The buffer of `media`: a frame (RGB, or I420 converted here, laid out as `video` says,
+/// its head drawn) or samples (S16LE mono), timestamped from its frame index or sample offset in
 /// `timebase`, the one time rule of the elements.
 pub fn buffer(
     media: Media,
@@ -53,7 +56,7 @@ pub fn buffer(
             .ok_or(gst::FlowError::Error)
     };
     match media {
-        Media::Video { index, rgb } => {
+        Media::Video { index, rgb, head } => {
             let out = video.ok_or(gst::FlowError::NotNegotiated)?;
             let info = &out.info;
             let (pts, next) = (
@@ -75,9 +78,14 @@ pub fn buffer(
                             offsets: [at(0), at(1), at(2)],
                             strides: [stride(0), stride(1), stride(2)],
                         };
-                        out.i420.convert(rgb, width, height, planes, &mut map);
+                        out.i420
+                            .convert(rgb, head.as_ref(), width, height, planes, &mut map);
                     }
                     _ => {
+                        let mut rgb = rgb;
+                        if let Some(head) = &head {
+                            out.head.rgb(head, &mut rgb);
+                        }
                         // GStreamer's RGB rows are padded to 4 bytes; the renderer's
                         // are not.
                         let stride = info.stride()[0] as usize;

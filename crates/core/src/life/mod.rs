@@ -8,10 +8,14 @@
 
 pub mod blink;
 pub mod head;
+pub mod warp;
 
 pub use head::Voice;
 
+use std::sync::Arc;
+
 use crate::model::FaceModel;
+use warp::{HeadPose, HeadWarp};
 
 /// The seed used unless one is given: any fixed number does, so renders repeat.
 pub const DEFAULT_SEED: u64 = 12;
@@ -80,7 +84,7 @@ pub struct Living {
     fps: u32,
     first_frame: u64,
     blinks: Option<(blink::Schedule, blink::EyeLayer)>,
-    head: Option<(head::HeadMotion, head::HeadWarp)>,
+    head: Option<(head::HeadMotion, Arc<HeadWarp>)>,
 }
 
 impl Living {
@@ -94,9 +98,9 @@ impl Living {
         };
         let head = match model.head {
             Some(region) if life.head_motion > 0.0 => {
-                let warp = head::HeadWarp::new(region, model.width as usize, model.height as usize);
+                let warp = HeadWarp::new(region, model.width as usize, model.height as usize);
                 let motion = head::HeadMotion::new(life.seed, life.head_motion, warp.scale());
-                Some((motion, warp))
+                Some((motion, Arc::new(warp)))
             }
             _ => None,
         };
@@ -123,17 +127,27 @@ impl Living {
         self.blinks.is_none() && self.head.is_none()
     }
 
-    /// Draws frame `index`'s eyes and head onto `frame` (RGB, the model's size), the mouth
-    /// already drawn; `voice`, what the mouth says in it, moves the head (frames in order).
-    pub fn apply(&mut self, model: &FaceModel, index: u64, voice: Voice, frame: &mut [u8]) {
+    /// Draws frame `index`'s eyes onto `frame` (RGB, the model's size), the mouth already
+    /// drawn, and says where its head goes: `voice`, what the mouth says in it, moves the
+    /// head (frames in order). The head is drawn where the frame is converted (see
+    /// [`warp`]); None when it is where the model has it.
+    pub fn apply(
+        &mut self,
+        model: &FaceModel,
+        index: u64,
+        voice: Voice,
+        frame: &mut [u8],
+    ) -> Option<HeadPose> {
         let k = index + self.first_frame;
         if let (Some((schedule, layer)), Some(eyes)) = (&mut self.blinks, &model.eyes) {
             let closure = schedule.closure(k, self.fps);
             layer.draw(eyes, closure, frame);
         }
-        if let Some((motion, warp)) = &mut self.head {
-            let pose = motion.pose(k, self.fps, voice);
-            warp.apply(pose, frame);
-        }
+        let (motion, warp) = self.head.as_mut()?;
+        let pose = motion.pose(k, self.fps, voice);
+        warp.moved(pose).then(|| HeadPose {
+            warp: Arc::clone(warp),
+            pose,
+        })
     }
 }

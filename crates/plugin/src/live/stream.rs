@@ -123,7 +123,7 @@ impl<'a> Live<'a> {
             let mut samples = vec![0i16; (a1 - a0) as usize];
             let frame = self.frame(k, a0, &mut samples);
             self.shown = frame;
-            let rgb = self.renderer.picture(&frame);
+            let (rgb, head) = self.renderer.picture(&frame);
             // The frame goes in when its time comes on the pipeline's clock (a wait the
             // run's stop unschedules).
             if !self.clock.wait_until(pts) {
@@ -133,7 +133,13 @@ impl<'a> Live<'a> {
                 offset: a0,
                 samples,
             };
-            if !deliver(audio) || !deliver(Media::Video { index: k, rgb }) {
+            if !deliver(audio)
+                || !deliver(Media::Video {
+                    index: k,
+                    rgb,
+                    head,
+                })
+            {
                 return;
             }
             // Late: the frame entered the pipeline a frame or more after its time came.

@@ -616,6 +616,7 @@ impl Miketalk {
                 || !feed.deliver(Media::Video {
                     index: k,
                     rgb: rest.clone().into(),
+                    head: None,
                 })
             {
                 return Err(gst::FlowError::Flushing);
@@ -635,9 +636,10 @@ impl Miketalk {
         let a0 = timebase.frame_first_sample(start);
         let shifted = |item: Media| {
             feed.deliver(match item {
-                Media::Video { index, rgb } => Media::Video {
+                Media::Video { index, rgb, head } => Media::Video {
                     index: index + start,
                     rgb,
+                    head,
                 },
                 Media::Audio { offset, samples } => Media::Audio {
                     offset: offset + a0,
