@@ -260,10 +260,32 @@ fn festival_of(parent: u32) -> u32 {
     festival_child(parent).expect("a festival child")
 }
 
+/// The scheduling niceness of process `pid`.
+fn nice_of(pid: u32) -> i32 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // After the command's closing parenthesis the state is field 3 and the nice field 19.
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    fields[16].parse().unwrap()
+}
+
+/// Festival synthesizes ahead of the frames, which have deadlines: it runs ten nice
+/// steps below the daemon, and so does the one started after it dies.
+#[track_caller]
+fn assert_festival_yields(daemon: u32, festival: u32) {
+    let want = (nice_of(daemon) + 10).min(19);
+    assert_eq!(nice_of(festival), want, "Festival's niceness");
+}
+
 #[test]
 fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
     let served = Served::start(&[]);
     let festival = festival_of(served.child.id());
+    assert_festival_yields(served.child.id(), festival);
     // Stopped, Festival takes the request and never answers; killed, it never will.
     kill(festival, "STOP");
     assert_eq!(
@@ -296,6 +318,7 @@ fn festival_killed_mid_utterance_fails_that_one_and_the_stream_goes_on() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    assert_festival_yields(served.child.id(), festival_of(served.child.id()));
     let metrics = served.request("GET", "/metrics", b"").unwrap().1;
     assert!(
         metrics.contains("miketalk_festival_restarts_total 1"),

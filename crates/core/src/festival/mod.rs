@@ -146,6 +146,8 @@ pub struct Festival {
     sample_rate: Option<u32>,
     workdir: tempfile::TempDir,
     wav_literal: String,
+    /// How far below this process's scheduling priority Festival runs (nice steps).
+    lowered: i32,
 }
 
 struct Process {
@@ -278,6 +280,7 @@ impl Festival {
             sample_rate: None,
             workdir,
             wav_literal,
+            lowered: 0,
         };
         festival.launch()?;
         Ok(festival)
@@ -315,6 +318,30 @@ impl Festival {
     /// How many utterances were sent to Festival.
     pub fn requests(&self) -> u64 {
         self.requests
+    }
+
+    /// Runs Festival `steps` nice steps below this process's priority, now and after every
+    /// restart: a live face synthesizes a sentence ahead of the frames it paces, so on a
+    /// busy host the frames, which have a deadline, should get the processor first.
+    pub fn lower_priority(&mut self, steps: i32) {
+        self.lowered = steps;
+        self.apply_priority();
+    }
+
+    fn apply_priority(&self) {
+        let Some(pid) = self.pid() else { return };
+        if self.lowered == 0 {
+            return;
+        }
+        // SAFETY: getpriority and setpriority take plain integers and touch no memory of
+        // ours; `pid` is our child's. A failure (its nice already higher) leaves it be.
+        unsafe {
+            let own = libc::getpriority(libc::PRIO_PROCESS, 0);
+            let nice = (own + self.lowered).clamp(-20, 19);
+            if libc::setpriority(libc::PRIO_PROCESS, pid, nice) != 0 {
+                tracing::debug!("could not lower Festival's priority (pid {pid})");
+            }
+        }
     }
 
     /// The process id of the running Festival, if one is running.
@@ -390,6 +417,7 @@ impl Festival {
         let started = Instant::now();
         self.process = Some(Process::spawn(&self.settings.program)?);
         self.starts += 1;
+        self.apply_priority();
         let timeout = self.settings.startup_timeout;
         let reply = self.exchange(0, reply::PREAMBLE, timeout)?;
         self.voices = reply::parse_voices(&reply).map_err(|e| self.failure(e))?;

@@ -50,7 +50,7 @@ impl Engine {
     /// into `out`, taking requests from `shared`. Both stop when `out.stop` is set and
     /// their waits are ended ([`wake`], which [`Engine::stop`] calls).
     pub fn start(
-        festival: Festival,
+        mut festival: Festival,
         model: Arc<FaceModel>,
         shared: Arc<Shared>,
         (pace, clock): (Pace, Clock),
@@ -61,6 +61,7 @@ impl Engine {
             notice,
             stop,
         } = out;
+        festival.lower_priority(SPEAKER_NICE);
         let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
         let waker = (clock.clone(), Arc::clone(&shared));
         let speaker = {
@@ -118,6 +119,11 @@ impl Drop for SpeakerGone<'_> {
         self.0.speaker_stopped();
     }
 }
+
+/// How far below the stream Festival runs (nice steps): it works a sentence ahead, while
+/// every frame has a deadline. Sixteen faces told to speak at once on two cores sent late
+/// frames while their Festivals synthesized their first sentences at the same priority.
+const SPEAKER_NICE: i32 = 10;
 
 /// How much of the silence Festival opens a request's first sentence with is kept, seconds:
 /// two frames at 25 fps, for the mouth to anticipate the first sound.
