@@ -1,7 +1,7 @@
 //! What `say` costs a user: the release binary writing an MP4 of an 85-second text with the
 //! default model, measured from outside as a whole process (Festival included; its CPU is
 //! in the process's reaped children). For the default face (coarticulation, blinks, head
-//! motion) and the still one (`--blinks off --head-motion 0`), run in turns, best of three:
+//! motion) and the still one (`--blinks off --head-motion 0`), run in turns, best of five (the host's noise only adds time):
 //! wall time, CPU time (user + system), the real-time factor per two cores (the speech's
 //! seconds over half the CPU seconds), and the MP4's size; then the default face's CPU as
 //! a ratio of the still face's. `MIKETALK_SAY_COST_ARGS` adds arguments to both (split on
@@ -21,6 +21,10 @@ const MORE: &str = " Now the face says a few more things, so that the text runs 
     a minute and a quarter. Blinks come every few seconds, and the head moves as a person's \
     does when speaking. Nobody should notice that each frame was drawn by a program. \
     And that is the end of this text.";
+
+/// Runs of each face, in turns; the best counts. On this project's virtual machine one run
+/// in three or so takes a tenth longer for the host's other work.
+const ROUNDS: usize = 5;
 
 /// CPU seconds (user, system) of the reaped children of this process so far.
 fn children_cpu() -> (f64, f64) {
@@ -98,7 +102,7 @@ fn main() {
         ),
     ];
     let mut best: [Option<Run>; 2] = [None, None];
-    for _ in 0..3 {
+    for _ in 0..ROUNDS {
         for (i, (_, args)) in faces.iter().enumerate() {
             let run = say(&binary, &text, &dir.path().join(format!("{i}.mp4")), args);
             if best[i].is_none_or(|b| run.cpu < b.cpu) {

@@ -74,16 +74,6 @@ impl<'m> Renderer<'m> {
             .apply(self.model, frame.index, voice, &mut self.frame)
     }
 
-    /// This renderer drawing the mouth alone, and the face's life that it drew after it
-    /// (None for a still face), to draw on another thread.
-    fn into_stages(mut self) -> (Renderer<'m>, Option<Living>) {
-        if self.living.is_still() {
-            return (self, None);
-        }
-        let living = std::mem::replace(&mut self.living, Living::still());
-        (self, Some(living))
-    }
-
     /// The picture of `frame` to hand over, in a buffer that comes back to this renderer
     /// when the picture is dropped, and where its head goes: [`Renderer::draw`]'s, but
     /// for the head, which is drawn where the picture is converted.
@@ -172,30 +162,36 @@ pub enum Speech<'a> {
 
 /// Sentences the engine may synthesize ahead of the one being drawn.
 const SPEECH_AHEAD: usize = 1;
-/// Frames whose mouth is drawn while the eyes and head of earlier ones are.
-const LIFE_AHEAD: usize = 4;
 
 /// Speaks `speech` (a text, or a recording) with the face `renderer` draws, its mouth moved by `sync` (a new stream
 /// at the renderer's frame rate), handing media to `deliver` (which says whether it was taken) in
 /// presentation order: audio in chunks, each frame once the audio before it is handed
 /// over. `progress` is told the bytes of text done after each sentence.
 ///
-/// The work runs as a pipeline of three threads, each stage on what the one before
-/// handed it, as GStreamer's own elements run: the speech engine (Festival is another
-/// process) a sentence ahead; the mouth on this thread; the eyes and head of a living face on a third. Stages
-/// side by side keep both cores busy, where sharing out each frame's rows had the cores
-/// wait for each other frame after frame.
+/// The work runs as a pipeline of stages, each on what the one before handed it, as
+/// GStreamer's own elements run: the speech engine (Festival is another process) a
+/// sentence ahead on a thread of its own; the mouth and the eyes on this one; the head
+/// where the video pad converts the frame, and the encoders on theirs. Stages side by
+/// side keep both cores busy, where sharing out each frame's rows had the cores wait for
+/// each other frame after frame.
 pub fn render(
     speech: Speech,
-    renderer: Renderer,
+    mut renderer: Renderer,
     sync: Lipsync,
     deliver: &(dyn Fn(Media) -> bool + Sync),
     stop: &AtomicBool,
     progress: &dyn Fn(usize),
 ) -> Result<Rendered, tts::Error> {
     let (tx, utterances) = crossbeam_channel::bounded(SPEECH_AHEAD);
-    let (mut renderer, living) = renderer.into_stages();
     let model = renderer.model();
+    let video = |frame: &Frame| {
+        let (rgb, head) = renderer.picture(frame);
+        deliver(Media::Video {
+            index: frame.index,
+            rgb,
+            head,
+        })
+    };
     std::thread::scope(|scope| {
         std::thread::Builder::new()
             .name("miketalk-speech".into())
@@ -219,41 +215,7 @@ pub fn render(
                 }
             })
             .map_err(tts::Error::Spawn)?;
-        let lives = match living {
-            Some(mut living) => {
-                let (tx, frames) = crossbeam_channel::bounded::<(Frame, Picture)>(LIFE_AHEAD);
-                std::thread::Builder::new()
-                    .name("miketalk-life".into())
-                    .spawn_scoped(scope, move || {
-                        for (frame, mut rgb) in frames {
-                            let voice = voice(model, &frame);
-                            let head = living.apply(model, frame.index, voice, &mut rgb);
-                            let index = frame.index;
-                            // Refused: the frames no longer reach the stage, which ends.
-                            if !deliver(Media::Video { index, rgb, head }) {
-                                break;
-                            }
-                        }
-                    })
-                    .map_err(tts::Error::Spawn)?;
-                Some(tx)
-            }
-            None => None,
-        };
-        let video = |frame: &Frame| {
-            let (rgb, head) = renderer.picture(frame);
-            match &lives {
-                Some(tx) => tx.send((*frame, rgb)).is_ok(),
-                None => deliver(Media::Video {
-                    index: frame.index,
-                    rgb,
-                    head,
-                }),
-            }
-        };
-        let result = draw_speech(utterances, model, sync, video, deliver, stop, progress);
-        drop(lives);
-        result
+        draw_speech(utterances, model, sync, video, deliver, stop, progress)
     })
 }
 

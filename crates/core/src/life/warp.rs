@@ -543,14 +543,17 @@ pub struct PlaneAt {
     pub half: bool,
 }
 
-/// Draws head poses onto a stream of pictures, keeping the last one drawn: a frame of the
-/// same pose as the one before is drawn again only where its changes (the mouth, the
-/// eyes) reach, the rest is the last frame's, to the bit.
+/// Draws head poses onto a stream of pictures. While a pose is held (its second frame on)
+/// it keeps the picture drawn, and draws a frame again only where its changes (the mouth,
+/// the eyes) reach: the rest is the last frame's, to the bit. A moving head is drawn
+/// whole and not kept.
 #[derive(Default)]
 pub struct Warper {
-    /// The last picture drawn, and its pose and layout.
+    /// The last picture kept, and its pose and layout.
     warped: Vec<u8>,
     drawn: Option<(Pose, Vec<PlaneAt>)>,
+    /// The pose of the last frame drawn, kept or not.
+    last: Option<Pose>,
     /// RGB as planes, and their warp, for [`Warper::rgb`].
     planar: Vec<u8>,
     moved: Vec<u8>,
@@ -564,6 +567,7 @@ impl Warper {
     /// Forgets the last picture: the next is drawn whole.
     pub fn reset(&mut self) {
         self.drawn = None;
+        self.last = None;
     }
 
     /// The picture `source` (laid out as `planes`, [`SLACK`] bytes more after them) with
@@ -585,10 +589,11 @@ impl Warper {
         let warp = &head.warp;
         if !warp.moved(head.pose) {
             out.copy_from_slice(&source[..n]);
-            self.drawn = None;
+            self.reset();
             return;
         }
         let pose = warp.bounded(head.pose);
+        let holds = self.last.replace(pose) == Some(pose);
         let held = self
             .drawn
             .as_ref()
@@ -614,9 +619,12 @@ impl Warper {
                     all,
                 );
             }
-            self.warped.clear();
-            self.warped.extend_from_slice(out);
-            self.drawn = Some((pose, planes.to_vec()));
+            self.drawn = None;
+            if holds {
+                self.warped.clear();
+                self.warped.extend_from_slice(out);
+                self.drawn = Some((pose, planes.to_vec()));
+            }
             return;
         }
         let Some(changed) = changed else {
@@ -693,9 +701,9 @@ impl Warper {
         moved.resize(n * 3, 0);
         // Each frame whole: the planes are made anew from it.
         let planar = std::mem::take(&mut self.planar);
-        self.drawn = None;
+        self.reset();
         self.planes(head, &planar, &planes, None, &mut moved);
-        self.drawn = None;
+        self.reset();
         self.planar = planar;
         for (i, px) in frame.chunks_exact_mut(3).enumerate() {
             for (c, v) in px.iter_mut().enumerate() {
