@@ -17,7 +17,8 @@ fn main() {
     let festival = Festival::start(Settings::default()).expect("Festival");
     let pipeline =
         Pipeline::new(&template::load("fakesink").expect("fakesink")).expect("the pipeline");
-    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, Default::default());
+    let daemon =
+        miketalk::daemon::Daemon::start(Box::new(festival), model, pipeline, Default::default());
     std::thread::sleep(Duration::from_millis(500));
     for _ in 0..15 {
         daemon

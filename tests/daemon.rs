@@ -189,7 +189,7 @@ fn the_live_stream_has_no_gaps_and_rests_within_100_ms_of_an_interrupt() {
         life: miketalk_core::life::Life::STILL,
         ..Default::default()
     };
-    let daemon = miketalk::daemon::Daemon::start(festival, model, pipeline, settings);
+    let daemon = miketalk::daemon::Daemon::start(Box::new(festival), model, pipeline, settings);
     std::thread::sleep(Duration::from_millis(300));
     daemon.control.say(LONG, false).unwrap();
     std::thread::sleep(Duration::from_millis(1500));

@@ -563,8 +563,8 @@ fn voices_lists_espeaks_languages() {
     assert!(listed.lines().any(|l| l.starts_with("en-gb")), "{listed}");
 }
 
-/// `miketalksrc tts=espeak-ng` into fakesinks, with `live`; the bus's EOS or error, and
-/// the audio pad's sample rate.
+/// `miketalksrc tts=espeak-ng` into fakesinks, with `live`; the bus's EOS (live: the end
+/// of its text's utterance) or error, and the audio pad's sample rate.
 fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
     use gstreamer as gst;
     use gstreamer::prelude::*;
@@ -589,12 +589,26 @@ fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
     let bus = pipeline.bus().unwrap();
     let _ = pipeline.set_state(gst::State::Playing);
     // A bound on a hang, not a measure of speed: the sentence renders in well under a second.
-    let msg = bus
-        .timed_pop_filtered(
+    let ended = |m: &gst::Message| match m.view() {
+        gst::MessageView::Element(e) => {
+            live && e
+                .structure()
+                .is_some_and(|s| s.name() == "miketalk-utterance-end")
+        }
+        _ => true,
+    };
+    let msg = std::iter::from_fn(|| {
+        bus.timed_pop_filtered(
             gst::ClockTime::from_seconds(90),
-            &[gst::MessageType::Eos, gst::MessageType::Error],
+            &[
+                gst::MessageType::Eos,
+                gst::MessageType::Error,
+                gst::MessageType::Element,
+            ],
         )
-        .expect("EOS or an error");
+    })
+    .find(ended)
+    .expect("EOS, an utterance's end or an error");
     let rate = source
         .static_pad("audio")
         .and_then(|p| p.current_caps())
@@ -604,21 +618,106 @@ fn element_run(live: bool) -> (gstreamer::Message, Option<i32>) {
 }
 
 #[test]
-fn the_element_speaks_with_espeak_ng_and_refuses_it_live() {
+fn the_element_speaks_with_espeak_ng_live_and_not() {
     let (msg, rate) = element_run(false);
     assert!(
         matches!(msg.view(), gstreamer::MessageView::Eos(_)),
         "{msg:?}"
     );
     assert_eq!(rate, Some(22_050));
-    let (msg, _) = element_run(true);
-    let gstreamer::MessageView::Error(err) = msg.view() else {
-        panic!("not an error: {msg:?}");
+    let (msg, rate) = element_run(true);
+    let gstreamer::MessageView::Element(end) = msg.view() else {
+        panic!("not the utterance's end: {msg:?}");
     };
+    let outcome = end
+        .structure()
+        .and_then(|s| s.get::<String>("outcome").ok());
+    assert_eq!(outcome.as_deref(), Some("done"), "{msg:?}");
+    assert_eq!(rate, Some(22_050));
+}
+
+/// French, live: `serve --tts espeak-ng --voice fr` into a recording carries what the
+/// `espeak-ng -v fr` program says for the same text, at a frame's start, and the mouth
+/// moves while it is said (the face otherwise still: no blinks, no head motion).
+#[test]
+fn the_daemon_speaks_french_live_with_espeak_ng() {
+    const FRENCH: &str = "Bonjour, je suis un visage qui parle français.";
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fr.mp4");
+    let served = common::served::Served::start_pipeline(
+        "record",
+        &[
+            "--tts",
+            "espeak-ng",
+            "--voice",
+            "fr",
+            "--blinks",
+            "off",
+            "--head-motion",
+            "0",
+            "-o",
+            out.to_str().unwrap(),
+        ],
+    );
+    // A second of the face at rest first.
+    served.wait_for_status("the stream", std::time::Duration::from_secs(30), |s| {
+        s["frames"].as_u64().is_some_and(|n| n >= u64::from(FPS))
+    });
+    let body = serde_json::json!({ "text": FRENCH }).to_string();
+    let (code, answer) = served.json("POST", "/v1/say", &body);
+    assert_eq!(code, 202, "{answer}");
+    served.wait_for_status(
+        "the French sentence",
+        std::time::Duration::from_secs(60),
+        |s| s["spoken"] == 1 && s["state"] == "idle",
+    );
+    let (status, log) = served.stop();
+    assert!(status.success(), "{log}");
+    assert!(log.contains("the voice fr"), "{log}");
+
+    let wav = dir.path().join("fr.wav");
+    let o = Command::new("espeak-ng")
+        .args(["-v", "fr", "-w"])
+        .arg(&wav)
+        .arg(FRENCH)
+        .output()
+        .expect("espeak-ng (scripts/setup.sh installs it)");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (rate, reference) = read_wav(&wav);
+    let decoded = common::ffmpeg_audio(&out, rate);
+    let loud = |s: &[i16]| s.iter().position(|v| v.unsigned_abs() > 300).unwrap();
+    let slack = i64::from(rate) / 50;
+    let from = (loud(&decoded) as i64 - loud(&reference) as i64 - slack).max(0);
+    let (lag, correlation) = common::align(&reference, &decoded[from as usize..], slack);
+    let start = (from + lag) as f64 / f64::from(rate);
+    eprintln!("French: starts at {start:.3} s, correlation {correlation:.4}");
+    assert!(correlation > 0.9, "correlation {correlation:.3}");
+
+    // Before the voice, the face at rest; while it speaks, the mouth moves.
+    let video = decode_video(&out);
+    let first = (start * f64::from(FPS)) as usize;
+    let spoken = reference.len() * FPS as usize / rate as usize;
     assert!(
-        err.error()
-            .to_string()
-            .contains("a live face speaks with Festival"),
-        "{err:?}"
+        video.frames.len() > first + spoken,
+        "{} frames",
+        video.frames.len()
+    );
+    let rest = &video.frames[0];
+    // The bytes that move by more than coding noise anywhere in the recording: the mouth.
+    let lips = mouth(&video);
+    assert!(lips.len() > 100, "{} bytes moved", lips.len());
+    let moved = |f: &Vec<u8>| difference(&lips, f, rest) > 4.0;
+    assert!(first >= FPS as usize, "the voice starts at {start:.3} s");
+    assert!(
+        video.frames[..first - 2].iter().all(|f| !moved(f)),
+        "the face moved before it spoke"
+    );
+    let moving = video.frames[first..first + spoken]
+        .iter()
+        .filter(|f| moved(f))
+        .count();
+    assert!(
+        moving * 2 > spoken,
+        "the face moved in {moving} of the {spoken} frames of its speech"
     );
 }

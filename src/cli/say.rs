@@ -380,6 +380,42 @@ pub fn face_and_voice(
     Ok((model, festival, format))
 }
 
+/// The face (`model`, or the default) and a started speech engine for `serve`: the
+/// engine, its voice's name and the streams' format at `fps`.
+pub fn face_and_speaker(
+    engine: tts::Engine,
+    model: Option<&std::path::Path>,
+    voice: &VoiceArgs,
+    fps: u32,
+) -> Result<
+    (
+        miketalk_core::model::FaceModel,
+        Box<dyn tts::Speaker>,
+        String,
+        Format,
+    ),
+    Failure,
+> {
+    if engine == tts::Engine::Festival {
+        let (model, festival, format) = face_and_voice(model, voice, fps)?;
+        let name = festival.voice().to_owned();
+        return Ok((model, Box::new(festival), name, format));
+    }
+    // Festival's default voice is what --voice says when it is not given.
+    let asked = &voice.voice;
+    let asked = (asked != miketalk_core::festival::DEFAULT_VOICE).then_some(asked.as_str());
+    let mut speaker = engine.start(asked)?;
+    let model = load_model(model, &build_progress("building the placeholder model"))?;
+    let format = Format {
+        width: model.width,
+        height: model.height,
+        fps,
+        sample_rate: speaker.sample_rate()?,
+    };
+    let name = asked.unwrap_or(engine.default_voice()).to_owned();
+    Ok((model, speaker, name, format))
+}
+
 /// Takes `signals` from the process (their default actions are replaced): they wait in
 /// the returned iterator, from now on, until it is read.
 pub fn catch_signals(signals: &[std::ffi::c_int]) -> Result<Signals, Failure> {

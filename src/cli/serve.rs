@@ -14,9 +14,10 @@ use serde::Deserialize;
 
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 
-use super::say::{PipelineArgs, build, catch_signals, describe, face_and_voice, on_signals};
+use super::say::{PipelineArgs, build, catch_signals, describe, face_and_speaker, on_signals};
 use super::{Failure, VoiceArgs};
 use crate::daemon::{self, Daemon, Refusal};
+use miketalk_core::tts;
 
 const FPS: std::ops::RangeInclusive<u64> = 1..=120;
 const LEAD_MS: std::ops::RangeInclusive<u64> = 40..=5000;
@@ -85,7 +86,7 @@ fn allowed_host(text: &str) -> Result<String, String> {
 #[command(
     after_help = "Options may also come from a TOML file given with --config (keys as the long \
     options, with underscores: listen, rtsp_listen, pipeline, output, host, port, device, sdp, model, \
-    voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, whip_url, stun, \
+    tts, voice, fps, coarticulation, blinks, head_motion, seed, lead_ms, queue, on_stop, whip_url, stun, \
     turn, ice_ip, ice_ports, max_viewers, cors_origin, allowed_host, token, whip_token); options on \
     the command line win. whip_token is the bearer token the whip pipeline gives its endpoint. \
     SIGHUP reloads the token from it. See systemd/miketalk.toml.\n\n\
@@ -104,6 +105,11 @@ pub struct ServeArgs {
     /// Requests must carry `Authorization: Bearer TOKEN` (set it in the --config file).
     #[arg(long, hide = true, value_parser = Token::parse)]
     pub token: Option<Token>,
+    /// The speech engine: festival, espeak-ng (its --voice a language: en-us, the default,
+    /// fr, de, es and the rest of `miketalk voices --tts espeak-ng`) or flite (--voice kal,
+    /// kal16, awb, rms or slt).
+    #[arg(long, value_name = "NAME", default_value = "festival")]
+    pub tts: String,
     #[command(flatten)]
     pub voice: VoiceArgs,
     #[command(flatten)]
@@ -176,9 +182,10 @@ pub enum OnStop {
 pub fn run(args: ServeArgs) -> Result<(), Failure> {
     // A recording grows in place, so that whatever stops the daemon leaves a playable file.
     let (description, _) = describe(&args.out, true)?;
-    let (model, festival, format) = face_and_voice(args.model.as_deref(), &args.voice, args.fps)?;
+    let engine = tts::Engine::from_name(&args.tts).map_err(Failure::input)?;
+    let (model, speaker, voice, format) =
+        face_and_speaker(engine, args.model.as_deref(), &args.voice, args.fps)?;
     let model = Arc::new(model);
-    let voice = festival.voice().to_owned();
     eprintln!(
         "miketalk: the face {:?} ({}×{} at {} fps), the voice {voice}",
         model.name, model.width, model.height, args.fps
@@ -265,7 +272,7 @@ pub fn run(args: ServeArgs) -> Result<(), Failure> {
         }
         _ => None,
     };
-    let daemon = Daemon::start(festival, model, pipeline, settings);
+    let daemon = Daemon::start(speaker, model, pipeline, settings);
     let token = Arc::new(std::sync::RwLock::new(
         args.token
             .as_ref()
@@ -484,6 +491,7 @@ pub struct ConfigFile {
     device: Option<String>,
     sdp: Option<PathBuf>,
     model: Option<PathBuf>,
+    tts: Option<String>,
     voice: Option<String>,
     #[serde(default, deserialize_with = "file::fps")]
     fps: Option<u32>,
@@ -633,6 +641,7 @@ pub fn apply_config(args: &mut ServeArgs, matches: &ArgMatches) -> Result<(), Fa
         file.device => args.out.device, "device";
         file.sdp => args.out.sdp, "sdp";
         file.model => args.model, "model";
+        file.tts => args.tts, "tts";
         file.voice => args.voice.voice, "voice";
         file.fps => args.fps, "fps";
         file.coarticulation => args.coarticulation, "coarticulation";

@@ -18,8 +18,8 @@ use gstreamer::prelude::*;
 use crate::pipeline::{self, Pipeline};
 use gstmiketalk::live::Shared;
 pub use gstmiketalk::live::{Phase, Refusal, Said, Snapshot};
-use miketalk_core::festival::Festival;
 use miketalk_core::model::FaceModel;
+use miketalk_core::tts::Speaker;
 
 /// Gives the memory freed after a large job (a recording decoded, or said) back to the
 /// system: glibc keeps freed pages in its arenas, so the daemon's resident size would stay
@@ -249,9 +249,9 @@ pub struct Daemon {
 
 impl Daemon {
     /// Plays `pipeline` with its source live: the face of `model` at `settings.fps`,
-    /// speaking with `festival` what the control interfaces queue.
+    /// speaking with `speaker` what the control interfaces queue.
     pub fn start(
-        festival: Festival,
+        speaker: Box<dyn Speaker>,
         model: Arc<FaceModel>,
         pipeline: Pipeline,
         settings: Settings,
@@ -265,7 +265,7 @@ impl Daemon {
         source.set_property("head-motion", f64::from(settings.life.head_motion));
         source.set_property("seed", settings.life.seed);
         source.set_property("queue-size", settings.queue as u32);
-        source.provide(model, festival);
+        source.provide_speaker(model, speaker);
         source.attach(Arc::clone(&shared));
         pipeline.set_live(settings.lead);
         // The pipeline has taken media: it plays.

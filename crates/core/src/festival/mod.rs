@@ -336,7 +336,9 @@ impl Festival {
         // SAFETY: getpriority and setpriority take plain integers and touch no memory of
         // ours; `pid` is our child's. A failure (its nice already higher) leaves it be.
         unsafe {
-            let own = libc::getpriority(libc::PRIO_PROCESS, 0);
+            // The process's, as its main thread has it: the caller may be a thread
+            // whose own priority is lowered too.
+            let own = libc::getpriority(libc::PRIO_PROCESS, libc::getpid() as libc::id_t);
             let nice = (own + self.lowered).clamp(-20, 19);
             if libc::setpriority(libc::PRIO_PROCESS, pid, nice) != 0 {
                 tracing::debug!("could not lower Festival's priority (pid {pid})");

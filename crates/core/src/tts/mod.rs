@@ -23,6 +23,25 @@ pub trait Speaker: Send {
     /// The sample rate of the audio it makes.
     fn sample_rate(&mut self) -> Result<u32, Error>;
 
+    /// How many times the engine was started again after it died or hung (an engine
+    /// in this process never is).
+    fn restarts(&self) -> u64 {
+        0
+    }
+
+    /// Frees what earlier sentences left behind, where the engine keeps it (Festival's
+    /// heap), at a moment when nothing waits for it.
+    fn collect_garbage(&mut self) -> Result<(), Error> {
+        Ok(())
+    }
+
+    /// Lets whatever the engine runs in another process (Festival) run `steps` nice steps
+    /// below this one, now and after any restart. An engine in this process runs on its
+    /// caller's thread, whose priority is the caller's to set.
+    fn lower_priority(&mut self, steps: i32) {
+        let _ = steps;
+    }
+
     /// Speaks a text of any length: a lazy iterator of utterances, one per sentence, each
     /// synthesized when asked for and placed after the previous one on a joined timeline.
     fn speak<'s, 't>(&'s mut self, text: &'t str) -> Speech<'s, 't, Self>
@@ -40,6 +59,18 @@ impl Speaker for Festival {
 
     fn sample_rate(&mut self) -> Result<u32, Error> {
         Ok(Festival::sample_rate(self)?)
+    }
+
+    fn restarts(&self) -> u64 {
+        Festival::restarts(self)
+    }
+
+    fn collect_garbage(&mut self) -> Result<(), Error> {
+        Ok(Festival::collect_garbage(self)?)
+    }
+
+    fn lower_priority(&mut self, steps: i32) {
+        Festival::lower_priority(self, steps)
     }
 }
 

@@ -1,6 +1,6 @@
 //! The live face: a stream that never stops (the face at rest when nothing is said), a
-//! Festival speaker that synthesizes queued texts ahead of it, and the one state both
-//! share. `miketalksrc is-live=true` runs it; `serve` drives it through [`Shared`].
+//! speaker (Festival, espeak-ng or Flite) that synthesizes queued texts ahead of it, and
+//! the one state both share. `miketalksrc is-live=true` runs it; `serve` drives it through [`Shared`].
 
 mod clock;
 pub mod metrics;
@@ -14,9 +14,9 @@ use std::thread::JoinHandle;
 use crossbeam_channel::Sender;
 
 pub use clock::Clock;
-use miketalk_core::festival::Festival;
 use miketalk_core::frame::Media;
 use miketalk_core::model::FaceModel;
+use miketalk_core::tts::Speaker;
 pub use state::{Event, Phase, Refusal, Said, Shared, Snapshot};
 pub use stream::{Notice, Pace};
 
@@ -46,11 +46,11 @@ pub fn wake(clock: &Clock, shared: &Shared) {
 }
 
 impl Engine {
-    /// Starts the speaker (with `festival`) and the stream (of `model`, paced on `clock`)
+    /// Starts the speaker (with `speaker`) and the stream (of `model`, paced on `clock`)
     /// into `out`, taking requests from `shared`. Both stop when `out.stop` is set and
     /// their waits are ended ([`wake`], which [`Engine::stop`] calls).
     pub fn start(
-        mut festival: Festival,
+        mut speaker: Box<dyn Speaker>,
         model: Arc<FaceModel>,
         shared: Arc<Shared>,
         (pace, clock): (Pace, Clock),
@@ -61,7 +61,7 @@ impl Engine {
             notice,
             stop,
         } = out;
-        festival.lower_priority(SPEAKER_NICE);
+        speaker.lower_priority(SPEAKER_NICE);
         let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
         let waker = (clock.clone(), Arc::clone(&shared));
         let speaker = {
@@ -70,7 +70,8 @@ impl Engine {
                 .name("speaker".into())
                 .spawn(move || {
                     let _gone = SpeakerGone(&shared);
-                    speak(festival, &shared, &events_tx, &stop);
+                    lower_thread_priority(SPEAKER_NICE);
+                    speak(speaker, &shared, &events_tx, &stop);
                 })?
         };
         let live = {
@@ -120,20 +121,39 @@ impl Drop for SpeakerGone<'_> {
     }
 }
 
-/// How far below the stream Festival runs (nice steps): it works a sentence ahead, while
-/// every frame has a deadline. Sixteen faces told to speak at once on two cores sent late
-/// frames while their Festivals synthesized their first sentences at the same priority.
+/// How far below the stream the speaker runs (nice steps), its thread and Festival's
+/// process: it works a sentence ahead, while every frame has a deadline. Sixteen faces
+/// told to speak at once on two cores sent late frames while their Festivals synthesized
+/// their first sentences at the same priority.
 const SPEAKER_NICE: i32 = 10;
+
+/// Runs the calling thread `steps` nice steps below the process (Linux keeps a nice value
+/// per thread). A failure leaves it as it is: the stream is only less sheltered.
+fn lower_thread_priority(steps: i32) {
+    // SAFETY: gettid, getpid, getpriority and setpriority take and return plain integers.
+    unsafe {
+        let own = libc::getpriority(libc::PRIO_PROCESS, libc::getpid() as libc::id_t);
+        let thread = libc::gettid() as libc::id_t;
+        if libc::setpriority(libc::PRIO_PROCESS, thread, (own + steps).clamp(-20, 19)) != 0 {
+            tracing::debug!("could not lower the speaker thread's priority");
+        }
+    }
+}
 
 /// How much of the silence Festival opens a request's first sentence with is kept, seconds:
 /// two frames at 25 fps, for the mouth to anticipate the first sound.
 const LEADING_PAUSE: f64 = 0.08;
 
-/// The Festival speaker: synthesizes queued texts sentence by sentence, ahead of the
+/// The speaker: synthesizes queued texts sentence by sentence, ahead of the
 /// stream (a request's first with its leading silence cut), and ends each request with an
 /// [`Event::End`] behind its sentences. A recording goes to the stream as it is, with its
 /// end behind it.
-fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: &AtomicBool) {
+fn speak(
+    mut speaker: Box<dyn Speaker>,
+    shared: &Shared,
+    events: &Sender<Event>,
+    stop: &AtomicBool,
+) {
     while !stop.load(Ordering::Relaxed) {
         let Some(taken) = shared.take(stop) else {
             return;
@@ -163,8 +183,8 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
                 outcome = Phase::Interrupted;
                 break;
             }
-            let result = festival.synthesize(sentence);
-            shared.lock().festival_restarts(festival.restarts());
+            let result = speaker.synthesize(sentence);
+            shared.lock().festival_restarts(speaker.restarts());
             match result {
                 Ok(u) if u.is_empty() => {}
                 Ok(mut utterance) => {
@@ -188,9 +208,9 @@ fn speak(mut festival: Festival, shared: &Shared, events: &Sender<Event>, stop: 
             // (~15 ms) unless it would delay what the stream waits for: a queued text
             // with no sentence already on its way.
             if (shared.lock().nothing_waits() || !events.is_empty())
-                && let Err(e) = festival.collect_garbage()
+                && let Err(e) = speaker.collect_garbage()
             {
-                tracing::warn!("Festival's garbage collection failed: {e}");
+                tracing::warn!("the speech engine's garbage collection failed: {e}");
             }
         }
         let end = Event::End {

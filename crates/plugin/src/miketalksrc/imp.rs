@@ -263,7 +263,7 @@ impl MiketalkSrc {
     }
 
     /// Hands the element a model and a started speech engine (espeak-ng, say) to speak
-    /// its text with on its next start, instead of starting one: not live.
+    /// with on its next start, instead of starting one: its text, or live what it is told.
     pub fn provide_speaker(&self, model: Arc<FaceModel>, speaker: Box<dyn Speaker>) {
         let mut p = lock(&self.provided);
         p.model = Some(model);

@@ -39,7 +39,8 @@ impl MiketalkSrc {
     }
 
     /// Hands the element a loaded model and a started speech engine (espeak-ng, say) for
-    /// its next start: it speaks its text with that, and starts no Festival. Not live.
+    /// its next start: it speaks its text with that (or, live, what it is told), and
+    /// starts no Festival.
     pub fn provide_speaker(
         &self,
         model: std::sync::Arc<miketalk_core::model::FaceModel>,

@@ -103,12 +103,6 @@ fn prepare_speaker(
     text: Option<String>,
     given: Option<Box<dyn Speaker>>,
 ) -> Result<Prepared, gst::ErrorMessage> {
-    if settings.is_live {
-        return Err(gst::error_msg!(
-            gst::ResourceError::Settings,
-            ("a live face speaks with Festival: set tts=festival, or is-live=false")
-        ));
-    }
     let init = |e: tts::Error| gst::error_msg!(gst::LibraryError::Init, ("{e}"));
     let mut speaker = match given {
         Some(s) => s,

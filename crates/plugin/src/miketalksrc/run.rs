@@ -135,14 +135,18 @@ pub(super) fn start(
             deliver: Box::new(move |m| feed.deliver(m)),
             notice: Box::new(notice),
         };
-        let Voice::Festival(festival) = p.voice else {
-            return Err(gst::error_msg!(
-                gst::ResourceError::Settings,
-                ("a live face speaks texts with Festival, not a recording")
-            ));
+        let speaker: Box<dyn miketalk_core::tts::Speaker> = match p.voice {
+            Voice::Festival(festival) => Box::new(festival),
+            Voice::Engine(speaker) => speaker,
+            Voice::Recording(_) => {
+                return Err(gst::error_msg!(
+                    gst::ResourceError::Settings,
+                    ("a live face speaks texts, not a recording")
+                ));
+            }
         };
         let engine = live::Engine::start(
-            festival,
+            speaker,
             p.model,
             Arc::clone(&shared),
             (pace, clock.clone()),

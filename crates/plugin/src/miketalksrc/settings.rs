@@ -143,8 +143,8 @@ pub(super) fn properties() -> Vec<glib::ParamSpec> {
         glib::ParamSpecEnum::builder_with_default("tts", Tts::Festival)
             .nick("Speech engine")
             .blurb(
-                "What speaks the text (its voice in voice; Festival's default voice \
-                 there means the engine's). Not live",
+                "What speaks the text, live or not (its voice in voice; Festival's \
+                 default voice there means the engine's)",
             )
             .mutable_ready()
             .build(),
