@@ -674,6 +674,8 @@ fn the_daemon_speaks_french_live_with_espeak_ng() {
     let (status, log) = served.stop();
     assert!(status.success(), "{log}");
     assert!(log.contains("the voice fr"), "{log}");
+    // Every French phone has a mouth shape: none falls back to the schwa.
+    assert!(!log.contains("unknown ipa phone"), "{log}");
 
     let wav = dir.path().join("fr.wav");
     let o = Command::new("espeak-ng")

@@ -147,6 +147,11 @@ use Class::*;
 /// lookup strips too: `iː` is `i`, `t͡ʃ` is `tʃ`, `"aI` is `aI`. MFA's IPA models write
 /// `c`/`ɟ` for fronted k/g and `ʔ` for the glottal stop of "button", shown as the t it
 /// replaces.
+///
+/// The IPA column also holds the phones of other languages espeak-ng speaks, where the lips
+/// take an English phone's shape: French and German `y`, `ʏ`, `ø` and `œ` (rounded like
+/// `u`, `ʊ`, `o` and `ɔ`), `ɥ` as `w`, the uvular `ʁ` as `g` and the fricatives `x`, `χ` as
+/// `k`; nasal vowels are their oral vowel.
 #[rustfmt::skip]
 const TABLE: &[Row] = &[
     //                                             radio                   mrpa      arpabet                          SAMPA              X-SAMPA         IPA
@@ -157,12 +162,12 @@ const TABLE: &[Row] = &[
     row(Phoneme::O,       "o",  Monophthong, &[],                    &["o"],   &[],                              &["Q"],            &[],            &["ɒ"]),
     row(Phoneme::Aa,      "aa", Monophthong, &["aa"],                &["aa"],  &["aa"],                          &["A"],            &[],            &["ɑ"]),
     row(Phoneme::Uh,      "uh", Monophthong, &["ah"],                &["uh"],  &["ah"],                          &["V"],            &[],            &["ʌ", "ɐ"]),
-    row(Phoneme::Oo,      "oo", Monophthong, &["ao"],                &["oo"],  &["ao"],                          &["O"],            &[],            &["ɔ"]),
-    row(Phoneme::U,       "u",  Monophthong, &["uh"],                &["u"],   &["uh"],                          &["U"],            &[],            &["ʊ"]),
-    row(Phoneme::Uu,      "uu", Monophthong, &["uw"],                &["uu"],  &["uw", "ux"],                    &["u"],            &[],            &["u", "ʉ"]),
+    row(Phoneme::Oo,      "oo", Monophthong, &["ao"],                &["oo"],  &["ao"],                          &["O"],            &[],            &["ɔ", "œ", "ɶ"]),
+    row(Phoneme::U,       "u",  Monophthong, &["uh"],                &["u"],   &["uh"],                          &["U"],            &[],            &["ʊ", "ʏ"]),
+    row(Phoneme::Uu,      "uu", Monophthong, &["uw"],                &["uu"],  &["uw", "ux"],                    &["u"],            &[],            &["u", "ʉ", "y"]),
     row(Phoneme::Schwa,   "@",  Monophthong, &["ax"],                &["@"],   &["ax", "ah0"],                   &["@"],            &[],            &["ə"]),
     row(Phoneme::Er,      "@@", Monophthong, &["er", "axr"],         &["@@"],  &["er", "axr"],                   &["3"],            &["3`", "@`"],  &["ɜ", "ɝ", "ɚ", "ɜ˞", "ə˞"]),
-    row(Phoneme::Ou,      "ou", Diphthong,   &["ow"],                &["ou"],  &["ow"],                          &["@U", "oU"],     &[],            &["oʊ", "əʊ", "ow", "əw", "o"]),
+    row(Phoneme::Ou,      "ou", Diphthong,   &["ow"],                &["ou"],  &["ow"],                          &["@U", "oU"],     &[],            &["oʊ", "əʊ", "ow", "əw", "o", "ø"]),
     row(Phoneme::Ei,      "ei", Diphthong,   &["ey"],                &["ei"],  &["ey"],                          &["eI"],           &[],            &["eɪ", "ej"]),
     row(Phoneme::Au,      "au", Diphthong,   &["aw"],                &["au"],  &["aw"],                          &["aU"],           &[],            &["aʊ", "aw"]),
     row(Phoneme::Ai,      "ai", Diphthong,   &["ay"],                &["ai"],  &["ay"],                          &["aI"],           &[],            &["aɪ", "aj"]),
@@ -172,17 +177,17 @@ const TABLE: &[Row] = &[
     row(Phoneme::Ua,      "u@", Diphthong,   &[],                    &["u@"],  &[],                              &["U@"],           &[],            &["ʊə"]),
     row(Phoneme::R,       "r",  Consonant,   &["r"],                 &["r"],   &["r"],                           &["r"],            &["r\\"],       &["ɹ", "r", "ɻ"]),
     row(Phoneme::L,       "l",  Consonant,   &["l", "el"],           &["l"],   &["l", "el"],                     &["l"],            &["5"],         &["l", "ɫ", "ʎ"]),
-    row(Phoneme::W,       "w",  Consonant,   &["w"],                 &["w"],   &["w"],                           &["w"],            &[],            &["w", "ʍ"]),
+    row(Phoneme::W,       "w",  Consonant,   &["w"],                 &["w"],   &["w"],                           &["w"],            &[],            &["w", "ʍ", "ɥ"]),
     row(Phoneme::Y,       "y",  Consonant,   &["y"],                 &["y"],   &["y"],                           &["j"],            &[],            &["j"]),
     row(Phoneme::M,       "m",  Consonant,   &["m", "em"],           &["m"],   &["m", "em"],                     &["m"],            &[],            &["m", "ɱ"]),
     row(Phoneme::N,       "n",  Consonant,   &["n", "en", "nx"],     &["n"],   &["n", "en", "nx"],               &["n"],            &[],            &["n", "ɲ"]),
     row(Phoneme::Ng,      "ng", Consonant,   &["ng"],                &["ng"],  &["ng", "eng"],                   &["N"],            &[],            &["ŋ"]),
     row(Phoneme::B,       "b",  Consonant,   &["b"],                 &["b"],   &["b"],                           &["b"],            &[],            &["b"]),
     row(Phoneme::D,       "d",  Consonant,   &["d", "dx"],           &["d"],   &["d", "dx"],                     &["d"],            &["4"],         &["d", "ɾ"]),
-    row(Phoneme::G,       "g",  Consonant,   &["g"],                 &["g"],   &["g"],                           &["g"],            &[],            &["ɡ", "g", "ɟ"]),
+    row(Phoneme::G,       "g",  Consonant,   &["g"],                 &["g"],   &["g"],                           &["g"],            &[],            &["ɡ", "g", "ɟ", "ʁ", "ʀ", "ɣ"]),
     row(Phoneme::P,       "p",  Consonant,   &["p"],                 &["p"],   &["p"],                           &["p"],            &[],            &["p"]),
     row(Phoneme::T,       "t",  Consonant,   &["t"],                 &["t"],   &["t"],                           &["t"],            &[],            &["t", "ʔ"]),
-    row(Phoneme::K,       "k",  Consonant,   &["k"],                 &["k"],   &["k"],                           &["k"],            &[],            &["k", "c"]),
+    row(Phoneme::K,       "k",  Consonant,   &["k"],                 &["k"],   &["k"],                           &["k"],            &[],            &["k", "c", "x", "χ"]),
     row(Phoneme::V,       "v",  Consonant,   &["v"],                 &["v"],   &["v"],                           &["v"],            &[],            &["v"]),
     row(Phoneme::Dh,      "dh", Consonant,   &["dh"],                &["dh"],  &["dh"],                          &["D"],            &[],            &["ð"]),
     row(Phoneme::Z,       "z",  Consonant,   &["z"],                 &["z"],   &["z"],                           &["z"],            &[],            &["z"]),
@@ -321,10 +326,11 @@ impl fmt::Display for Phoneme {
 /// SAMPA's marks that do not change the mouth: stress (`"`, `%`, `'`), length, syllabicity.
 const SAMPA_MARKS: &[char] = &['"', '%', '\'', ':', '='];
 /// IPA's: stress, length, tie bars, syllabic and non-syllabic marks, aspiration,
-/// palatalization, labialization, velarization, nasalization, syllable breaks, dentals.
+/// palatalization, labialization, velarization, nasalization, syllable breaks, dentals,
+/// and espeak-ng's `-` after a vowel it may drop.
 const IPA_MARKS: &[char] = &[
     'ˈ', 'ˌ', '\'', 'ː', 'ˑ', ':', '\u{361}', '\u{35C}', '\u{329}', '\u{32F}', 'ʰ', 'ʲ', 'ʷ', 'ˠ',
-    '\u{303}', '.', '\u{32A}',
+    '\u{303}', '.', '\u{32A}', '-',
 ];
 
 fn strip(phone: &str, marks: &[char]) -> String {
@@ -610,6 +616,17 @@ mod tests {
             ("pʰ", "p"),
             ("n̩", "n"),
             ("ɡ", "g"),
+            // Other languages' phones, as the lips make them: espeak-ng's French and
+            // German rounded front vowels, nasal vowels, uvular r and velar fricative.
+            ("y", "uu"),
+            ("ʏ", "u"),
+            ("ø", "ou"),
+            ("œ̃", "oo"),
+            ("ɑ̃", "aa"),
+            ("ʁ", "g"),
+            ("x", "k"),
+            ("ɥ", "w"),
+            ("ə-", "@"),
         ];
         assert_maps(PhoneSet::Ipa, &cases);
     }
