@@ -273,12 +273,32 @@ fn nice_of(pid: u32) -> i32 {
     fields[16].parse().unwrap()
 }
 
-/// Festival synthesizes ahead of the frames, which have deadlines: it runs ten nice
-/// steps below the daemon, and so does the one started after it dies.
+/// The speech worker synthesizes ahead of the frames, which have deadlines: Festival
+/// runs ten nice steps below the daemon, and so does the one started after it dies, and
+/// so does the daemon's speaker thread.
 #[track_caller]
 fn assert_festival_yields(daemon: u32, festival: u32) {
     let want = (nice_of(daemon) + 10).min(19);
     assert_eq!(nice_of(festival), want, "Festival's niceness");
+    let tasks = std::fs::read_dir(format!("/proc/{daemon}/task")).unwrap();
+    let speaker = tasks
+        .filter_map(|t| t.ok())
+        .find(|t| {
+            std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "speaker")
+        })
+        .expect("the daemon's speaker thread");
+    let stat = std::fs::read_to_string(speaker.path().join("stat")).unwrap();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    assert_eq!(
+        fields[16].parse::<i32>().unwrap(),
+        want,
+        "the speaker thread's niceness"
+    );
 }
 
 #[test]

@@ -173,7 +173,8 @@ pub fn head_motion(text: &str) -> Result<f32, String> {
 
 #[derive(Debug, Args)]
 pub struct VoiceArgs {
-    /// The Festival voice (see `miketalk voices`).
+    /// The voice: Festival's (see `miketalk voices`), or with --tts another engine's (see
+    /// `miketalk voices --tts NAME`).
     #[arg(long, value_name = "NAME", default_value = festival::DEFAULT_VOICE)]
     pub voice: String,
 }

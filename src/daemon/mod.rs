@@ -114,7 +114,7 @@ impl Control {
         );
         counter(
             "miketalk_utterances_failed",
-            "Texts Festival failed to synthesize",
+            "Texts the speech engine failed to synthesize",
             s.failed,
         );
         counter(
@@ -139,7 +139,7 @@ impl Control {
         );
         counter(
             "miketalk_festival_restarts",
-            "Times Festival was restarted",
+            "Times Festival was restarted (never, with another engine)",
             s.festival_restarts,
         );
         if let Some((_, sessions)) = whep {

@@ -416,8 +416,8 @@ mod tests {
 
     #[test]
     fn a_held_head_redraws_what_changed_and_gets_every_picture_right() {
-        // Noise frames whose mouth changes, then nothing, then a pixel by the head's
-        // edge, under one head pose, then another pose: each picture must be a fresh
+        // Noise frames under one head pose, held: their mouth changes, then nothing, then
+        // a pixel by the head's edge; then another pose: each picture must be a fresh
         // stream's.
         let (w, h) = (360, 288);
         let (planes, n) = i420_planes(w, h);
@@ -429,7 +429,8 @@ mod tests {
         let other = franck_head(7.5);
         let mut stream = I420Stream::new();
         type Edit<'a> = &'a dyn Fn(&mut Vec<u8>);
-        let edits: [(Edit, &HeadPose); 5] = [
+        let edits: [(Edit, &HeadPose); 6] = [
+            (&|_| {}, &held),
             (&|_| {}, &held),
             (
                 &|f| {
@@ -454,5 +455,7 @@ mod tests {
             let diff = out.iter().zip(&fresh).position(|(a, b)| a != b);
             assert!(diff.is_none(), "frame {k}: byte {diff:?} differs");
         }
+        // The mouth and the pixel were drawn again only where they reach.
+        assert_eq!(stream.head.partial, 2);
     }
 }

@@ -146,8 +146,8 @@ pub struct Festival {
     sample_rate: Option<u32>,
     workdir: tempfile::TempDir,
     wav_literal: String,
-    /// How far below this process's scheduling priority Festival runs (nice steps).
-    lowered: i32,
+    /// The scheduling niceness Festival runs at, when it is set.
+    nice: Option<i32>,
 }
 
 struct Process {
@@ -280,7 +280,7 @@ impl Festival {
             sample_rate: None,
             workdir,
             wav_literal,
-            lowered: 0,
+            nice: None,
         };
         festival.launch()?;
         Ok(festival)
@@ -320,29 +320,22 @@ impl Festival {
         self.requests
     }
 
-    /// Runs Festival `steps` nice steps below this process's priority, now and after every
-    /// restart: a live face synthesizes a sentence ahead of the frames it paces, so on a
-    /// busy host the frames, which have a deadline, should get the processor first.
-    pub fn lower_priority(&mut self, steps: i32) {
-        self.lowered = steps;
+    /// Runs Festival at scheduling niceness `nice`, now and after every restart: a live
+    /// face synthesizes a sentence ahead of the frames it paces, so on a busy host the
+    /// frames, which have a deadline, should get the processor first.
+    pub fn set_nice(&mut self, nice: i32) {
+        self.nice = Some(nice.clamp(-20, 19));
         self.apply_priority();
     }
 
     fn apply_priority(&self) {
-        let Some(pid) = self.pid() else { return };
-        if self.lowered == 0 {
+        let (Some(pid), Some(nice)) = (self.pid(), self.nice) else {
             return;
-        }
-        // SAFETY: getpriority and setpriority take plain integers and touch no memory of
-        // ours; `pid` is our child's. A failure (its nice already higher) leaves it be.
-        unsafe {
-            // The process's, as its main thread has it: the caller may be a thread
-            // whose own priority is lowered too.
-            let own = libc::getpriority(libc::PRIO_PROCESS, libc::getpid() as libc::id_t);
-            let nice = (own + self.lowered).clamp(-20, 19);
-            if libc::setpriority(libc::PRIO_PROCESS, pid, nice) != 0 {
-                tracing::debug!("could not lower Festival's priority (pid {pid})");
-            }
+        };
+        // SAFETY: setpriority takes plain integers and touches no memory of ours; `pid` is
+        // our child's. A failure (a nice it may not take) leaves it be.
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, pid, nice) } != 0 {
+            tracing::debug!("could not set Festival's niceness to {nice} (pid {pid})");
         }
     }
 

@@ -554,6 +554,9 @@ pub struct Warper {
     drawn: Option<(Pose, Vec<PlaneAt>)>,
     /// The pose of the last frame drawn, kept or not.
     last: Option<Pose>,
+    /// Frames drawn again only where they changed.
+    #[cfg(test)]
+    pub(crate) partial: usize,
     /// RGB as planes, and their warp, for [`Warper::rgb`].
     planar: Vec<u8>,
     moved: Vec<u8>,
@@ -641,6 +644,10 @@ impl Warper {
             x1: (changed.x1 + d).min(warp.width),
             y1: (changed.y1 + d).min(warp.height),
         };
+        #[cfg(test)]
+        {
+            self.partial += 1;
+        }
         let mut out_rest = std::mem::take(&mut self.warped);
         out.copy_from_slice(&out_rest);
         for p in planes {
@@ -874,21 +881,57 @@ mod tests {
         assert!(checked > 5_000, "{checked} moving chroma samples");
     }
 
-    #[test]
-    fn a_held_pose_redraws_only_what_changed_and_draws_what_a_whole_warp_would() {
-        let (planes, n) = i420();
+    /// An I420 picture of 361×289 whose rows are padded (GStreamer's strides are rounded
+    /// up; these more so), the head where franck's is: odd sizes, and bytes past the rows.
+    fn padded() -> (HeadWarp, Vec<PlaneAt>, usize) {
+        let (w, h) = (W + 1, H + 1);
+        let (ys, cs) = (
+            w.next_multiple_of(4) + 16,
+            w.div_ceil(2).next_multiple_of(4) + 16,
+        );
+        let ch = h.div_ceil(2);
+        let planes = vec![
+            PlaneAt {
+                offset: 0,
+                stride: ys,
+                half: false,
+            },
+            PlaneAt {
+                offset: ys * h,
+                stride: cs,
+                half: true,
+            },
+            PlaneAt {
+                offset: ys * h + cs * ch,
+                stride: cs,
+                half: true,
+            },
+        ];
+        let head = Rect {
+            x0: 95,
+            y0: 20,
+            x1: 290,
+            y1: 282,
+        };
+        (HeadWarp::new(head, w, h), planes, ys * h + 2 * cs * ch)
+    }
+
+    /// A held pose through pictures whose mouth changes, then their eyes, then nothing:
+    /// each is what a whole warp draws, and the two changes were drawn again only where
+    /// they reach.
+    fn held_matches_whole(warp: HeadWarp, planes: &[PlaneAt], n: usize) {
         let pose = Pose {
             dx: 9.0,
             dy: -5.0,
             degrees: 2.5,
         };
         let mut rng = Rng::new(3);
-        let mut first = noise(&mut rng, n + SLACK);
-        let mut mouth = first.clone();
-        // The next picture's mouth differs in luma and chroma; then the eyes; then nothing.
+        let first = noise(&mut rng, n + SLACK);
+        // Luma and the chroma samples over it, at odd edges.
         let change = |p: &mut [u8], r: Rect, v: u8| {
             for y in r.y0..r.y1 {
-                p[y * W + r.x0..y * W + r.x1].fill(v);
+                let row = planes[0].offset + y * planes[0].stride;
+                p[row + r.x0..row + r.x1].fill(v);
             }
             for c in &planes[1..] {
                 for y in r.y0 / 2..r.y1.div_ceil(2) {
@@ -898,68 +941,75 @@ mod tests {
             }
         };
         let mouth_at = Rect {
-            x0: 170,
-            y0: 200,
-            x1: 230,
+            x0: 171,
+            y0: 201,
+            x1: 229,
             y1: 235,
         };
         let eyes_at = Rect {
-            x0: 150,
-            y0: 110,
-            x1: 250,
-            y1: 111,
+            x0: 151,
+            y0: 109,
+            x1: 249,
+            y1: 112,
         };
+        let mut mouth = first.clone();
         change(&mut mouth, mouth_at, 200);
         let mut eyes = mouth.clone();
         change(&mut eyes, eyes_at, 40);
-        let head = at(franck(), pose);
+        let head = at(warp, pose);
         let mut held = Warper::new();
-        let frames = [
-            (&mut first, None),
-            (&mut mouth, Some(mouth_at)),
-            (&mut eyes, Some(eyes_at)),
+        let steps: [(&[u8], Option<Rect>); 5] = [
+            (&first, None),
+            (&first, None),
+            (&mouth, Some(mouth_at)),
+            (&eyes, Some(eyes_at)),
+            (&eyes, None),
         ];
-        let mut steps: Vec<(&[u8], Option<Rect>)> = Vec::new();
-        for (p, r) in frames {
-            steps.push((p.as_slice(), r));
-        }
-        steps.push((steps[2].0, None));
         for (k, &(picture, changed)) in steps.iter().enumerate() {
             let mut out = vec![0; n];
-            held.planes(&head, picture, &planes, changed, &mut out);
+            held.planes(&head, picture, planes, changed, &mut out);
             let mut whole = vec![0; n];
-            Warper::new().planes(&head, picture, &planes, None, &mut whole);
+            Warper::new().planes(&head, picture, planes, None, &mut whole);
             let diff = out.iter().zip(&whole).position(|(a, b)| a != b);
             assert!(
                 diff.is_none(),
                 "picture {k}: a held pose drew another picture than a whole warp, byte {diff:?}"
             );
         }
+        assert_eq!(
+            held.partial, 2,
+            "the changes were not drawn where they reach alone"
+        );
         // And a new pose is drawn whole.
         let moved = HeadPose {
             pose: Pose { dx: 9.5, ..pose },
             ..head.clone()
         };
         let (mut out, mut whole) = (vec![0; n], vec![0; n]);
-        held.planes(&moved, steps[2].0, &planes, None, &mut out);
-        Warper::new().planes(&moved, steps[2].0, &planes, None, &mut whole);
+        held.planes(&moved, &eyes, planes, None, &mut out);
+        Warper::new().planes(&moved, &eyes, planes, None, &mut whole);
         assert!(out == whole);
+        assert_eq!(held.partial, 2);
     }
 
     #[test]
-    fn eight_samples_at_a_time_draw_what_one_at_a_time_does() {
+    fn a_held_pose_redraws_only_what_changed_and_draws_what_a_whole_warp_would() {
         let (planes, n) = i420();
+        held_matches_whole(franck(), &planes, n);
+        let (warp, planes, n) = padded();
+        held_matches_whole(warp, &planes, n);
+    }
+
+    /// Forty random poses drawn eight samples at a time and one at a time: the same bytes.
+    fn simd_matches_scalar(make: impl Fn() -> HeadWarp, planes: &[PlaneAt], n: usize) {
         // Noise, so that every texel and weight counts.
         let mut rng = Rng::new(7);
         let source = noise(&mut rng, n + SLACK);
-        let mut scalar = franck();
+        let mut scalar = make();
         scalar.avx2 = false;
         let scalar = Arc::new(scalar);
-        let simd = Arc::new(franck());
-        if !simd.avx2 {
-            eprintln!("no AVX2 here: one sample at a time only");
-            return;
-        }
+        let simd = Arc::new(make());
+        assert!(simd.avx2, "no AVX2 here");
         for k in 0..40 {
             let pose = Pose {
                 dx: 30.0 * (rng.uniform() as f32 - 0.5),
@@ -971,12 +1021,26 @@ mod tests {
                 warp: Arc::clone(warp),
                 pose,
             };
-            Warper::new().planes(&head(&scalar), &source, &planes, None, &mut a);
-            Warper::new().planes(&head(&simd), &source, &planes, None, &mut b);
+            Warper::new().planes(&head(&scalar), &source, planes, None, &mut a);
+            Warper::new().planes(&head(&simd), &source, planes, None, &mut b);
             assert!(a[..] != source[..n], "pose {k} drew nothing");
             let diff = a.iter().zip(&b).position(|(a, b)| a != b);
             assert!(diff.is_none(), "pose {k} {pose:?}: byte {diff:?}");
         }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn eight_samples_at_a_time_draw_what_one_at_a_time_does() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            // The scalar path is then the only one: nothing to compare.
+            eprintln!("no AVX2 on this processor");
+            return;
+        }
+        let (planes, n) = i420();
+        simd_matches_scalar(franck, &planes, n);
+        let (_, planes, n) = padded();
+        simd_matches_scalar(|| padded().0, &planes, n);
     }
 
     #[test]

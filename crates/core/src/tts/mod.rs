@@ -35,11 +35,11 @@ pub trait Speaker: Send {
         Ok(())
     }
 
-    /// Lets whatever the engine runs in another process (Festival) run `steps` nice steps
-    /// below this one, now and after any restart. An engine in this process runs on its
-    /// caller's thread, whose priority is the caller's to set.
-    fn lower_priority(&mut self, steps: i32) {
-        let _ = steps;
+    /// Runs whatever the engine runs in another process (Festival) at scheduling niceness
+    /// `nice`, now and after any restart. An engine in this process runs on its caller's
+    /// thread, whose priority is the caller's to set.
+    fn set_nice(&mut self, nice: i32) {
+        let _ = nice;
     }
 
     /// Speaks a text of any length: a lazy iterator of utterances, one per sentence, each
@@ -69,8 +69,8 @@ impl Speaker for Festival {
         Ok(Festival::collect_garbage(self)?)
     }
 
-    fn lower_priority(&mut self, steps: i32) {
-        Festival::lower_priority(self, steps)
+    fn set_nice(&mut self, nice: i32) {
+        Festival::set_nice(self, nice)
     }
 }
 

@@ -61,7 +61,9 @@ impl Engine {
             notice,
             stop,
         } = out;
-        speaker.lower_priority(SPEAKER_NICE);
+        // Below the stream, whose thread takes the caller's priority.
+        let nice = (thread_nice() + SPEAKER_NICE).clamp(-20, 19);
+        speaker.set_nice(nice);
         let (events_tx, events_rx) = crossbeam_channel::bounded::<Event>(4);
         let waker = (clock.clone(), Arc::clone(&shared));
         let speaker = {
@@ -70,7 +72,7 @@ impl Engine {
                 .name("speaker".into())
                 .spawn(move || {
                     let _gone = SpeakerGone(&shared);
-                    lower_thread_priority(SPEAKER_NICE);
+                    set_thread_nice(nice);
                     speak(speaker, &shared, &events_tx, &stop);
                 })?
         };
@@ -127,17 +129,37 @@ impl Drop for SpeakerGone<'_> {
 /// their first sentences at the same priority.
 const SPEAKER_NICE: i32 = 10;
 
-/// Runs the calling thread `steps` nice steps below the process (Linux keeps a nice value
-/// per thread). A failure leaves it as it is: the stream is only less sheltered.
-fn lower_thread_priority(steps: i32) {
-    // SAFETY: gettid, getpid, getpriority and setpriority take and return plain integers.
+/// The calling thread's scheduling niceness (Linux keeps one per thread); 0 where it
+/// cannot be read.
+fn thread_nice() -> i32 {
+    #[cfg(target_os = "linux")]
+    // SAFETY: errno is this thread's; getpriority takes plain integers. It returns -1 both
+    // for a niceness of -1 and for an error, which errno tells apart.
     unsafe {
-        let own = libc::getpriority(libc::PRIO_PROCESS, libc::getpid() as libc::id_t);
-        let thread = libc::gettid() as libc::id_t;
-        if libc::setpriority(libc::PRIO_PROCESS, thread, (own + steps).clamp(-20, 19)) != 0 {
-            tracing::debug!("could not lower the speaker thread's priority");
+        *libc::__errno_location() = 0;
+        let nice = libc::getpriority(libc::PRIO_PROCESS, 0);
+        if nice == -1 && *libc::__errno_location() != 0 {
+            return 0;
+        }
+        nice
+    }
+    #[cfg(not(target_os = "linux"))]
+    0
+}
+
+/// Runs the calling thread at niceness `nice`. A failure leaves it as it is: the stream is
+/// only less sheltered.
+fn set_thread_nice(nice: i32) {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid and setpriority take and return plain integers; a thread id names
+    // that thread alone.
+    unsafe {
+        if libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice) != 0 {
+            tracing::debug!("could not set the speaker thread's niceness to {nice}");
         }
     }
+    #[cfg(not(target_os = "linux"))]
+    let _ = nice;
 }
 
 /// How much of the silence Festival opens a request's first sentence with is kept, seconds:

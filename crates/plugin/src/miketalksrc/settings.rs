@@ -75,8 +75,9 @@ pub(super) fn properties() -> Vec<glib::ParamSpec> {
         glib::ParamSpecString::builder("text")
             .nick("Text")
             .blurb(
-                "The text to speak: English, at most 1 MiB of UTF-8. Live, each new \
-                 text set while playing is queued and spoken in turn",
+                "The text to speak: English (with tts=espeak-ng, another language in Latin \
+                 letters), at most 1 MiB of UTF-8. Live, each new text set while playing \
+                 is queued and spoken in turn",
             )
             .mutable_playing()
             .build(),
