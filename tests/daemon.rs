@@ -260,9 +260,9 @@ fn festival_of(parent: u32) -> u32 {
     festival_child(parent).expect("a festival child")
 }
 
-/// The scheduling niceness of process `pid`.
-fn nice_of(pid: u32) -> i32 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+/// The scheduling niceness in a /proc `stat` file (a process's, or a thread's).
+fn nice_in(stat: &std::path::Path) -> i32 {
+    let stat = std::fs::read_to_string(stat).unwrap();
     // After the command's closing parenthesis the state is field 3 and the nice field 19.
     let fields: Vec<&str> = stat
         .rsplit(')')
@@ -271,6 +271,11 @@ fn nice_of(pid: u32) -> i32 {
         .split_whitespace()
         .collect();
     fields[16].parse().unwrap()
+}
+
+/// The scheduling niceness of process `pid`.
+fn nice_of(pid: u32) -> i32 {
+    nice_in(std::path::Path::new(&format!("/proc/{pid}/stat")))
 }
 
 /// The speech worker synthesizes ahead of the frames, which have deadlines: Festival
@@ -287,15 +292,8 @@ fn assert_festival_yields(daemon: u32, festival: u32) {
             std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "speaker")
         })
         .expect("the daemon's speaker thread");
-    let stat = std::fs::read_to_string(speaker.path().join("stat")).unwrap();
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap()
-        .split_whitespace()
-        .collect();
     assert_eq!(
-        fields[16].parse::<i32>().unwrap(),
+        nice_in(&speaker.path().join("stat")),
         want,
         "the speaker thread's niceness"
     );

@@ -300,6 +300,29 @@ impl HeadWarp {
         }
     }
 
+    /// [`HeadWarp::draw`] of the plane at `p` of `source` into the same plane of `out`
+    /// (both laid out alike).
+    fn draw_plane(
+        &self,
+        grid: &Grid,
+        pose: Pose,
+        p: &PlaneAt,
+        source: &[u8],
+        out: &mut [u8],
+        clip: Rect,
+    ) {
+        let at = p.offset;
+        self.draw(
+            grid,
+            pose,
+            &source[at..],
+            p.stride,
+            &mut out[at..],
+            p.stride,
+            clip,
+        );
+    }
+
     /// Draws the moving samples of one plane (`out`, rows `out_stride` bytes apart)
     /// inside `clip` (in samples), fetched from `source` (rows `stride` apart, holding
     /// [`SLACK`] bytes more after its last sample) warped to `pose`; the rest of `out` is
@@ -611,16 +634,7 @@ impl Warper {
                     x1: grid.width,
                     y1: grid.height,
                 };
-                let at = p.offset;
-                warp.draw(
-                    grid,
-                    pose,
-                    &source[at..],
-                    p.stride,
-                    &mut out[at..],
-                    p.stride,
-                    all,
-                );
+                warp.draw_plane(grid, pose, p, source, out, all);
             }
             self.drawn = None;
             if holds {
@@ -668,16 +682,7 @@ impl Warper {
             for y in clip.y0..clip.y1 {
                 out[span(y)].copy_from_slice(&source[span(y)]);
             }
-            let at = p.offset;
-            warp.draw(
-                grid,
-                pose,
-                &source[at..],
-                p.stride,
-                &mut out[at..],
-                p.stride,
-                clip,
-            );
+            warp.draw_plane(grid, pose, p, source, out, clip);
             for y in clip.y0..clip.y1 {
                 out_rest[span(y)].copy_from_slice(&out[span(y)]);
             }
