@@ -643,29 +643,28 @@ fn say_pushes_its_sentence_to_a_whip_endpoint_at_the_pace_it_is_spoken() {
             Duration::from_secs(60),
         )
     });
-    let (mut first, mut last, mut frames) = (None, None, 0u32);
+    let mut arrivals = Vec::new();
     while !said.is_finished() {
         receiver.check_bus();
         if let Ok(Decoded::Frame(w, h)) = receiver.decoded.recv_timeout(Duration::from_millis(200))
         {
             assert_eq!((w, h), size, "a frame not at the model's size");
-            let now = Instant::now();
-            first.get_or_insert(now);
-            last = Some(now);
-            frames += 1;
+            arrivals.push(Instant::now());
         }
     }
     let (status, stderr) = said.join().unwrap();
     assert!(status.success(), "{stderr}");
-    let (Some(first), Some(last)) = (first, last) else {
-        panic!("the endpoint decoded no frame: {stderr}");
-    };
-    let span = last.duration_since(first).as_secs_f64();
-    let spoken = f64::from(frames) / 25.0;
-    eprintln!("{frames} frames decoded over {span:.2} s");
-    assert!(frames >= 25, "{frames} frames decoded: {stderr}");
+    let frames = arrivals.len();
+    assert!(frames >= 50, "{frames} frames decoded: {stderr}");
+    // What was sent while the session connected comes at once (a second or more of it on a
+    // loaded machine); the second half of the sentence must come at its pace (unpaced, the
+    // whole sentence takes a few tenths of a second).
+    let paced = &arrivals[frames / 2..];
+    let span = paced[paced.len() - 1].duration_since(paced[0]).as_secs_f64();
+    let spoken = (paced.len() - 1) as f64 / 25.0;
+    eprintln!("{frames} frames decoded; the second half's {spoken:.2} s of face over {span:.2} s");
     assert!(
         span >= 0.7 * spoken,
-        "{frames} frames ({spoken:.2} s of face) came in {span:.2} s: not at their pace"
+        "the second half's {spoken:.2} s of face came in {span:.2} s: not at their pace"
     );
 }
