@@ -660,7 +660,9 @@ fn say_pushes_its_sentence_to_a_whip_endpoint_at_the_pace_it_is_spoken() {
     // loaded machine); the second half of the sentence must come at its pace (unpaced, the
     // whole sentence takes a few tenths of a second).
     let paced = &arrivals[frames / 2..];
-    let span = paced[paced.len() - 1].duration_since(paced[0]).as_secs_f64();
+    let span = paced[paced.len() - 1]
+        .duration_since(paced[0])
+        .as_secs_f64();
     let spoken = (paced.len() - 1) as f64 / 25.0;
     eprintln!("{frames} frames decoded; the second half's {spoken:.2} s of face over {span:.2} s");
     assert!(
