@@ -9,11 +9,14 @@ use criterion::{BenchmarkId, Criterion, criterion_group};
 use miketalk_core::festival::{Festival, Settings};
 use miketalk_core::flow::Rect;
 use miketalk_core::flow::{self, Plane, SparseFlow};
+use miketalk_core::life::head::Pose;
+use miketalk_core::life::warp::{HeadPose, HeadWarp, PlaneAt, SLACK, Warper};
 use miketalk_core::lipsync::{self, Coarticulation, Frame, Lipsync};
 use miketalk_core::model;
 use miketalk_core::model::placeholder::{self, Recipe};
 use miketalk_core::morph::{Fill, Morpher, Settings as MorphSettings};
 use miketalk_core::render::Renderer;
+use std::sync::Arc;
 
 #[path = "common/say_text.rs"]
 mod say_text;
@@ -111,7 +114,65 @@ fn flow_pair(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, morph, flow_pair);
+/// A head pose drawn on a 360×288 I420 picture (franck's head region), a new pose each
+/// time so that the whole moving area is drawn, as it is while the head moves.
+fn head_warp(c: &mut Criterion) {
+    let (w, h) = (360, 288);
+    let head = Rect {
+        x0: 95,
+        y0: 20,
+        x1: 290,
+        y1: 282,
+    };
+    let warp = Arc::new(HeadWarp::new(head, w, h));
+    let (cw, ch) = (w / 2, h / 2);
+    let planes = [
+        PlaneAt {
+            offset: 0,
+            stride: w,
+            half: false,
+        },
+        PlaneAt {
+            offset: w * h,
+            stride: cw,
+            half: true,
+        },
+        PlaneAt {
+            offset: w * h + cw * ch,
+            stride: cw,
+            half: true,
+        },
+    ];
+    let n = w * h + 2 * cw * ch;
+    // A picture with detail everywhere, so that no texel is like its neighbours.
+    let source: Vec<u8> = (0..n + SLACK)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    let mut out = vec![0; n];
+    let mut warper = Warper::new();
+    let mut k = 0u32;
+    let mut group = c.benchmark_group("head");
+    group.bench_function("warp_i420/360x288", |bench| {
+        bench.iter(|| {
+            // Poses as the head takes them while speaking: a few pixels and degrees.
+            k = k.wrapping_add(1);
+            let t = k as f32 * 0.1;
+            let pose = Pose {
+                dx: 6.0 * t.sin(),
+                dy: 3.0 * (1.3 * t).cos(),
+                degrees: 2.0 * (0.7 * t).sin(),
+            };
+            let at = HeadPose {
+                warp: Arc::clone(&warp),
+                pose,
+            };
+            warper.planes(&at, &source, &planes, None, &mut out);
+        });
+    });
+    group.finish();
+}
+
+criterion_group!(benches, morph, flow_pair, head_warp);
 
 /// The placeholder model at 360×288, built once and kept under target/ (building it takes
 /// most of a minute).

@@ -52,8 +52,10 @@ pub struct HeadWarp {
     limit: f32,
     /// The farthest a point of the face is from the centre, pixels.
     radius: f32,
-    /// Samples of the falloff: a point less the centre, and the mask's gradient there.
-    slopes: Vec<[f32; 4]>,
+    /// Samples of the falloff: the mask's slope along a pose's displacement there as a
+    /// linear function of the pose (shift x, shift y, cosine − 1, sine), in blocks of
+    /// eight samples (the last padded with zeros).
+    slopes: Vec<[[f32; 8]; 4]>,
     /// The farthest corner of the moving area from the centre, pixels.
     far: f32,
     /// Whether to draw eight pixels at a time with AVX2.
@@ -205,7 +207,9 @@ impl HeadWarp {
                 let gx = (full[y * width + x + 1] - full[y * width + x - 1]) / 2.0;
                 let gy = (full[(y + 1) * width + x] - full[(y - 1) * width + x]) / 2.0;
                 if m < 1.0 && (gx != 0.0 || gy != 0.0) {
-                    slopes.push([x as f32 - centre.0, y as f32 - centre.1, gx, gy]);
+                    // gx (dx + c1 px - sin py) + gy (dy + c1 py + sin px)
+                    let (px, py) = (x as f32 - centre.0, y as f32 - centre.1);
+                    slopes.push([gx, gy, gx * px + gy * py, gy * px - gx * py]);
                 }
             }
         }
@@ -220,7 +224,18 @@ impl HeadWarp {
             limit: LIMIT * rect.height() as f32,
             // The face ellipse's farthest point from the centre, about.
             radius: (face.1 - centre.1).abs() + face.2.max(face.3),
-            slopes,
+            slopes: slopes
+                .chunks(8)
+                .map(|block| {
+                    let mut b = [[0.0; 8]; 4];
+                    for (i, slope) in block.iter().enumerate() {
+                        for (c, &v) in slope.iter().enumerate() {
+                            b[c][i] = v;
+                        }
+                    }
+                    b
+                })
+                .collect(),
             far: [
                 (area.x0, area.y0),
                 (area.x1, area.y0),
@@ -271,12 +286,14 @@ impl HeadWarp {
     /// The largest slope of the mask along the displacement of `pose` (shift and rotation
     /// as sine and cosine − 1): the warp is one-to-one while it is under 1.
     fn fold(&self, dx: f32, dy: f32, sin: f32, c1: f32) -> f32 {
-        self.slopes
-            .iter()
-            .map(|&[px, py, gx, gy]| {
-                gx * (dx + c1 * px - sin * py) + gy * (dy + c1 * py + sin * px)
-            })
-            .fold(0.0, f32::max)
+        // Eight lanes, which the compiler keeps in vector registers.
+        let mut top = [0.0f32; 8];
+        for [a, b, c, d] in &self.slopes {
+            for i in 0..8 {
+                top[i] = top[i].max(a[i] * dx + b[i] * dy + c[i] * c1 + d[i] * sin);
+            }
+        }
+        top.into_iter().fold(0.0, f32::max)
     }
 
     /// The pose drawn: `pose` scaled down (rarely) to the limit and to keep the warp
@@ -456,6 +473,11 @@ mod avx2 {
 
     use super::Row;
 
+    /// Bytes loaded per row where the eight texels are near each other, from BACK bytes
+    /// before the first lane's.
+    const WINDOW: usize = 16;
+    const BACK: i32 = 4;
+
     /// Draws the first multiple of eight samples of `mask`'s span of `row` into `out`, as
     /// [`super::row_one_by_one`] does, to the bit; how many.
     ///
@@ -501,7 +523,22 @@ mod avx2 {
             _mm256_set1_epi32(1 << 15),
         );
         let stride = _mm256_set1_epi32(row.stride as i32);
+        // A row and a column (words) to an offset: the stride, and 1.
+        assert!(row.stride < 1 << 15 && row.hi_x < 1 << 23 && row.hi_y < 1 << 23);
+        let down = _mm256_set1_epi32(row.stride as i32 | 1 << 16);
+        let high = _mm256_set1_epi32(-65536);
+        // A gathered dword's first two bytes to two words.
+        let pair = _mm256_setr_epi8(
+            0, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1, //
+            0, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1,
+        );
         let base = source.as_ptr() as *const i32;
+        let (back, reach) = (
+            _mm256_set1_epi32(BACK),
+            _mm256_set1_epi32(WINDOW as i32 - 2),
+        );
+        // A lane's index `from` to the shuffle's bytes `from`, none, `from + 1`, none.
+        let spread = _mm256_set1_epi32(0x8001_8000_u32 as i32);
         for (k, m) in mask[..n].chunks_exact(8).enumerate() {
             // SAFETY: eight u16 are read from a chunk of eight.
             let m = _mm256_cvtepu16_epi32(unsafe { _mm_loadu_si128(m.as_ptr() as *const __m128i) });
@@ -513,32 +550,93 @@ mod avx2 {
             uy = _mm256_add_epi32(uy, step_y);
             x8 = _mm256_add_epi32(x8, eight);
             let (ax, ay) = (_mm256_and_si256(sx, byte), _mm256_and_si256(sy, byte));
-            let (nx, ny) = (_mm256_sub_epi32(full, ax), _mm256_sub_epi32(full, ay));
-            let top = _mm256_add_epi32(
-                _mm256_mullo_epi32(_mm256_srai_epi32(sy, 8), stride),
-                _mm256_srai_epi32(sx, 8),
+            // Each lane's row and column as two words, times (stride, 1) summed: the
+            // offset of its texel.
+            let at = _mm256_or_si256(
+                _mm256_srai_epi32(sy, 8),
+                _mm256_and_si256(_mm256_slli_epi32(sx, 8), high),
             );
-            // Four bytes from each texel on: the texel and its right neighbour.
-            // SAFETY: every offset is at most `hi` (+ a row), checked above.
-            let (t, b) = unsafe {
-                (
-                    _mm256_i32gather_epi32::<1>(base, top),
-                    _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(top, stride)),
-                )
+            let top = _mm256_madd_epi16(at, down);
+            // Each lane's texel and its right neighbour as two words, and the same below.
+            // Where the eight texels lie in one row or two neighbouring ones, within
+            // WINDOW - 2 bytes from BACK before the first lane's column, they are shuffled
+            // out of 16-byte loads of those rows and the one below; elsewhere gathered.
+            let first = _mm256_cvtsi256_si32(top);
+            let from = _mm256_add_epi32(_mm256_sub_epi32(top, _mm256_set1_epi32(first)), back);
+            let within = |v| _mm256_cmpeq_epi32(_mm256_min_epu32(v, reach), v);
+            let all = |v| _mm256_movemask_epi8(v) == -1;
+            let here = within(from);
+            // The upper row's window (its offset in `source`), each lane's byte in it, and
+            // the lanes in the row below it.
+            let near = if all(here) {
+                Some((first - BACK, from, None))
+            } else {
+                let (down, up) = (
+                    _mm256_sub_epi32(from, stride),
+                    _mm256_add_epi32(from, stride),
+                );
+                let (below, above) = (within(down), within(up));
+                if all(_mm256_or_si256(here, below)) {
+                    Some((
+                        first - BACK,
+                        _mm256_blendv_epi8(from, down, below),
+                        Some(below),
+                    ))
+                } else if all(_mm256_or_si256(here, above)) {
+                    let upper = first - BACK - row.stride as i32;
+                    Some((upper, _mm256_blendv_epi8(from, up, above), Some(here)))
+                } else {
+                    None
+                }
+            }
+            .filter(|&(upper, _, lower)| {
+                let rows = if lower.is_some() { 2 } else { 1 };
+                upper >= 0 && upper as usize + WINDOW + rows * row.stride <= source.len()
+            });
+            let (t, b) = if let Some((upper, from, lower)) = near {
+                // Per lane: the byte at `from`, none, the byte after it, none.
+                let at =
+                    _mm256_add_epi32(_mm256_add_epi32(_mm256_slli_epi32(from, 16), from), spread);
+                // SAFETY: the window is in `source` on every row read, checked above.
+                let window = |r: usize| unsafe {
+                    let p = source.as_ptr().add(upper as usize + r * row.stride);
+                    _mm256_shuffle_epi8(
+                        _mm256_broadcastsi128_si256(_mm_loadu_si128(p as *const __m128i)),
+                        at,
+                    )
+                };
+                let (r0, r1) = (window(0), window(1));
+                match lower {
+                    None => (r0, r1),
+                    Some(lower) => (
+                        _mm256_blendv_epi8(r0, r1, lower),
+                        _mm256_blendv_epi8(r1, window(2), lower),
+                    ),
+                }
+            } else {
+                // Four bytes from each texel on, of which the first two.
+                // SAFETY: every offset is at most `hi` (+ a row), checked above.
+                unsafe {
+                    (
+                        _mm256_shuffle_epi8(_mm256_i32gather_epi32::<1>(base, top), pair),
+                        _mm256_shuffle_epi8(
+                            _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(top, stride)),
+                            pair,
+                        ),
+                    )
+                }
             };
-            let left = |t| _mm256_and_si256(t, byte);
-            let right = |t| _mm256_and_si256(_mm256_srli_epi32(t, 8), byte);
-            let t = _mm256_add_epi32(
-                _mm256_mullo_epi32(left(t), nx),
-                _mm256_mullo_epi32(right(t), ax),
-            );
-            let b = _mm256_add_epi32(
-                _mm256_mullo_epi32(left(b), nx),
-                _mm256_mullo_epi32(right(b), ax),
-            );
+            // The two texels times the weights (256 - ax, ax), summed.
+            let weights = _mm256_add_epi32(_mm256_sub_epi32(_mm256_slli_epi32(ax, 16), ax), full);
+            let t = _mm256_madd_epi16(t, weights);
+            let b = _mm256_madd_epi16(b, weights);
+            // t (256 - ay) + b ay, rounded.
             let v = _mm256_srli_epi32(
                 _mm256_add_epi32(
-                    _mm256_add_epi32(_mm256_mullo_epi32(t, ny), _mm256_mullo_epi32(b, ay)),
+                    _mm256_add_epi32(
+                        _mm256_slli_epi32(t, 8),
+                        _mm256_mullo_epi32(_mm256_sub_epi32(b, t), ay),
+                    ),
                     half,
                 ),
                 16,
