@@ -1,8 +1,8 @@
 //! What `say` costs a user: the release binary writing an MP4 of an 85-second text with the
 //! default model, measured from outside as a whole process (Festival included; its CPU is
 //! in the process's reaped children). For the default face (coarticulation, blinks, head
-//! motion) and the still one (`--blinks off --head-motion 0`), run in turns, best of five (the host's noise only adds time):
-//! wall time, CPU time (user + system), the real-time factor per two cores (the speech's
+//! motion) and the still one (`--blinks off --head-motion 0`), run in turns, best of nine
+//! (the host's noise only adds time): wall time, CPU time (user + system), the real-time factor per two cores (the speech's
 //! seconds over half the CPU seconds), and the MP4's size; then the default face's CPU as
 //! a ratio of the still face's. `MIKETALK_SAY_COST_ARGS` adds arguments to both (split on
 //! whitespace). Run with `cargo bench --bench say_cost`.
@@ -23,8 +23,9 @@ const MORE: &str = " Now the face says a few more things, so that the text runs 
     And that is the end of this text.";
 
 /// Runs of each face, in turns; the best counts. On this project's virtual machine one run
-/// in three or so takes a tenth longer for the host's other work.
-const ROUNDS: usize = 5;
+/// in three or so takes a tenth longer for the host's other work, and at times several in
+/// a row do.
+const ROUNDS: usize = 9;
 
 /// CPU seconds (user, system) of the reaped children of this process so far.
 fn children_cpu() -> (f64, f64) {
@@ -102,24 +103,30 @@ fn main() {
         ),
     ];
     let mut best: [Option<Run>; 2] = [None, None];
+    let mut cpus: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for _ in 0..ROUNDS {
         for (i, (_, args)) in faces.iter().enumerate() {
             let run = say(&binary, &text, &dir.path().join(format!("{i}.mp4")), args);
+            cpus[i].push(run.cpu);
             if best[i].is_none_or(|b| run.cpu < b.cpu) {
                 best[i] = Some(run);
             }
         }
     }
-    for ((name, _), run) in faces.iter().zip(&best) {
+    for (((name, _), run), cpus) in faces.iter().zip(&best).zip(&mut cpus) {
         let r = run.expect("a run");
+        cpus.sort_by(f64::total_cmp);
         println!(
             "say_cost: {name}: {:.1} s of speech; wall {:.2} s ({:.1}× real time); CPU {:.2} s \
-             ({:.1}× real time per 2 cores); MP4 {} KB",
+             ({:.1}× real time per 2 cores; median of the runs {:.2} s, slowest {:.2} s); MP4 {} \
+             KB",
             r.seconds,
             r.wall,
             r.seconds / r.wall,
             r.cpu,
             r.seconds / (r.cpu / 2.0),
+            cpus[cpus.len() / 2],
+            cpus[cpus.len() - 1],
             r.bytes / 1024
         );
     }

@@ -1,11 +1,17 @@
 //! `say --audio … --recognize` against Festival itself: pocketsphinx's phones of Festival's
-//! speech close the lips where Festival's own bilabials do; loudness alone does not.
+//! speech close the lips where Festival's own bilabials do; loudness alone does not. And the
+//! recognizer of streamed speech against Festival's phones and the whole-file search.
 
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
+use std::time::Duration;
+
+use miketalk_core::phoneme::{PhoneSet, Phoneme};
+use miketalk_core::recognize::{self, Stream};
+use miketalk_core::speech::Phone as CorePhone;
 
 use common::video::{Video, decode as decode_video, moving as mouth};
 
@@ -372,4 +378,205 @@ fn the_daemon_recognizes_a_recording_posted_with_recognize() {
     assert_eq!(code, 400, "{answer}");
     let (status, log) = served.stop();
     assert!(status.success(), "{log}");
+}
+
+/// Samples a live client sends at a time: 20 ms at 16 kHz.
+const CHUNK: usize = 320;
+/// The streaming recognizer's look-ahead in these tests, the daemon's and the element's.
+const LOOKAHEAD: Duration = Duration::from_millis(100);
+
+/// Festival's speech of TEXT at the recognizer's rate.
+fn speech_16k() -> Vec<i16> {
+    let recording = miketalk_core::recording::decode(&fixture().wav).unwrap();
+    recognize::at_16k(&recording).unwrap()
+}
+
+/// `samples` streamed to `stream` CHUNK at a time, then ended: each phone given out, with
+/// the seconds of audio fed when it came.
+fn streamed(stream: &mut Stream, samples: &[i16]) -> Vec<(f64, CorePhone)> {
+    let rate = f64::from(recognize::RATE);
+    let mut out = Vec::new();
+    for (k, chunk) in samples.chunks(CHUNK).enumerate() {
+        let fed = (k * CHUNK + chunk.len()) as f64 / rate;
+        out.extend(stream.feed(chunk).unwrap().into_iter().map(|p| (fed, p)));
+    }
+    let fed = samples.len() as f64 / rate;
+    out.extend(stream.end().unwrap().into_iter().map(|p| (fed, p)));
+    out
+}
+
+/// The share of Festival's bilabials that a recognized bilabial covers a third of.
+fn bilabials_found(phones: &[CorePhone]) -> f64 {
+    let festival: Vec<&Phone> = fixture()
+        .phones
+        .iter()
+        .filter(|p| matches!(p.name.as_str(), "p" | "b" | "m"))
+        .collect();
+    let found = festival
+        .iter()
+        .filter(|f| {
+            phones.iter().any(|p| {
+                p.phoneme.class() == Phoneme::lookup(PhoneSet::Arpabet, "m").unwrap().class()
+                    && p.end.min(f.end) - p.start.max(f.start) > (f.end - f.start) / 3.0
+            })
+        })
+        .count();
+    found as f64 / festival.len() as f64
+}
+
+/// The phoneme at every 10 ms of `seconds`.
+fn every_10_ms(phones: &[CorePhone], seconds: f64) -> Vec<Option<Phoneme>> {
+    (0..(seconds * 100.0) as usize)
+        .map(|k| {
+            let t = (k as f64 + 0.5) / 100.0;
+            phones
+                .iter()
+                .find(|p| p.start <= t && t < p.end)
+                .map(|p| p.phoneme)
+        })
+        .collect()
+}
+
+/// The stream against Festival's own phones and the whole-file search over the same speech
+/// (the strongest recognizer here, which has all the audio at once).
+#[test]
+fn streamed_phones_settle_within_the_lookahead_and_match_the_whole_file_search() {
+    let samples = speech_16k();
+    let seconds = samples.len() as f64 / f64::from(recognize::RATE);
+    let mut stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+    let out = streamed(&mut stream, &samples);
+    let phones: Vec<CorePhone> = out.iter().map(|(_, p)| p.clone()).collect();
+    // In order from 0 s to the end, each where the last ended (times are in ms).
+    assert!(phones[0].start < 0.0015, "{:?}", phones[0]);
+    for w in phones.windows(2) {
+        assert!((w[1].start - w[0].end).abs() < 0.0015, "{w:?}");
+    }
+    let last = phones.last().unwrap();
+    assert!(
+        (last.end - seconds).abs() < 0.02,
+        "{last:?} of {seconds:.3} s"
+    );
+    // Each before the end given out once LOOKAHEAD of audio followed it, and then soon.
+    let ended = seconds - 1e-9;
+    let mut delays: Vec<f64> = out
+        .iter()
+        .filter(|(fed, _)| *fed < ended)
+        .map(|(fed, p)| {
+            assert!(
+                p.end <= fed - LOOKAHEAD.as_secs_f64() + 0.0105,
+                "{p:?} given out with {fed:.3} s fed"
+            );
+            fed - p.end
+        })
+        .collect();
+    delays.sort_by(f64::total_cmp);
+    let p95 = delays[delays.len() * 95 / 100];
+    eprintln!(
+        "{} phones; given out {:.3} s (median), {p95:.3} s (p95) after their end",
+        phones.len(),
+        delays[delays.len() / 2]
+    );
+    assert!(delays.len() * 2 > phones.len(), "most came at the end");
+    assert!(p95 <= LOOKAHEAD.as_secs_f64() + 0.05, "p95 {p95:.3} s");
+
+    let recording = miketalk_core::recording::decode(&fixture().wav).unwrap();
+    let whole = recognize::recognize(&recording).unwrap();
+    let found_whole = bilabials_found(&whole);
+    let whole = every_10_ms(&whole, seconds);
+    let agreement = |phones: &[CorePhone]| {
+        let streamed = every_10_ms(phones, seconds);
+        streamed.iter().zip(&whole).filter(|(a, b)| a == b).count() as f64 / streamed.len() as f64
+    };
+    // Cold, the recognizer's cepstral mean is its model's until eight seconds of speech
+    // have come; once it has heard the voice (as a long-lived one has) it is the voice's.
+    let cold = (bilabials_found(&phones), agreement(&phones));
+    let warm: Vec<CorePhone> = streamed(&mut stream, &samples)
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    let warm = (bilabials_found(&warm), agreement(&warm));
+    eprintln!(
+        "Festival's bilabials found: whole file {found_whole:.2}, streamed cold {:.2}, warm \
+         {:.2}; the phone the whole file has: cold {:.3}, warm {:.3} of the time",
+        cold.0, warm.0, cold.1, warm.1
+    );
+    for (found, agree) in [cold, warm] {
+        assert!(found >= RECOGNIZED_HITS, "streamed found {found:.2}");
+        assert!(
+            found >= found_whole - 0.06,
+            "{found:.2} against {found_whole:.2}"
+        );
+        assert!(agree >= 0.8, "agrees {agree:.3}");
+    }
+    assert!(warm.1 >= 0.9, "warm, agrees {:.3}", warm.1);
+}
+
+#[test]
+fn a_cleared_utterance_stops_there_and_the_next_starts_at_zero() {
+    let samples = speech_16k();
+    let seconds = samples.len() as f64 / f64::from(recognize::RATE);
+    let mut stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+    assert!(stream.end().unwrap().is_empty(), "phones of nothing");
+    let mut before = Vec::new();
+    for chunk in samples[..samples.len() / 2].chunks(CHUNK) {
+        before.extend(stream.feed(chunk).unwrap());
+    }
+    assert!(!before.is_empty(), "half the speech gave no phone");
+    stream.clear().unwrap();
+    assert!(
+        stream.end().unwrap().is_empty(),
+        "the cleared utterance's phones came"
+    );
+    let phones: Vec<CorePhone> = streamed(&mut stream, &samples)
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    assert!(phones[0].start < 0.0015, "{:?}", phones[0]);
+    assert!((phones.last().unwrap().end - seconds).abs() < 0.02);
+    let found = bilabials_found(&phones);
+    assert!(found >= RECOGNIZED_HITS, "after a clear: found {found:.2}");
+}
+
+/// A stand-in for the recognizer's Python: a shell script.
+fn fake_python(dir: &Path, body: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let path = dir.join("python3");
+    std::fs::write(&path, format!("#!/bin/sh\n{body}\n")).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    path
+}
+
+#[test]
+fn a_stream_recognizer_missing_failing_babbling_or_hung_is_one_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let chunk = [0i16; CHUNK];
+    let error = |python: &Path| -> String {
+        match Stream::start_with(python, LOOKAHEAD).and_then(|mut s| s.feed(&chunk)) {
+            Ok(phones) => panic!("{}: {phones:?}", python.display()),
+            Err(e) => e.to_string(),
+        }
+    };
+    let missing = error(Path::new("/nonexistent/python3"));
+    assert!(missing.contains("/nonexistent/python3"), "{missing}");
+    // Debian's Python has no pocketsphinx; the venv's has.
+    let plain = error(Path::new("/usr/bin/python3"));
+    assert!(plain.contains("pocketsphinx is not installed"), "{plain}");
+    let failing = error(&fake_python(
+        dir.path(),
+        "echo ready\necho 'it broke' >&2\nexit 3",
+    ));
+    assert!(
+        failing.contains("pocketsphinx failed") && failing.contains("it broke"),
+        "{failing}"
+    );
+    let babbling = error(&fake_python(
+        dir.path(),
+        "echo ready\nhead -c 645 >/dev/null\nprintf '0.000\\t0.100\\tNOPE\\n.\\n'",
+    ));
+    assert!(babbling.contains("not phones"), "{babbling}");
+    let hung = error(&fake_python(dir.path(), "echo ready\nexec sleep 60"));
+    assert!(hung.contains("did not finish"), "{hung}");
+    for e in [missing, plain, failing, babbling, hung] {
+        assert_eq!(e.lines().count(), 1, "{e:?}");
+    }
 }

@@ -20,6 +20,9 @@ use crate::recording::{self, Recording, Voiced};
 use crate::speech::Phone;
 use crate::timings::{self, Format};
 
+mod stream;
+pub use stream::Stream;
+
 /// The script the venv's Python runs: the decoder's settings live there.
 const SCRIPT: &str = include_str!("recognize/allphone.py");
 /// The rate pocketsphinx's US English acoustic model was trained at.
@@ -177,14 +180,20 @@ fn as_tsv(text: &str) -> Result<String, String> {
             let cut: String = line.chars().take(60).collect();
             return Err(format!("line {} is {cut:?}", n + 1));
         };
-        let phone = if phone.starts_with(['+', '<']) {
-            "sil"
-        } else {
-            phone
-        };
+        let phone = filler_as_silence(phone);
         tsv.push_str(&format!("{start}\t{end}\t{phone}\n"));
     }
     Ok(tsv)
+}
+
+/// A phone of the recognizer's, its fillers as silence: noise (`+NSN+`, `+SPN+`,
+/// `+BREATH+` …) and sentence marks (`<s>`, `</s>`, `<sil>`).
+fn filler_as_silence(phone: &str) -> &str {
+    if phone.starts_with(['+', '<']) {
+        "sil"
+    } else {
+        phone
+    }
 }
 
 /// Runs `child` (of `python`) with `input` on its stdin, stopping it after `limit`: its status, stdout
@@ -249,7 +258,7 @@ fn run(
 
 /// The recording's samples at [`RATE`]: as they are if already there, else through
 /// GStreamer's audioresample.
-fn at_16k(recording: &Recording) -> Result<Vec<i16>, Error> {
+pub fn at_16k(recording: &Recording) -> Result<Vec<i16>, Error> {
     if recording.sample_rate == RATE {
         return Ok(recording.samples.clone());
     }

@@ -1,0 +1,77 @@
+# The phones of 16 kHz mono S16LE speech streamed on stdin, by pocketsphinx's allphone
+# search fed as it comes. Says "ready" once the model is loaded. Requests: one byte ("d" data, "e" end of utterance, "c" clear),
+# a 4-byte little-endian length and that many bytes of samples (data only). After each
+# request: the phones now settled, "start<TAB>end<TAB>PHONE" in seconds from the
+# utterance's start, then a line ".". A phone is settled once LOOKAHEAD seconds of audio
+# follow its end (the search's best path no longer changes there, as a rule), or at "e".
+# The decoder's settings are allphone.py's.
+import struct
+import sys
+from pocketsphinx import Decoder, get_model_path
+
+LOOKAHEAD = float(sys.argv[1])
+decoder = Decoder(
+    hmm=get_model_path("en-us/en-us"),
+    allphone=get_model_path("en-us/en-us-phone.lm.bin"),
+    lm=None,
+    dict=None,
+    backtrace=True,
+    beam=1e-20,
+    pbeam=1e-20,
+    lw=2.0,
+    loglevel="FATAL",
+)
+frate = decoder.config["frate"]
+behind = round(LOOKAHEAD * frate)
+# Frames: the least of a phone left once its start is settled that is shown.
+SLIVER = 3
+stdin, stdout = sys.stdin.buffer, sys.stdout
+stdout.write("ready\n")
+stdout.flush()
+# Per utterance: whether it started, the samples fed, the frame its settled phones reach.
+started, samples, settled = False, 0, 0
+
+
+def settle(limit):
+    """Writes the best path's phones ending by frame `limit` not yet written."""
+    global settled
+    out = []
+    for s in decoder.seg() or ():
+        end = s.end_frame + 1
+        if end <= settled:
+            continue
+        if end > limit:
+            break
+        if s.start_frame < settled and end - settled < SLIVER:
+            # What is left of a phone whose start was settled with the one before: the
+            # phone after it takes its place.
+            continue
+        # From where the last settled phone ended, so that none overlap and none are
+        # apart, wherever the path now puts its boundary.
+        out.append(f"{settled / frate:.3f}\t{end / frate:.3f}\t{s.word}\n")
+        settled = end
+    stdout.write("".join(out))
+
+
+while True:
+    head = stdin.read(5)
+    if len(head) < 5:
+        break
+    op, n = head[:1], struct.unpack("<I", head[1:])[0]
+    data = stdin.read(n) if n else b""
+    if op == b"d" and data:
+        if not started:
+            decoder.start_utt()
+            started, samples, settled = True, 0, 0
+        decoder.process_raw(data, full_utt=False)
+        samples += len(data) // 2
+        settle(samples * frate // 16000 - behind)
+    elif op == b"e" and started:
+        decoder.end_utt()
+        settle(sys.maxsize)
+        started = False
+    elif op == b"c" and started:
+        decoder.end_utt()
+        started = False
+    stdout.write(".\n")
+    stdout.flush()
