@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use miketalk_core::phoneme::{PhoneSet, Phoneme};
-use miketalk_core::recognize::{self, Stream};
+use miketalk_core::recognize::{self, Listener, Stream};
 use miketalk_core::speech::Phone as CorePhone;
 
 use common::video::{Video, decode as decode_video, moving as mouth};
@@ -578,5 +578,105 @@ fn a_stream_recognizer_missing_failing_babbling_or_hung_is_one_sentence() {
     assert!(hung.contains("did not finish"), "{hung}");
     for e in [missing, plain, failing, babbling, hung] {
         assert_eq!(e.lines().count(), 1, "{e:?}");
+    }
+}
+
+/// Festival's speech at `rate`, resampled by GStreamer's audioresample.
+fn speech_at(rate: u32) -> Vec<i16> {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("speech.raw");
+    let status = Command::new("gst-launch-1.0")
+        .args(["-q", "filesrc"])
+        .arg(format!("location={}", fixture().wav.display()))
+        .args([
+            "!",
+            "wavparse",
+            "!",
+            "audioconvert",
+            "!",
+            "audioresample",
+            "!",
+        ])
+        .arg(format!("audio/x-raw,format=S16LE,channels=1,rate={rate}"))
+        .args(["!", "filesink"])
+        .arg(format!("location={}", raw.display()))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    std::fs::read(&raw)
+        .unwrap()
+        .chunks_exact(2)
+        .map(|b| i16::from_le_bytes([b[0], b[1]]))
+        .collect()
+}
+
+#[test]
+fn heard_at_any_rate_in_any_chunks_the_utterances_are_the_audio_and_its_phones() {
+    for rate in [22050, 48000] {
+        let samples = speech_at(rate);
+        let seconds = |n: usize| n as f64 / f64::from(rate);
+        let stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+        let mut listener = Listener::new(stream, rate);
+        // 20 ms, a few samples, a little over 100 ms, in turn.
+        let sizes = [rate as usize / 50, 7, rate as usize / 10 + 3];
+        let (mut pieces, mut at) = (Vec::new(), 0);
+        for k in 0.. {
+            if at == samples.len() {
+                break;
+            }
+            let n = sizes[k % sizes.len()].min(samples.len() - at);
+            let heard = listener.hear(&samples[at..at + n]).unwrap();
+            at += n;
+            pieces.extend(heard.map(|u| (at, u)));
+        }
+        pieces.extend(listener.end().unwrap().map(|u| (at, u)));
+        assert!(pieces.len() > 10, "{rate} Hz: {} pieces", pieces.len());
+        // The audio as it came, sample for sample, each piece where the one before ended.
+        let joined: Vec<i16> = pieces.iter().flat_map(|(_, u)| u.samples.clone()).collect();
+        assert!(joined == samples, "{rate} Hz: the pieces are not the audio");
+        let (mut offset, mut phones, mut behind) = (0, Vec::new(), Vec::new());
+        for (heard, u) in &pieces {
+            assert_eq!((u.offset, u.sample_rate), (offset, rate));
+            offset += u.samples.len() as u64;
+            // Its phones fill it, from 0 to its end, each where the last ended.
+            assert_eq!(u.phones[0].start, 0.0, "{:?}", u.phones);
+            for w in u.phones.windows(2) {
+                assert!((w[1].start - w[0].end).abs() < 0.0015, "{w:?}");
+            }
+            assert!((u.phones.last().unwrap().end - u.duration()).abs() < 1e-9);
+            // Cut as its phones settled: the look-ahead and a chunk behind what was heard.
+            if *heard < samples.len() {
+                behind.push(seconds(*heard) - seconds(offset as usize));
+            }
+            phones.extend(u.phones.iter().map(|p| CorePhone {
+                start: p.start + u.start(),
+                end: p.end + u.start(),
+                ..p.clone()
+            }));
+        }
+        behind.sort_by(f64::total_cmp);
+        let median = behind[behind.len() / 2];
+        let found = bilabials_found(&phones);
+        eprintln!(
+            "{rate} Hz: {} pieces, cut {median:.3} s (median), {:.3} s (most) behind what \
+             was heard; bilabials found {found:.2}",
+            pieces.len(),
+            behind[behind.len() - 1]
+        );
+        assert!(
+            median <= LOOKAHEAD.as_secs_f64() + 0.08,
+            "cut {median:.3} s behind"
+        );
+        assert!(found >= RECOGNIZED_HITS, "{rate} Hz: found {found:.2}");
+        // Cleared mid-way, the next utterance starts at its own first sample.
+        for chunk in samples[..samples.len() / 2].chunks(rate as usize / 50) {
+            listener.hear(chunk).unwrap();
+        }
+        listener.clear().unwrap();
+        let mut next = None;
+        for chunk in samples.chunks(rate as usize / 50) {
+            next = next.or(listener.hear(chunk).unwrap());
+        }
+        assert_eq!(next.expect("no piece after a clear").offset, 0);
     }
 }

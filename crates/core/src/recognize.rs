@@ -20,7 +20,11 @@ use crate::recording::{self, Recording, Voiced};
 use crate::speech::Phone;
 use crate::timings::{self, Format};
 
+mod listen;
+mod resample;
 mod stream;
+pub use listen::Listener;
+pub use resample::Resampler;
 pub use stream::Stream;
 
 /// The script the venv's Python runs: the decoder's settings live there.
