@@ -680,3 +680,95 @@ fn heard_at_any_rate_in_any_chunks_the_utterances_are_the_audio_and_its_phones()
         assert_eq!(next.expect("no piece after a clear").offset, 0);
     }
 }
+
+/// This build's folder, where libgstmiketalk.so is, for GStreamer's plugin path.
+fn plugin_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_BIN_EXE_miketalk")).parent().unwrap();
+    assert!(
+        dir.join("libgstmiketalk.so").is_file(),
+        "no plugin in {}",
+        dir.display()
+    );
+    dir.to_owned()
+}
+
+/// The `miketalk` filter fed Festival's WAV as audio, in a gst-launch-1.0 pipeline into an
+/// MP4: its video lasts as long as its audio, the audio is the WAV's, and its lips close at
+/// Festival's bilabials as the whole-file recognizer's render does.
+#[test]
+fn the_filter_hears_a_wav_and_its_mp4_moves_the_lips_with_it() {
+    let f = fixture();
+    let (_, model) = common::small_model();
+    let out = f.dir.join("heard.mp4");
+    let launched = Command::new("timeout")
+        .args(["-k", "5", "120", "gst-launch-1.0", "filesrc"])
+        .arg(format!("location={}", f.wav.display()))
+        .args([
+            "!",
+            "wavparse",
+            "!",
+            "audioconvert",
+            "!",
+            "miketalk",
+            "name=m",
+        ])
+        .arg(format!("model={}", model.display()))
+        .args(["blinks=false", "head-motion=0", &format!("fps={FPS}")])
+        .args(["m.video", "!", "queue", "!", "videoconvert", "!", "x264enc"])
+        .args([
+            "speed-preset=ultrafast",
+            "!",
+            "h264parse",
+            "!",
+            "queue",
+            "!",
+            "mp4mux",
+        ])
+        .args(["name=mux", "!", "filesink"])
+        .arg(format!("location={}", out.display()))
+        .args([
+            "m.audio",
+            "!",
+            "queue",
+            "!",
+            "audioconvert",
+            "!",
+            "wavenc",
+            "!",
+            "filesink",
+        ])
+        .arg(format!("location={}", f.dir.join("heard.wav").display()))
+        .env("GST_PLUGIN_PATH", plugin_dir())
+        .env(recognize::PYTHON_VAR, python())
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&launched.stderr).into_owned()
+        + &String::from_utf8_lossy(&launched.stdout);
+    assert!(launched.status.success(), "{log}");
+    let video = decode_video(&out);
+    // The audio pad's: the WAV's samples as they came.
+    let heard = miketalk_core::recording::decode(&f.dir.join("heard.wav")).unwrap();
+    let spoken = miketalk_core::recording::decode(&f.wav).unwrap();
+    assert_eq!(heard.sample_rate, spoken.sample_rate);
+    assert!(
+        heard.samples.starts_with(&spoken.samples),
+        "the audio pad's samples are not the WAV's"
+    );
+    let seconds = spoken.duration();
+    let video_seconds = video.frames.len() as f64 / f64::from(FPS);
+    eprintln!(
+        "{} frames ({video_seconds:.2} s) for {seconds:.2} s of audio ({:.2} s out)",
+        video.frames.len(),
+        heard.duration()
+    );
+    assert!(
+        (video_seconds - seconds).abs() <= 0.1,
+        "{video_seconds:.2} s of video"
+    );
+    assert!(heard.duration() - seconds < 1.0 / f64::from(FPS) + 1e-6);
+    let rate = hit_rate("heard by the filter", &video);
+    assert!(
+        rate >= RECOGNIZED_HITS,
+        "the filter: {rate:.2} of the closures closed"
+    );
+}

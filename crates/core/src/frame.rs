@@ -124,7 +124,7 @@ pub enum Media {
 }
 
 /// The shape of the two streams.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Format {
     pub width: u32,
     pub height: u32,

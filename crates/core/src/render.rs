@@ -158,6 +158,9 @@ pub enum Speech<'a> {
         text: &'a str,
     },
     Recording(crate::speech::Utterance),
+    /// Speech heard as it streams in: utterances one after another, each starting where
+    /// the last ended (a [`crate::recognize::Listener`]'s), until the sender is dropped.
+    Heard(crossbeam_channel::Receiver<crate::speech::Utterance>),
 }
 
 /// Sentences the engine may synthesize ahead of the one being drawn.
@@ -212,6 +215,13 @@ pub fn render(
                 // A recording is one utterance; nothing of a text is consumed.
                 Speech::Recording(utterance) => {
                     let _ = tx.send((Ok(utterance), 0));
+                }
+                Speech::Heard(heard) => {
+                    for utterance in heard {
+                        if stop.load(Ordering::Relaxed) || tx.send((Ok(utterance), 0)).is_err() {
+                            break;
+                        }
+                    }
                 }
             })
             .map_err(tts::Error::Spawn)?;

@@ -306,6 +306,17 @@ impl Outputs {
         self.run(element, format, false)
     }
 
+    /// Starts both streams again, with their stream-start, for `format` (a filter's audio
+    /// at its upstream's rate), before anything was pushed: the producer's new [`Feed`].
+    pub fn renegotiate(
+        &self,
+        element: &impl IsA<gst::Element>,
+        format: Format,
+    ) -> Result<Feed, gst::ErrorMessage> {
+        self.stop();
+        self.run(element, format, true)
+    }
+
     /// Adds both pads to `element` (from `constructed`).
     pub fn add_to(&self, element: &impl IsA<gst::Element>) {
         for pad in [&self.video, &self.audio] {

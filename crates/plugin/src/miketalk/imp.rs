@@ -21,6 +21,7 @@ use gstreamer as gst;
 use gstreamer::glib;
 use gstreamer::prelude::*;
 use gstreamer::subclass::prelude::*;
+use gstreamer_audio as gst_audio;
 
 use crate::live::{Notice, Phase};
 use crate::miketalksrc::{MAX_TEXT_BYTES, UNSPEAKABLE};
@@ -30,6 +31,7 @@ use miketalk_core::festival::{self, Festival};
 use miketalk_core::frame::{Format, Media};
 use miketalk_core::lipsync::Lipsync;
 use miketalk_core::model::FaceModel;
+use miketalk_core::recognize::{self, Listener};
 use miketalk_core::render;
 
 static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
@@ -46,6 +48,12 @@ static CAT: LazyLock<gst::DebugCategory> = LazyLock::new(|| {
 /// megabyte would be hours of speech).
 const MAX_QUEUED_BYTES: usize = 64 * 1024;
 
+/// How much audio follows a phone before the recognizer gives it out: at 0.1 s its phones
+/// agree with a search over the whole recording's 92 % of the time (tests/recognize.rs).
+const HEARING_LOOKAHEAD: std::time::Duration = std::time::Duration::from_millis(100);
+/// Utterances cut from what is heard that may wait to be drawn.
+const HEARD_AHEAD: usize = 4;
+
 /// What the render thread owns for one run, from READY→PAUSED to PAUSED→READY.
 struct State {
     model: Arc<FaceModel>,
@@ -59,6 +67,9 @@ struct State {
     /// The frame the next utterance may start at: the end of what was spoken.
     next_frame: u64,
     utterances: u64,
+    /// The recognizer of speech that comes as audio, once some has: kept across
+    /// utterances, so it knows the voice.
+    listener: Option<Listener>,
 }
 
 /// A piece of text to speak, and the time to speak it from, if it has one.
@@ -67,24 +78,33 @@ struct Piece {
     at: Option<gst::ClockTime>,
 }
 
+/// Speech that came as audio: mono samples at the stream's rate, and the time of the
+/// first, if it has one.
+struct Heard {
+    samples: Vec<i16>,
+    at: Option<gst::ClockTime>,
+}
+
+/// A new start: the pads' new feed (after a flush, or for audio's rate), the frame the
+/// next utterance may start at (a new segment's start), and the run's format if it changed.
+struct Restart {
+    feed: Option<Feed>,
+    frame: Option<u64>,
+    format: Option<Format>,
+}
+
 /// What the chain and the events queue for the render thread, in stream order.
 enum Item {
     Piece(Piece),
-    /// A new start: the pads' new feed after a flush, and the frame the next utterance
-    /// may start at (a new segment's start).
-    Restart {
-        feed: Option<Feed>,
-        frame: Option<u64>,
-    },
+    Heard(Heard),
+    Restart(Restart),
 }
 
 /// What the render thread is given next.
 enum Next {
     Speak(Piece),
-    Restart {
-        feed: Option<Feed>,
-        frame: Option<u64>,
-    },
+    Hear(Heard),
+    Restart(Restart),
     /// Upstream's EOS, after everything before it.
     End,
     /// The run stops: quit now.
@@ -131,6 +151,17 @@ impl Texts {
     /// Queues `piece`, waiting for room (but not for the speech): Flushing if a flush or
     /// a stop came meanwhile, EOS or an error once the render thread is done.
     fn put(&self, piece: Piece) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let bytes = piece.text.len();
+        self.queue_item(Item::Piece(piece), bytes)
+    }
+
+    /// Queues speech heard, as [`Texts::put`] queues text.
+    fn put_heard(&self, heard: Heard) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let bytes = heard.samples.len() * 2;
+        self.queue_item(Item::Heard(heard), bytes)
+    }
+
+    fn queue_item(&self, item: Item, bytes: usize) -> Result<gst::FlowSuccess, gst::FlowError> {
         let mut q = lock(&self.queue);
         loop {
             if q.flushing {
@@ -139,22 +170,22 @@ impl Texts {
             if let Some(done) = q.done {
                 return Err(done);
             }
-            if q.bytes == 0 || q.bytes + piece.text.len() <= MAX_QUEUED_BYTES {
+            if q.bytes == 0 || q.bytes + bytes <= MAX_QUEUED_BYTES {
                 break;
             }
             q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
         }
-        q.bytes += piece.text.len();
+        q.bytes += bytes;
         q.fresh = false;
-        q.items.push_back(Item::Piece(piece));
+        q.items.push_back(item);
         drop(q);
         self.changed.notify_all();
         Ok(gst::FlowSuccess::Ok)
     }
 
     /// Queues a restart (never waits): after what is queued, before what comes next.
-    fn restart(&self, feed: Option<Feed>, frame: Option<u64>) {
-        self.update(|q| q.items.push_back(Item::Restart { feed, frame }));
+    fn restart(&self, restart: Restart) {
+        self.update(|q| q.items.push_back(Item::Restart(restart)));
     }
 
     /// Whether no text came since the run started or the last flush ended.
@@ -191,7 +222,11 @@ impl Texts {
                         q.bytes -= piece.text.len();
                         Next::Speak(piece)
                     }
-                    Item::Restart { feed, frame } => Next::Restart { feed, frame },
+                    Item::Heard(heard) => {
+                        q.bytes -= heard.samples.len() * 2;
+                        Next::Hear(heard)
+                    }
+                    Item::Restart(restart) => Next::Restart(restart),
                 };
                 drop(q);
                 self.changed.notify_all();
@@ -243,6 +278,8 @@ struct Run {
     texts: Arc<Texts>,
     render: JoinHandle<()>,
     format: Format,
+    /// Whether what comes is audio (its caps said so), not text.
+    hearing: bool,
 }
 
 pub struct Miketalk {
@@ -336,9 +373,15 @@ impl ElementImpl for Miketalk {
 
     fn pad_templates() -> &'static [gst::PadTemplate] {
         static TEMPLATES: LazyLock<Vec<gst::PadTemplate>> = LazyLock::new(|| {
-            let text = gst::Caps::builder("text/x-raw")
+            let mut text = gst::Caps::builder("text/x-raw")
                 .field("format", "utf8")
                 .build();
+            text.merge(
+                gst_audio::AudioCapsBuilder::new_interleaved()
+                    .format(gst_audio::AudioFormat::S16le)
+                    .channels(1)
+                    .build(),
+            );
             let mut templates = vec![
                 gst::PadTemplate::new(
                     "sink",
@@ -420,6 +463,7 @@ impl Miketalk {
             feed,
             next_frame: 0,
             utterances: 0,
+            listener: None,
         };
         lock(&self.pending).clear();
         self.outputs.set_segment(gst::FormattedSegment::new());
@@ -443,6 +487,7 @@ impl Miketalk {
             texts,
             render,
             format,
+            hearing: false,
         });
         Ok(())
     }
@@ -472,7 +517,13 @@ impl Miketalk {
         _pad: &gst::Pad,
         buffer: gst::Buffer,
     ) -> Result<gst::FlowSuccess, gst::FlowError> {
-        let texts = self.texts().ok_or(gst::FlowError::Flushing)?;
+        let (texts, hearing) = lock(&self.run)
+            .as_ref()
+            .map(|r| (Arc::clone(&r.texts), r.hearing))
+            .ok_or(gst::FlowError::Flushing)?;
+        if hearing {
+            return self.chain_audio(&texts, buffer);
+        }
         let map = buffer.map_readable().map_err(|_| {
             gst::element_imp_error!(
                 self,
@@ -515,14 +566,88 @@ impl Miketalk {
         texts.put(piece)
     }
 
+    /// Speech as audio: its samples queued for the render thread, with the time of the
+    /// first.
+    fn chain_audio(
+        &self,
+        texts: &Texts,
+        buffer: gst::Buffer,
+    ) -> Result<gst::FlowSuccess, gst::FlowError> {
+        let map = buffer.map_readable().map_err(|_| {
+            gst::element_imp_error!(
+                self,
+                gst::StreamError::Decode,
+                ("miketalk can't read an audio buffer")
+            );
+            gst::FlowError::Error
+        })?;
+        if map.len() % 2 != 0 {
+            gst::element_imp_error!(
+                self,
+                gst::StreamError::Format,
+                (
+                    "an audio buffer of {} bytes is no whole number of S16LE samples",
+                    map.len()
+                )
+            );
+            return Err(gst::FlowError::Error);
+        }
+        let samples = map
+            .chunks_exact(2)
+            .map(|b| i16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        texts.put_heard(Heard {
+            samples,
+            at: buffer.pts(),
+        })
+    }
+
+    /// Text, or mono S16LE audio at any rate: the audio pad then carries it at its rate,
+    /// which may be set once.
+    fn set_caps(&self, caps: &gst::CapsRef) -> bool {
+        let Some(s) = caps.structure(0) else {
+            return false;
+        };
+        let mut run = lock(&self.run);
+        let Some(run) = run.as_mut() else {
+            return false;
+        };
+        if s.name() == "text/x-raw" {
+            return !run.hearing;
+        }
+        let Ok(info) = gst_audio::AudioInfo::from_caps(caps) else {
+            return false;
+        };
+        let format = Format {
+            sample_rate: info.rate(),
+            ..run.format
+        };
+        if run.hearing {
+            return format == run.format;
+        }
+        match self.outputs.renegotiate(&*self.obj(), format) {
+            Ok(feed) => {
+                run.format = format;
+                run.hearing = true;
+                run.texts.restart(Restart {
+                    feed: Some(feed),
+                    frame: None,
+                    format: Some(format),
+                });
+                true
+            }
+            Err(e) => {
+                self.post_error_message(e);
+                false
+            }
+        }
+    }
+
     fn sink_event(&self, pad: &gst::Pad, event: gst::Event) -> bool {
         gst::log!(CAT, obj = pad, "event {:?}", event.type_());
         match event.view() {
             // The output pads send their own stream-start and caps.
-            gst::EventView::Caps(c) => c
-                .caps()
-                .structure(0)
-                .is_some_and(|s| s.name() == "text/x-raw"),
+            gst::EventView::Caps(c) => self.set_caps(c.caps()),
             // The pads' streams keep upstream's TIME segment: a text's PTS is its
             // frames'. Text in another (a file's bytes) has no times: the pads' segment
             // starts at 0.
@@ -538,7 +663,11 @@ impl Miketalk {
                     let frame = segment
                         .start()
                         .map(|t| timebase.frame_at_or_after(t.nseconds()));
-                    run.texts.restart(None, frame);
+                    run.texts.restart(Restart {
+                        feed: None,
+                        frame,
+                        format: None,
+                    });
                 }
                 true
             }
@@ -568,7 +697,11 @@ impl Miketalk {
                     return true;
                 };
                 match self.outputs.resume(&*self.obj(), run.format) {
-                    Ok(feed) => run.texts.restart(Some(feed), None),
+                    Ok(feed) => run.texts.restart(Restart {
+                        feed: Some(feed),
+                        frame: None,
+                        format: None,
+                    }),
                     Err(e) => {
                         self.post_error_message(e);
                         return false;
@@ -599,11 +732,90 @@ impl Miketalk {
         if !festival::scheme::is_speakable(text) {
             return Ok(gst::FlowSuccess::Ok);
         }
+        let (start, id) = self.begin(state, at, text)?;
+        let speech = render::Speech::Text {
+            speaker: &mut state.festival,
+            text,
+        };
+        let rendered = draw(
+            &state.feed,
+            &state.model,
+            state.format,
+            &state.life,
+            state.coarticulation,
+            start,
+            speech,
+        )
+        .map_err(|e| {
+            gst::element_imp_error!(self, gst::StreamError::Failed, ("{e}"));
+            gst::FlowError::Error
+        })?;
+        self.close(state, start, id, rendered)
+    }
+
+    /// Speaks what is heard, from `first` on as it comes, until upstream's EOS, a flush or
+    /// the run's stop: the audio as it came, the face moved by the phones recognized in it
+    /// as they settle. What ended it (the end, a restart, the stop) is the next for the
+    /// render thread; None if downstream ended it.
+    fn hear(
+        &self,
+        state: &mut State,
+        first: Heard,
+        texts: &Texts,
+    ) -> Result<Option<Next>, gst::FlowError> {
+        let failed = |e: &dyn std::fmt::Display| {
+            gst::element_imp_error!(self, gst::StreamError::Failed, ("{e}"));
+            gst::FlowError::Error
+        };
+        let rate = state.format.sample_rate;
+        let mut listener = match state.listener.take() {
+            Some(listener) if listener.rate() == rate => listener,
+            _ => Listener::new(
+                recognize::Stream::start(HEARING_LOOKAHEAD).map_err(|e| failed(&e))?,
+                rate,
+            ),
+        };
+        let (start, id) = self.begin(state, first.at, "")?;
+        let (heard, utterances) = crossbeam_channel::bounded(HEARD_AHEAD);
+        let (rendered, ended) = std::thread::scope(|scope| {
+            let listening = scope.spawn(|| listen(&mut listener, texts, first.samples, heard));
+            let rendered = draw(
+                &state.feed,
+                &state.model,
+                state.format,
+                &state.life,
+                state.coarticulation,
+                start,
+                render::Speech::Heard(utterances),
+            );
+            (rendered, listening.join())
+        });
+        state.listener = Some(listener);
+        let ended = match ended {
+            Ok(ended) => ended.map_err(|e| failed(&e))?,
+            Err(_) => return Err(failed(&"the recognizer's thread panicked")),
+        };
+        let rendered = rendered.map_err(|e| failed(&e))?;
+        match self.close(state, start, id, rendered) {
+            Ok(_) => Ok(ended),
+            // Cut by a flush: the restart that ended the listening comes next.
+            Err(gst::FlowError::Flushing) if matches!(ended, Some(Next::Restart(_))) => Ok(ended),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Starts an utterance (told as `text`) at `at`, or at the end of what came before,
+    /// whichever is later, the face resting in silence in the gap: its first frame and id.
+    fn begin(
+        &self,
+        state: &mut State,
+        at: Option<gst::ClockTime>,
+        text: &str,
+    ) -> Result<(u64, u64), gst::FlowError> {
         let feed = &state.feed;
         let timebase = state.format.timebase();
         let asked = at.map_or(0, |t| timebase.frame_at_or_after(t.nseconds()));
         let start = asked.max(state.next_frame);
-        // The gap: the face at rest, in silence.
         let rest = state.model.visemes[state.model.silence()].image.as_raw();
         for k in state.next_frame..start {
             let audio = timebase.frame_samples(k);
@@ -624,58 +836,36 @@ impl Miketalk {
         }
         state.utterances += 1;
         let id = state.utterances;
-        let seconds = |frame: u64| timebase.frame_start(frame);
         post_notice(
             self.obj().upcast_ref(),
             &Notice::Started {
                 id,
                 text: text.to_owned(),
-                at: seconds(start),
+                at: timebase.frame_start(start),
             },
         );
-        let a0 = timebase.frame_first_sample(start);
-        let shifted = |item: Media| {
-            feed.deliver(match item {
-                Media::Video { index, rgb, head } => Media::Video {
-                    index: index + start,
-                    rgb,
-                    head,
-                },
-                Media::Audio { offset, samples } => Media::Audio {
-                    offset: offset + a0,
-                    samples,
-                },
-            })
-        };
-        let life = miketalk_core::life::Life {
-            first_frame: start,
-            ..state.life
-        };
-        let rendered = render::render(
-            render::Speech::Text {
-                speaker: &mut state.festival,
-                text,
-            },
-            render::Renderer::new(&state.model, state.format.fps, life),
-            Lipsync::new(state.format.fps, state.model.silence())
-                .coarticulated(state.coarticulation.into()),
-            &shifted,
-            feed.stop_flag(),
-            &|_| {},
-        )
-        .map_err(|e| {
-            gst::element_imp_error!(self, gst::StreamError::Failed, ("{e}"));
-            gst::FlowError::Error
-        })?;
+        Ok((start, id))
+    }
+
+    /// Ends utterance `id`, begun at frame `start`, once `rendered`: silence to the end of
+    /// its last frame (so the next one's audio follows on), and its notice.
+    fn close(
+        &self,
+        state: &mut State,
+        start: u64,
+        id: u64,
+        rendered: render::Rendered,
+    ) -> Result<gst::FlowSuccess, gst::FlowError> {
         if rendered.cut {
             return Err(gst::FlowError::Flushing);
         }
+        let timebase = state.format.timebase();
+        let a0 = timebase.frame_first_sample(start);
         let end = start + rendered.frames;
-        // Silence to the end of the last frame, so the next utterance's audio follows on.
         let (spoken_end, frame_end) = (a0 + rendered.samples, timebase.frame_first_sample(end));
         if frame_end > spoken_end {
             let samples = vec![0i16; (frame_end - spoken_end) as usize];
-            if !feed.deliver(Media::Audio {
+            if !state.feed.deliver(Media::Audio {
                 offset: spoken_end,
                 samples,
             }) {
@@ -688,10 +878,84 @@ impl Miketalk {
             &Notice::Ended {
                 id,
                 outcome: Phase::Done,
-                at: seconds(end),
+                at: timebase.frame_start(end),
             },
         );
         Ok(gst::FlowSuccess::Ok)
+    }
+}
+
+/// Draws `speech` into `feed` from frame `start` on, with the run's face.
+fn draw(
+    feed: &Feed,
+    model: &FaceModel,
+    format: Format,
+    life: &miketalk_core::life::Life,
+    coarticulation: Coarticulation,
+    start: u64,
+    speech: render::Speech,
+) -> Result<render::Rendered, miketalk_core::tts::Error> {
+    let timebase = format.timebase();
+    let a0 = timebase.frame_first_sample(start);
+    let shifted = |item: Media| {
+        feed.deliver(match item {
+            Media::Video { index, rgb, head } => Media::Video {
+                index: index + start,
+                rgb,
+                head,
+            },
+            Media::Audio { offset, samples } => Media::Audio {
+                offset: offset + a0,
+                samples,
+            },
+        })
+    };
+    let life = miketalk_core::life::Life {
+        first_frame: start,
+        ..*life
+    };
+    render::render(
+        speech,
+        render::Renderer::new(model, format.fps, life),
+        Lipsync::new(format.fps, model.silence()).coarticulated(coarticulation.into()),
+        &shifted,
+        feed.stop_flag(),
+        &|_| {},
+    )
+}
+
+/// Feeds `listener` what is heard, `first` and then the queue's, handing on the utterances
+/// it cuts, until upstream's EOS (the rest handed on), a restart or the run's stop (what is
+/// heard dropped), which it returns; None once nothing takes the utterances.
+fn listen(
+    listener: &mut Listener,
+    texts: &Texts,
+    first: Vec<i16>,
+    heard: crossbeam_channel::Sender<miketalk_core::speech::Utterance>,
+) -> Result<Option<Next>, recognize::Error> {
+    let mut samples = first;
+    loop {
+        if let Some(utterance) = listener.hear(&samples)?
+            && heard.send(utterance).is_err()
+        {
+            listener.clear()?;
+            return Ok(None);
+        }
+        samples = match texts.next() {
+            Next::Hear(more) => more.samples,
+            // Text while audio is what comes: nothing of it is spoken.
+            Next::Speak(_) => Vec::new(),
+            Next::End => {
+                if let Some(utterance) = listener.end()? {
+                    let _ = heard.send(utterance);
+                }
+                return Ok(Some(Next::End));
+            }
+            next @ (Next::Restart(_) | Next::Stop) => {
+                listener.clear()?;
+                return Ok(Some(next));
+            }
+        };
     }
 }
 
@@ -700,17 +964,37 @@ impl Miketalk {
 /// (posted, and the pads end without EOS) or the run's stop.
 fn render_run(element: glib::WeakRef<super::Miketalk>, mut state: State, texts: Arc<Texts>) {
     let ended = loop {
-        let piece = match texts.next() {
+        let mut next = texts.next();
+        if let Next::Hear(heard) = next {
+            let Some(element) = element.upgrade() else {
+                return;
+            };
+            match element.imp().hear(&mut state, heard, &texts) {
+                Ok(Some(ended)) => next = ended,
+                // Downstream took nothing more (EOS or an error there, which the pad
+                // posted).
+                Ok(None) | Err(gst::FlowError::Flushing) => break Err(gst::FlowError::Eos),
+                Err(e) => {
+                    state.feed.fail();
+                    break Err(e);
+                }
+            }
+        }
+        let piece = match next {
             Next::Speak(piece) => piece,
-            Next::Restart { feed, frame } => {
-                if let Some(feed) = feed {
+            Next::Restart(restart) => {
+                if let Some(feed) = restart.feed {
                     state.feed = feed;
                 }
-                if let Some(frame) = frame {
+                if let Some(frame) = restart.frame {
                     state.next_frame = frame;
+                }
+                if let Some(format) = restart.format {
+                    state.format = format;
                 }
                 continue;
             }
+            Next::Hear(_) => unreachable!("heard above"),
             Next::End => break Ok(()),
             Next::Stop => return,
         };
