@@ -9,6 +9,9 @@ use std::process::{Command, Output};
 use std::sync::OnceLock;
 use std::time::Duration;
 
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use gstreamer_check as gst_check;
 use miketalk_core::phoneme::{PhoneSet, Phoneme};
 use miketalk_core::recognize::{self, Listener, Stream};
 use miketalk_core::speech::Phone as CorePhone;
@@ -379,6 +382,9 @@ fn the_daemon_recognizes_a_recording_posted_with_recognize() {
     let (status, log) = served.stop();
     assert!(status.success(), "{log}");
 }
+
+/// The longest a harness waits for the filter's frames.
+const DEADLINE: Duration = Duration::from_secs(90);
 
 /// Samples a live client sends at a time: 20 ms at 16 kHz.
 const CHUNK: usize = 320;
@@ -771,4 +777,120 @@ fn the_filter_hears_a_wav_and_its_mp4_moves_the_lips_with_it() {
         rate >= RECOGNIZED_HITS,
         "the filter: {rate:.2} of the closures closed"
     );
+}
+
+/// Festival's speech as the filter's upstream sends it: 20 ms buffers from `at`.
+fn audio_buffers(samples: &[i16], rate: u32, at: gst::ClockTime) -> Vec<gst::Buffer> {
+    let per = rate as usize / 50;
+    samples
+        .chunks(per)
+        .enumerate()
+        .map(|(k, chunk)| {
+            let bytes: Vec<u8> = chunk.iter().flat_map(|s| s.to_le_bytes()).collect();
+            let mut buffer = gst::Buffer::from_slice(bytes);
+            let offset = (k * per) as u64;
+            buffer.get_mut().unwrap().set_pts(
+                at + gst::ClockTime::SECOND
+                    .mul_div_floor(offset, u64::from(rate))
+                    .unwrap(),
+            );
+            buffer
+        })
+        .collect()
+}
+
+/// Audio into the filter through a harness: frames from the first buffer's time, a
+/// flushing seek that restarts them in the new segment, and an EOS after the speech that
+/// ends them once it has all been shown.
+#[test]
+fn the_filter_hears_through_a_flushing_seek_to_its_eos() {
+    gst::init().unwrap();
+    gstmiketalk::register_static().unwrap();
+    let filter = gst::ElementFactory::make("miketalk")
+        .property("model", common::small_model_path())
+        .property("blinks", false)
+        .property("head-motion", 0f64)
+        .build()
+        .unwrap();
+    let bus = gst::Bus::new();
+    filter.set_bus(Some(&bus));
+    let spoken = miketalk_core::recording::decode(&fixture().wav).unwrap();
+    let rate = spoken.sample_rate;
+    let mut h = gst_check::Harness::with_element(&filter, Some("sink"), Some("video"));
+    h.set_src_caps_str(&format!(
+        "audio/x-raw,format=S16LE,channels=1,layout=interleaved,rate={rate}"
+    ));
+    h.play();
+    let frame = gst::ClockTime::from_nseconds(40_000_000);
+    let first = audio_buffers(
+        &spoken.samples[..rate as usize * 2],
+        rate,
+        gst::ClockTime::ZERO,
+    );
+    let (mut h, before) = common::within(DEADLINE, "the frames before the seek", move || {
+        for b in first {
+            h.push(b).unwrap();
+        }
+        let pts: Vec<_> = (0..25).map(|_| h.pull().unwrap().pts().unwrap()).collect();
+        (h, pts)
+    });
+    assert_eq!(before, (0..25).map(|k| frame * k).collect::<Vec<_>>());
+
+    let at = gst::ClockTime::from_seconds(10);
+    let seek = gst::event::Seek::new(
+        1.0,
+        gst::SeekFlags::FLUSH,
+        gst::SeekType::Set,
+        at,
+        gst::SeekType::None,
+        gst::ClockTime::NONE,
+    );
+    assert!(
+        h.push_upstream_event(seek),
+        "the filter did not pass the seek on"
+    );
+    assert!(h.push_event(gst::event::FlushStart::new()));
+    assert!(h.push_event(gst::event::FlushStop::new(true)));
+    let mut segment = gst::FormattedSegment::<gst::ClockTime>::new();
+    segment.set_start(at);
+    segment.set_time(at);
+    assert!(h.push_event(gst::event::Segment::new(&segment)));
+    while h.try_pull().is_some() {}
+    let all = audio_buffers(&spoken.samples, rate, at);
+    let after = common::within(DEADLINE, "the frames after the seek", move || {
+        for b in all {
+            h.push(b).unwrap();
+        }
+        assert!(h.push_event(gst::event::Eos::new()));
+        let mut frames = Vec::new();
+        while let Some(b) = h.pull_until_eos().expect("frames, then EOS") {
+            frames.push(b);
+        }
+        frames
+    });
+    let pts: Vec<_> = after.iter().map(|b| b.pts().unwrap()).collect();
+    assert_eq!(
+        pts,
+        (0..pts.len() as u64)
+            .map(|k| at + frame * k)
+            .collect::<Vec<_>>(),
+        "the frames after the seek are not the new segment's, one after another"
+    );
+    assert!(after[0].flags().contains(gst::BufferFlags::DISCONT));
+    let shown = pts.len() as f64 / f64::from(FPS);
+    assert!(
+        (shown - spoken.duration()).abs() <= 0.1,
+        "{shown:.2} s of frames for {:.2} s of speech",
+        spoken.duration()
+    );
+    let starts: Vec<gst::ClockTime> = std::iter::from_fn(|| bus.pop())
+        .filter_map(|m| match m.view() {
+            gst::MessageView::Element(e) => e
+                .structure()
+                .filter(|s| s.name() == "miketalk-utterance-start")
+                .map(|s| s.get::<gst::ClockTime>("stream-time").unwrap()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(starts, [gst::ClockTime::ZERO, at]);
 }
