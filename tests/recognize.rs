@@ -894,3 +894,34 @@ fn the_filter_hears_through_a_flushing_seek_to_its_eos() {
         .collect();
     assert_eq!(starts, [gst::ClockTime::ZERO, at]);
 }
+
+/// An audio buffer that is no whole number of samples is one sentence from the element.
+#[test]
+fn the_filter_refuses_an_odd_audio_buffer_in_one_sentence() {
+    gst::init().unwrap();
+    gstmiketalk::register_static().unwrap();
+    let filter = gst::ElementFactory::make("miketalk")
+        .property("model", common::small_model_path())
+        .build()
+        .unwrap();
+    let bus = gst::Bus::new();
+    filter.set_bus(Some(&bus));
+    let mut h = gst_check::Harness::with_element(&filter, Some("sink"), Some("video"));
+    h.set_src_caps_str("audio/x-raw,format=S16LE,channels=1,layout=interleaved,rate=16000");
+    h.play();
+    assert_eq!(
+        h.push(gst::Buffer::from_slice(vec![0u8; 641])),
+        Err(gst::FlowError::Error)
+    );
+    let error = std::iter::from_fn(|| bus.pop())
+        .find_map(|m| match m.view() {
+            gst::MessageView::Error(e) => Some(e.error().to_string()),
+            _ => None,
+        })
+        .expect("no error on the bus");
+    assert!(
+        error.contains("641 bytes") && error.contains("S16LE"),
+        "{error}"
+    );
+    assert_eq!(error.lines().count(), 1, "{error:?}");
+}
