@@ -390,6 +390,8 @@ const DEADLINE: Duration = Duration::from_secs(90);
 const CHUNK: usize = 320;
 /// The streaming recognizer's look-ahead in these tests, the daemon's and the element's.
 const LOOKAHEAD: Duration = Duration::from_millis(100);
+/// The most the recognizer holds back what it heard, the element's.
+const MOST: Duration = Duration::from_millis(150);
 
 /// Festival's speech of TEXT at the recognizer's rate.
 fn speech_16k() -> Vec<i16> {
@@ -402,9 +404,17 @@ fn speech_16k() -> Vec<i16> {
 fn streamed(stream: &mut Stream, samples: &[i16]) -> Vec<(f64, CorePhone)> {
     let rate = f64::from(recognize::RATE);
     let mut out = Vec::new();
+    let mut given = 0.0;
     for (k, chunk) in samples.chunks(CHUNK).enumerate() {
         let fed = (k * CHUNK + chunk.len()) as f64 / rate;
-        out.extend(stream.feed(chunk).unwrap().into_iter().map(|p| (fed, p)));
+        let phones = stream.feed(chunk).unwrap();
+        given = phones.last().map_or(given, |p| p.end);
+        // Nothing heard is held back longer than MOST (times are in 10 ms frames).
+        assert!(
+            fed - given <= MOST.as_secs_f64() + 0.0105,
+            "{given:.3} s given with {fed:.3} s fed"
+        );
+        out.extend(phones.into_iter().map(|p| (fed, p)));
     }
     let fed = samples.len() as f64 / rate;
     out.extend(stream.end().unwrap().into_iter().map(|p| (fed, p)));
@@ -449,7 +459,7 @@ fn every_10_ms(phones: &[CorePhone], seconds: f64) -> Vec<Option<Phoneme>> {
 fn streamed_phones_settle_within_the_lookahead_and_match_the_whole_file_search() {
     let samples = speech_16k();
     let seconds = samples.len() as f64 / f64::from(recognize::RATE);
-    let mut stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+    let mut stream = Stream::start_with(&python(), LOOKAHEAD, MOST).unwrap();
     let out = streamed(&mut stream, &samples);
     let phones: Vec<CorePhone> = out.iter().map(|(_, p)| p.clone()).collect();
     // In order from 0 s to the end, each where the last ended (times are in ms).
@@ -483,7 +493,7 @@ fn streamed_phones_settle_within_the_lookahead_and_match_the_whole_file_search()
         delays[delays.len() / 2]
     );
     assert!(delays.len() * 2 > phones.len(), "most came at the end");
-    assert!(p95 <= LOOKAHEAD.as_secs_f64() + 0.05, "p95 {p95:.3} s");
+    assert!(p95 <= MOST.as_secs_f64() + 0.0105, "p95 {p95:.3} s");
 
     let recording = miketalk_core::recording::decode(&fixture().wav).unwrap();
     let whole = recognize::recognize(&recording).unwrap();
@@ -521,7 +531,7 @@ fn streamed_phones_settle_within_the_lookahead_and_match_the_whole_file_search()
 fn a_cleared_utterance_stops_there_and_the_next_starts_at_zero() {
     let samples = speech_16k();
     let seconds = samples.len() as f64 / f64::from(recognize::RATE);
-    let mut stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+    let mut stream = Stream::start_with(&python(), LOOKAHEAD, MOST).unwrap();
     assert!(stream.end().unwrap().is_empty(), "phones of nothing");
     let mut before = Vec::new();
     for chunk in samples[..samples.len() / 2].chunks(CHUNK) {
@@ -557,7 +567,7 @@ fn a_stream_recognizer_missing_failing_babbling_or_hung_is_one_sentence() {
     let dir = tempfile::tempdir().unwrap();
     let chunk = [0i16; CHUNK];
     let error = |python: &Path| -> String {
-        match Stream::start_with(python, LOOKAHEAD).and_then(|mut s| s.feed(&chunk)) {
+        match Stream::start_with(python, LOOKAHEAD, MOST).and_then(|mut s| s.feed(&chunk)) {
             Ok(phones) => panic!("{}: {phones:?}", python.display()),
             Err(e) => e.to_string(),
         }
@@ -621,7 +631,7 @@ fn heard_at_any_rate_in_any_chunks_the_utterances_are_the_audio_and_its_phones()
     for rate in [22050, 48000] {
         let samples = speech_at(rate);
         let seconds = |n: usize| n as f64 / f64::from(rate);
-        let stream = Stream::start_with(&python(), LOOKAHEAD).unwrap();
+        let stream = Stream::start_with(&python(), LOOKAHEAD, MOST).unwrap();
         let mut listener = Listener::new(stream, rate);
         // 20 ms, a few samples, a little over 100 ms, in turn.
         let sizes = [rate as usize / 50, 7, rate as usize / 10 + 3];
@@ -924,4 +934,54 @@ fn the_filter_refuses_an_odd_audio_buffer_in_one_sentence() {
         "{error}"
     );
     assert_eq!(error.lines().count(), 1, "{error:?}");
+}
+
+/// Hearing a live source, the filter answers the latency query with its upstream's and
+/// the 200 ms it adds (the longest the recognizer holds a sample back, and a buffer).
+#[test]
+fn the_filter_adds_its_hearing_latency_to_a_live_upstreams() {
+    gst::init().unwrap();
+    gstmiketalk::register_static().unwrap();
+    let pipeline = gst::parse::launch(&format!(
+        "audiotestsrc is-live=true wave=pink-noise ! audioconvert name=up \
+         ! audio/x-raw,format=S16LE,channels=1,rate=16000 ! miketalk name=m model={} \
+         m.video ! fakesink m.audio ! fakesink",
+        common::small_model_path()
+    ))
+    .unwrap()
+    .downcast::<gst::Pipeline>()
+    .unwrap();
+    pipeline.set_state(gst::State::Playing).unwrap();
+    let filter = pipeline.by_name("m").unwrap();
+    let upstream = pipeline.by_name("up").unwrap().static_pad("src").unwrap();
+    let video = filter.static_pad("video").unwrap();
+    let answer = |pad: &gst::Pad| {
+        let mut q = gst::query::Latency::new();
+        pad.query(&mut q).then(|| q.result())
+    };
+    // Once the caps have come the filter hears, and says its latency changed.
+    let bus = pipeline.bus().unwrap();
+    loop {
+        let said = bus
+            .timed_pop_filtered(
+                gst::ClockTime::from_seconds(30),
+                &[gst::MessageType::Latency, gst::MessageType::Error],
+            )
+            .expect("no latency message from the filter");
+        assert!(
+            matches!(said.view(), gst::MessageView::Latency(_)),
+            "{said:?}"
+        );
+        if said.src().is_some_and(|s| s.name() == "m") {
+            break;
+        }
+    }
+    let (ours, theirs) = (answer(&video).unwrap(), answer(&upstream).unwrap());
+    pipeline.set_state(gst::State::Null).unwrap();
+    assert!(ours.0 && theirs.0, "not live: {ours:?} {theirs:?}");
+    assert_eq!(
+        ours.1,
+        theirs.1 + gst::ClockTime::from_mseconds(200),
+        "{ours:?} {theirs:?}"
+    );
 }

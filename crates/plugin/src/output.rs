@@ -238,7 +238,18 @@ impl Outputs {
                     _ => gst::Pad::event_default(pad, parent, event),
                 })
                 .query_function(move |pad, parent, query| match query.view_mut() {
-                    // A filter adds nothing to its upstream's latency, and seeks there.
+                    // A filter's latency is its upstream's, and what it adds (when it
+                    // hears audio: the recognizer's wait for the phones to settle).
+                    gst::QueryViewMut::Latency(q) if upstream == Upstream::Text => {
+                        let answered = gst::Pad::query_default(pad, parent, q.query_mut());
+                        let added = *lock(&latency);
+                        if answered && let Some(added) = added {
+                            let (live, min, max) = q.result();
+                            q.set(live, min + added, max.map(|max| max + added));
+                        }
+                        answered
+                    }
+                    // A filter seeks at its upstream.
                     _ if upstream == Upstream::Text => gst::Pad::query_default(pad, parent, query),
                     gst::QueryViewMut::Latency(q) => {
                         match *lock(&latency) {
@@ -324,7 +335,8 @@ impl Outputs {
         }
     }
 
-    /// Live with `latency` (what the latency query answers, min and max), or not (None).
+    /// A source: live with `latency` (what the latency query answers, min and max), or not
+    /// (None). A filter: the latency it adds to its upstream's.
     pub fn set_latency(&self, latency: Option<gst::ClockTime>) {
         *lock(&self.latency) = latency;
     }

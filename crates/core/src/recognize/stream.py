@@ -3,13 +3,16 @@
 # a 4-byte little-endian length and that many bytes of samples (data only). After each
 # request: the phones now settled, "start<TAB>end<TAB>PHONE" in seconds from the
 # utterance's start, then a line ".". A phone is settled once LOOKAHEAD seconds of audio
-# follow its end (the search's best path no longer changes there, as a rule), or at "e".
+# follow its end (the search's best path no longer changes there, as a rule), or at "e";
+# what is heard is never held back longer than MOST seconds: a phone not settled by then
+# (a long pause, a long vowel) is given in part, as the path has it then.
 # The decoder's settings are allphone.py's.
 import struct
 import sys
 from pocketsphinx import Decoder, get_model_path
 
 LOOKAHEAD = float(sys.argv[1])
+MOST = float(sys.argv[2])
 decoder = Decoder(
     hmm=get_model_path("en-us/en-us"),
     allphone=get_model_path("en-us/en-us-phone.lm.bin"),
@@ -23,6 +26,7 @@ decoder = Decoder(
 )
 frate = decoder.config["frate"]
 behind = round(LOOKAHEAD * frate)
+most_behind = round(MOST * frate)
 # Frames: the least of a phone left once its start is settled that is shown.
 SLIVER = 3
 stdin, stdout = sys.stdin.buffer, sys.stdout
@@ -32,11 +36,13 @@ stdout.flush()
 started, samples, settled = False, 0, 0
 
 
-def settle(limit):
-    """Writes the best path's phones ending by frame `limit` not yet written."""
+def settle(limit, most=None):
+    """Writes the best path's phones ending by frame `limit` not yet written; then, if
+    what is written ends before frame `most`, the path's phone there up to `most`."""
     global settled
     out = []
-    for s in decoder.seg() or ():
+    segments = list(decoder.seg() or ())
+    for s in segments:
         end = s.end_frame + 1
         if end <= settled:
             continue
@@ -50,6 +56,13 @@ def settle(limit):
         # apart, wherever the path now puts its boundary.
         out.append(f"{settled / frate:.3f}\t{end / frate:.3f}\t{s.word}\n")
         settled = end
+    if most is not None and most > settled:
+        # A long phone (a pause above all) is not held back for longer than MOST: its
+        # part so far is given as the path has it now.
+        here = next((s for s in segments if s.end_frame + 1 > settled), None)
+        if here is not None:
+            out.append(f"{settled / frate:.3f}\t{most / frate:.3f}\t{here.word}\n")
+            settled = most
     stdout.write("".join(out))
 
 
@@ -65,7 +78,8 @@ while True:
             started, samples, settled = True, 0, 0
         decoder.process_raw(data, full_utt=False)
         samples += len(data) // 2
-        settle(samples * frate // 16000 - behind)
+        heard = samples * frate // 16000
+        settle(heard - behind, heard - most_behind)
     elif op == b"e" and started:
         decoder.end_utt()
         settle(sys.maxsize)

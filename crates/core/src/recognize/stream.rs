@@ -1,8 +1,10 @@
 //! Phones recognized in speech as it streams in: pocketsphinx's allphone search fed chunk
 //! by chunk in one long-lived process (`stream.py`, with `allphone.py`'s settings). A phone
 //! is given out once a look-ahead of audio follows its end, when the search's best path
-//! has as a rule stopped changing there: at 0.1 s the streamed phones agree with the
-//! whole-file search's on 96 % of Festival's speech, at 0.15 s on 98 %.
+//! has as a rule stopped changing there, and no audio is held back longer than a bound (a
+//! long pause is given in parts). With 0.1 s and 0.15 s the streamed phones are the
+//! whole-file search's 86 % of the time on Festival's speech, 92 % once the recognizer has
+//! heard the voice (tests/recognize.rs).
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -44,17 +46,19 @@ pub struct Stream {
 
 impl Stream {
     /// The recognizer in [`super::python`], giving out a phone once `lookahead` of audio
-    /// follows it.
-    pub fn start(lookahead: Duration) -> Result<Stream, Error> {
-        Stream::start_with(&super::installed()?, lookahead)
+    /// follows it, and no audio heard later than `most` after it came (a phone not
+    /// settled by then, such as a long pause, is given in part as the search has it).
+    pub fn start(lookahead: Duration, most: Duration) -> Result<Stream, Error> {
+        Stream::start_with(&super::installed()?, lookahead, most)
     }
 
     /// The recognizer run by `python`.
-    pub fn start_with(python: &Path, lookahead: Duration) -> Result<Stream, Error> {
+    pub fn start_with(python: &Path, lookahead: Duration, most: Duration) -> Result<Stream, Error> {
         let mut child = Command::new(python)
             .arg("-c")
             .arg(SCRIPT)
             .arg(format!("{:.3}", lookahead.as_secs_f64()))
+            .arg(format!("{:.3}", most.max(lookahead).as_secs_f64()))
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

@@ -51,6 +51,13 @@ const MAX_QUEUED_BYTES: usize = 64 * 1024;
 /// How much audio follows a phone before the recognizer gives it out: at 0.1 s its phones
 /// agree with a search over the whole recording's 92 % of the time (tests/recognize.rs).
 const HEARING_LOOKAHEAD: std::time::Duration = std::time::Duration::from_millis(100);
+/// The longest what is heard waits for its phone to settle before it is drawn as the
+/// search has it: a pause is not held back until the speech after it.
+const HEARING_MOST: std::time::Duration = std::time::Duration::from_millis(150);
+/// What the filter adds to its upstream's latency when it hears audio: the longest the
+/// recognizer holds a sample back, and a 50 ms buffer's worth more.
+const HEARING_LATENCY: gst::ClockTime =
+    gst::ClockTime::from_mseconds(HEARING_MOST.as_millis() as u64 + 50);
 /// Utterances cut from what is heard that may wait to be drawn.
 const HEARD_AHEAD: usize = 4;
 
@@ -467,6 +474,7 @@ impl Miketalk {
         };
         lock(&self.pending).clear();
         self.outputs.set_segment(gst::FormattedSegment::new());
+        self.outputs.set_latency(None);
         let format = state.format;
         let texts = Arc::new(Texts::default());
         texts.update(|q| q.fresh = true);
@@ -629,6 +637,10 @@ impl Miketalk {
             Ok(feed) => {
                 run.format = format;
                 run.hearing = true;
+                self.outputs.set_latency(Some(HEARING_LATENCY));
+                let _ = self
+                    .obj()
+                    .post_message(gst::message::Latency::builder().src(&*self.obj()).build());
                 run.texts.restart(Restart {
                     feed: Some(feed),
                     frame: None,
@@ -771,7 +783,8 @@ impl Miketalk {
         let mut listener = match state.listener.take() {
             Some(listener) if listener.rate() == rate => listener,
             _ => Listener::new(
-                recognize::Stream::start(HEARING_LOOKAHEAD).map_err(|e| failed(&e))?,
+                recognize::Stream::start(HEARING_LOOKAHEAD, HEARING_MOST)
+                    .map_err(|e| failed(&e))?,
                 rate,
             ),
         };
