@@ -21,7 +21,11 @@
 //! The modes are the default, `--coarticulation none` and `--coarticulation dominance`;
 //! `MIKETALK_LIPS_SAY_ARGS` replaces them: arguments for every `say` (split on whitespace),
 //! one row per `;`-separated set, an empty set being the default; a `--voice NAME` among
-//! them is given to `phonemes` too. The first run sets up the venv (pip); the real clip's
+//! them is given to `phonemes` too. A set starting with `heard` renders Festival's speech
+//! of each sentence through the `miketalk` filter instead, from its WAV (the filter hears it,
+//! as audio streamed in; the rest of the set are the filter's properties); one starting
+//! with `recognized`, with `say --audio WAV --recognize` (the whole file recognized at once). The first run
+//! sets up the venv (pip); the real clip's
 //! measures are kept while the clip and the scripts are unchanged. Run with `cargo bench
 //! --bench lips`.
 
@@ -177,18 +181,97 @@ fn main() {
 
 /// Renders the contact sheet's sentence into `mp4` and draws the mouth's frames into `png`.
 fn mouth_sheet(miketalk: &Path, mp4: &Path, png: &Path, extra: &[String]) {
-    run(Command::new(miketalk)
-        .arg("say")
-        .arg(SHEET_SENTENCE)
-        .arg("-o")
-        .arg(mp4)
-        .args(extra));
+    say(miketalk, SHEET_SENTENCE, mp4, extra);
     run(Command::new(miketalk)
         .args(["video", "sheet"])
         .arg(mp4)
         .args(SHEET_ARGS)
         .arg("-o")
         .arg(png));
+}
+
+/// The mode that hears Festival's speech as audio: the `miketalk` filter, in a
+/// gst-launch-1.0 pipeline from the WAV of `miketalk phonemes --wav`.
+const HEARD: &str = "heard";
+
+/// The mode that recognizes Festival's WAV as a whole: `say --audio WAV --recognize`.
+const RECOGNIZED: &str = "recognized";
+
+/// `text` into `mp4`: `say` with `extra`, in the mode [`RECOGNIZED`] Festival's WAV of it
+/// recognized whole, or in the mode [`HEARD`] Festival's WAV of it
+/// through the filter (the rest of `extra` set as its properties).
+fn say(miketalk: &Path, text: &str, mp4: &Path, extra: &[String]) {
+    let first = extra.first().map(String::as_str);
+    if first == Some(RECOGNIZED) {
+        let wav = mp4.with_extension("wav");
+        run(Command::new(miketalk)
+            .arg("phonemes")
+            .arg(text)
+            .arg("--wav")
+            .arg(&wav));
+        run(Command::new(miketalk)
+            .args(["say", "--recognize", "--audio"])
+            .arg(&wav)
+            .arg("-o")
+            .arg(mp4)
+            .args(&extra[1..]));
+        return;
+    }
+    if first != Some(HEARD) {
+        run(Command::new(miketalk)
+            .arg("say")
+            .arg(text)
+            .arg("-o")
+            .arg(mp4)
+            .args(extra));
+        return;
+    }
+    let wav = mp4.with_extension("wav");
+    run(Command::new(miketalk)
+        .arg("phonemes")
+        .arg(text)
+        .arg("--wav")
+        .arg(&wav));
+    run(Command::new("gst-launch-1.0")
+        .args(["-q", "filesrc"])
+        .arg(format!("location={}", wav.display()))
+        .args([
+            "!",
+            "wavparse",
+            "!",
+            "audioconvert",
+            "!",
+            "miketalk",
+            "name=m",
+        ])
+        .args(&extra[1..])
+        .args(["m.video", "!", "queue", "!", "videoconvert", "!", "x264enc"])
+        .args([
+            "speed-preset=ultrafast",
+            "!",
+            "h264parse",
+            "!",
+            "queue",
+            "!",
+            "mp4mux",
+        ])
+        .args(["name=mux", "!", "filesink"])
+        .arg(format!("location={}", mp4.display()))
+        .args([
+            "m.audio",
+            "!",
+            "queue",
+            "!",
+            "audioconvert",
+            "!",
+            "avenc_aac",
+            "!",
+            "mux.",
+        ])
+        .env(
+            "GST_PLUGIN_PATH",
+            miketalk.parent().expect("the binary's folder"),
+        ));
 }
 
 /// The head's figures of a report or a pool into the row.
@@ -229,12 +312,7 @@ fn render_and_measure(
     let mp4 = dir.join(format!("{i:02}.mp4"));
     let tsv = dir.join(format!("{i:02}.tsv"));
     let json = dir.join(format!("{i:02}.json"));
-    run(Command::new(miketalk)
-        .arg("say")
-        .arg(text)
-        .arg("-o")
-        .arg(&mp4)
-        .args(extra));
+    say(miketalk, text, &mp4, extra);
     let mut phonemes = Command::new(miketalk);
     phonemes.arg("phonemes").arg(text);
     if let Some(at) = extra.iter().position(|a| a == "--voice") {
