@@ -28,7 +28,10 @@ pub use resample::Resampler;
 pub use stream::Stream;
 
 /// The script the venv's Python runs: the decoder's settings live there.
-const SCRIPT: &str = include_str!("recognize/allphone.py");
+const SCRIPT: &str = concat!(
+    include_str!("recognize/decoder.py"),
+    include_str!("recognize/allphone.py")
+);
 /// The rate pocketsphinx's US English acoustic model was trained at.
 pub const RATE: u32 = 16000;
 /// The recognizer's time allowed, beyond [`TIMEOUT_PER_AUDIO_SECOND`] per second of audio:
@@ -132,21 +135,9 @@ pub fn recognize(recording: &Recording) -> Result<Vec<Phone>, Error> {
         })?;
     let (status, stdout, stderr) = run(&python, child, raw, limit)?;
     if !status.success() {
-        let stderr = String::from_utf8_lossy(&stderr);
-        if stderr.contains("No module named 'pocketsphinx'") {
-            return Err(Error::NotInstalled {
-                python,
-                why: "has no pocketsphinx module",
-            });
-        }
-        let detail = stderr
-            .lines()
-            .rev()
-            .map(str::trim)
-            .find(|l| !l.is_empty())
-            .unwrap_or("it said nothing")
-            .to_owned();
-        return Err(Error::Failed { status, detail });
+        return Err(
+            failure(&python, &stderr).unwrap_or_else(|detail| Error::Failed { status, detail })
+        );
     }
     let text = String::from_utf8(stdout).map_err(|e| Error::Garbage(e.to_string()))?;
     phones(&text, seconds)
@@ -188,6 +179,25 @@ fn as_tsv(text: &str) -> Result<String, String> {
         tsv.push_str(&format!("{start}\t{end}\t{phone}\n"));
     }
     Ok(tsv)
+}
+
+/// Why the recognizer run by `python` failed, from its `stderr`: pocketsphinx missing, or
+/// else (Err) the last line it wrote.
+fn failure(python: &Path, stderr: &[u8]) -> Result<Error, String> {
+    let stderr = String::from_utf8_lossy(stderr);
+    if stderr.contains("No module named 'pocketsphinx'") {
+        return Ok(Error::NotInstalled {
+            python: python.to_owned(),
+            why: "has no pocketsphinx module",
+        });
+    }
+    Err(stderr
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("it said nothing")
+        .to_owned())
 }
 
 /// A phone of the recognizer's, its fillers as silence: noise (`+NSN+`, `+SPN+`,

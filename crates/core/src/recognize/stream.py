@@ -1,29 +1,17 @@
 # The phones of 16 kHz mono S16LE speech streamed on stdin, by pocketsphinx's allphone
-# search fed as it comes. Says "ready" once the model is loaded. Requests: one byte ("d" data, "e" end of utterance, "c" clear),
-# a 4-byte little-endian length and that many bytes of samples (data only). After each
+# search (decoder.py's) fed as it comes. Says "ready" once the model is loaded. Requests:
+# one byte ("d" data, "e" end of utterance, "c" clear), a 4-byte little-endian length
+# and that many bytes of samples (data only). After each
 # request: the phones now settled, "start<TAB>end<TAB>PHONE" in seconds from the
 # utterance's start, then a line ".". A phone is settled once LOOKAHEAD seconds of audio
 # follow its end (the search's best path no longer changes there, as a rule), or at "e";
 # what is heard is never held back longer than MOST seconds: a phone not settled by then
 # (a long pause, a long vowel) is given in part, as the path has it then.
-# The decoder's settings are allphone.py's.
 import struct
-import sys
-from pocketsphinx import Decoder, get_model_path
 
 LOOKAHEAD = float(sys.argv[1])
 MOST = float(sys.argv[2])
-decoder = Decoder(
-    hmm=get_model_path("en-us/en-us"),
-    allphone=get_model_path("en-us/en-us-phone.lm.bin"),
-    lm=None,
-    dict=None,
-    backtrace=True,
-    beam=1e-20,
-    pbeam=1e-20,
-    lw=2.0,
-    loglevel="FATAL",
-)
+decoder = allphone_decoder()
 frate = decoder.config["frate"]
 behind = round(LOOKAHEAD * frate)
 most_behind = round(MOST * frate)

@@ -18,7 +18,7 @@ use super::{Error, filler_as_silence};
 use crate::phoneme::{PhoneSet, Phoneme};
 use crate::speech::Phone;
 
-const SCRIPT: &str = include_str!("stream.py");
+const SCRIPT: &str = concat!(include_str!("decoder.py"), include_str!("stream.py"));
 /// The longest the recognizer may take to load its model.
 const READY_WITHIN: Duration = Duration::from_secs(20);
 /// The longest it may take over a request: a chunk takes it a few milliseconds.
@@ -192,24 +192,10 @@ impl Stream {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone();
-        let stderr = String::from_utf8_lossy(&stderr);
-        if stderr.contains("No module named 'pocketsphinx'") {
-            return Error::NotInstalled {
-                python: self.python.clone(),
-                why: "has no pocketsphinx module",
-            };
-        }
-        let detail = stderr
-            .lines()
-            .rev()
-            .map(str::trim)
-            .find(|l| !l.is_empty())
-            .unwrap_or("it said nothing")
-            .to_owned();
-        match status {
+        super::failure(&self.python, &stderr).unwrap_or_else(|detail| match status {
             Some(status) => Error::Failed { status, detail },
             None => Error::Garbage(detail),
-        }
+        })
     }
 }
 
